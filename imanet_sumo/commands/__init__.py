@@ -1,0 +1,1 @@
+"""One module per ``imanet-sumo`` subcommand (see :mod:`imanet_sumo.cli`)."""
