@@ -15,6 +15,7 @@ import sys
 SUBCOMMANDS = [
     "imanet_sumo.commands.envs",
     "imanet_sumo.commands.rollout",
+    "imanet_sumo.commands.demo",
 ]
 
 

@@ -1,0 +1,58 @@
+"""Fixed-policy rollouts (random, always-forward) over a batch core.
+
+Used by ``imanet-sumo rollout`` and ``make demo`` as the baseline every learned
+policy must beat, and by tests as an independent driver of the envs.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from gridworld.core import BatchCore
+
+Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+POLICIES = ("random", "forward")
+
+
+def make_policy(name: str, core: BatchCore, seed: int) -> Policy:
+    """A policy ``(obs, alive) -> actions [B, N]`` by name.
+
+    ``random`` draws uniform actions from its own generator (seeded, so rollouts
+    repeat); ``forward`` always plays action 0, which is *forward* on the
+    Traffic Junction tasks and has no meaning elsewhere.
+    """
+    if name not in POLICIES:
+        raise ValueError(f"policy={name!r}: must be one of {', '.join(POLICIES)}")
+    if name == "forward":
+        if "forward" not in core.action_names:
+            raise ValueError(
+                f"policy='forward' needs a Traffic Junction env (actions {', '.join(core.action_names)})"
+            )
+        return lambda obs, alive: np.zeros(alive.shape, dtype=np.int64)
+    rng = np.random.default_rng(seed)
+    return lambda obs, alive: rng.integers(0, core.n_actions, size=alive.shape)
+
+
+def run_episodes(core: BatchCore, policy: Policy, episodes: int, seed: int) -> list[dict]:
+    """Play ``episodes`` episodes, ``core.num_envs`` at a time; return their metrics.
+
+    Each batch of episodes is reset with its own seed (``seed + k * num_envs``),
+    so episode i always sees env seed ``seed + i`` whatever the batch size.
+    """
+    results: list[dict] = []
+    k = 0
+    while len(results) < episodes:
+        obs, alive = core.reset(seed=seed + k * core.num_envs)
+        finished: dict[int, dict] = {}
+        while len(finished) < core.num_envs:
+            res = core.step(policy(obs, alive))
+            obs, alive = res.obs, res.alive
+            for b, info in enumerate(res.infos):
+                if "metrics" in info:
+                    finished[b] = info["metrics"]
+        results.extend(finished[b] for b in range(core.num_envs))
+        k += 1
+    return results[:episodes]
