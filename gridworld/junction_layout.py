@@ -293,6 +293,32 @@ def car_cells(layout: Layout, route: np.ndarray, progress: np.ndarray) -> np.nda
     return layout.route_cells[route, p]
 
 
+@lru_cache(maxsize=None)
+def _obs_tables(level: str, grid_size: int, vision: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lookup tables that turn the observation encoding into flat gathers.
+
+    Returns:
+        ``pos_cell`` [R * L_max]: road cell id at (route, progress), progress
+        clipped like :func:`car_cells`; ``window_cells`` [C, (2v+1)^2]: road cell
+        id of each window cell around a road cell, row-major, ``C`` (a bin no
+        car ever occupies) where the window cell is off the road or the grid.
+    """
+    layout = build_layout(level, grid_size)
+    g, c = layout.grid_size, layout.n_cells
+    rc = layout.route_cells
+    pos_cell = np.where(rc[..., 0] >= 0, layout.cell_id[rc[..., 0], rc[..., 1]], -1).reshape(-1)
+    # A padded position (past a short route's end) behaves like car_cells' clip: it
+    # never occurs for a live car, so any valid id will do; keep -1 out of indexing.
+    pos_cell = np.where(pos_cell >= 0, pos_cell, 0)
+    d = np.arange(-vision, vision + 1)
+    rows = layout.road_cells[:, 0, None, None] + d[None, :, None]
+    cols = layout.road_cells[:, 1, None, None] + d[None, None, :]
+    inside = (rows >= 0) & (rows < g) & (cols >= 0) & (cols < g)
+    ids = layout.cell_id[np.clip(rows, 0, g - 1), np.clip(cols, 0, g - 1)]
+    window_cells = np.where(inside & (ids >= 0), ids, c).reshape(c, -1)
+    return pos_cell, window_cells
+
+
 def encode_observations(
     layout: Layout,
     obs_layout: ObsLayout,
@@ -310,32 +336,36 @@ def encode_observations(
         last_action: [B, N] int, the car's previous action, -1 before its first.
     """
     b, n = alive.shape
+    dim = obs_layout.dim
     sl = obs_layout.slices
-    obs = np.zeros((b, n, obs_layout.dim), dtype=np.float32)
-    bi, ni = np.nonzero(alive)
-    if bi.size == 0:
-        return obs
-    cells = car_cells(layout, route[bi, ni], progress[bi, ni])  # [K, 2]
-    obs[bi, ni, sl["slot"].start + ni] = 1.0
-    obs[bi, ni, sl["route"].start + route[bi, ni]] = 1.0
-    obs[bi, ni, sl["cell"].start + layout.cell_id[cells[:, 0], cells[:, 1]]] = 1.0
+    # Everything is written through flat indices into one buffer: scattering
+    # with (env, slot, feature) index triples costs several times more.
+    obs = np.zeros(b * n * dim, dtype=np.float32)
+    flat = np.flatnonzero(alive)
+    if flat.size == 0:
+        return obs.reshape(b, n, dim)
+    pos_cell, window_cells = _obs_tables(layout.level, layout.grid_size, obs_layout.vision)
+    env, slot = np.divmod(flat, n)
+    rt = route.reshape(-1)[flat]
+    l_max = layout.route_cells.shape[1]
+    cell = pos_cell[rt * l_max + np.clip(progress.reshape(-1)[flat], 0, l_max - 1)]
+    base = flat * dim
+    obs[base + (sl["slot"].start + slot)] = 1.0
+    obs[base + (sl["route"].start + rt)] = 1.0
+    obs[base + (sl["cell"].start + cell)] = 1.0
 
-    # Occupancy counts on a grid padded by the vision radius, so windows never
-    # index outside it; padding cells stay empty.
-    v, g = obs_layout.vision, layout.grid_size
-    size = g + 2 * v
-    counts = np.zeros((b, size, size), dtype=np.int32)
-    np.add.at(counts, (bi, cells[:, 0] + v, cells[:, 1] + v), 1)
-    dr, dc = np.meshgrid(np.arange(-v, v + 1), np.arange(-v, v + 1), indexing="ij")
-    rows = (cells[:, 0] + v)[:, None] + dr.ravel()[None, :]  # [K, W*W]
-    cols = (cells[:, 1] + v)[:, None] + dc.ravel()[None, :]
-    window = counts[bi[:, None], rows, cols]
-    window[:, (v * obs_layout.window) + v] -= 1  # the car itself
-    obs[bi, ni, sl["window"]] = (window > 0).astype(np.float32)
+    # Cars per road cell and env (one spare bin per env for off-road window cells).
+    bins = layout.n_cells + 1
+    env_bin = env * bins
+    counts = np.bincount(env_bin + cell, minlength=b * bins)
+    window = counts[env_bin[:, None] + window_cells[cell]]  # [K, (2v+1)^2]
+    window[:, window.shape[1] // 2] -= 1  # the car itself
+    obs[(base + sl["window"].start)[:, None] + np.arange(window.shape[1])] = window > 0
 
-    acted = last_action[bi, ni] >= 0
-    obs[bi[acted], ni[acted], sl["last_action"].start + last_action[bi, ni][acted]] = 1.0
-    return obs
+    last = last_action.reshape(-1)[flat]
+    acted = last >= 0
+    obs[base[acted] + sl["last_action"].start + last[acted]] = 1.0
+    return obs.reshape(b, n, dim)
 
 
 def same_cell_collisions(cells: np.ndarray, alive: np.ndarray, grid_size: int) -> np.ndarray:
@@ -350,7 +380,9 @@ def same_cell_collisions(cells: np.ndarray, alive: np.ndarray, grid_size: int) -
         pairs of env b is ``d[b].sum() // 2``.
     """
     b, n = alive.shape
-    flat = cells[..., 0] * grid_size + cells[..., 1]
-    flat = np.where(alive, flat, -1 - np.arange(n)[None, :])  # dead slots never match
-    same = (flat[:, :, None] == flat[:, None, :]) & alive[:, :, None] & alive[:, None, :]
-    return same.sum(axis=2) - alive.astype(np.int64)
+    cells_per_env = grid_size * grid_size
+    key = (np.arange(b)[:, None] * cells_per_env + cells[..., 0] * grid_size + cells[..., 1])[alive]
+    counts = np.bincount(key, minlength=b * cells_per_env)
+    d = np.zeros((b, n), dtype=np.int64)
+    d[alive] = counts[key] - 1
+    return d
