@@ -1,0 +1,167 @@
+"""Run folder I/O: config.json, progress.csv, checkpoints (layout in docs/CONTRACTS.md).
+
+Every write that analysis may read while a run is going on is atomic: the data
+goes to a temporary file in the same folder, then ``os.replace`` puts it in
+place, so a reader (or a run killed mid-write) never sees half a file.
+``progress.csv`` grows by appended rows; a row appended after the last
+checkpoint is dropped on resume (:func:`truncate_progress`).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+CONFIG_FILE = "config.json"
+PROGRESS_FILE = "progress.csv"
+CHECKPOINT_DIR = "checkpoints"
+CHECKPOINTS = ("last", "best")
+PROGRESS_COLUMNS = (
+    "epoch", "env_steps", "episodes", "success", "steps", "reward", "collisions",
+    "entropy", "policy_loss", "value_loss", "wall_time",
+)
+CONFIG_KEYS = ("env_id", "agent", "seed", "overrides", "train", "model", "obs_dim", "n_agents", "n_actions")
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temp file and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        # Also on Ctrl-C: never leave a stray temp file beside the real one.
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
+    """Write ``obj`` as indented JSON to ``path`` atomically."""
+    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+
+
+def atomic_write_csv(path: str | os.PathLike, rows: list[dict[str, Any]], columns: list[str] | tuple[str, ...]) -> None:
+    """Write ``rows`` as CSV with header ``columns`` atomically (missing cells empty)."""
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n", extrasaction="raise")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _cell(row.get(k)) for k in columns})
+    atomic_write_text(path, buf.getvalue())
+
+
+def _cell(value: Any) -> Any:
+    # repr keeps every bit of a float, so two identical runs give identical files.
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return repr(value)
+    return value
+
+
+def create_run_dir(run_dir: str | os.PathLike) -> Path:
+    """Create an empty run folder; FileExistsError if one is already there (never overwrite)."""
+    run_dir = Path(run_dir)
+    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+        raise FileExistsError(
+            f"run folder {str(run_dir)!r} already exists and is not empty: pass --resume {run_dir} "
+            "to continue it, or choose another --out"
+        )
+    (run_dir / CHECKPOINT_DIR).mkdir(parents=True, exist_ok=True)
+    return run_dir
+
+
+def write_config(run_dir: str | os.PathLike, config: dict[str, Any]) -> None:
+    """Write ``config.json``; it must hold every key of :data:`CONFIG_KEYS`."""
+    missing = [k for k in CONFIG_KEYS if k not in config]
+    if missing:
+        raise ValueError(f"run config lacks {', '.join(missing)}")
+    atomic_write_json(Path(run_dir) / CONFIG_FILE, config)
+
+
+def load_config(run_dir: str | os.PathLike) -> dict[str, Any]:
+    """Read ``config.json`` of a run; FileNotFoundError if ``run_dir`` is not a run folder."""
+    path = Path(run_dir) / CONFIG_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{str(run_dir)!r} is not a run folder: it has no {CONFIG_FILE}")
+    try:
+        config = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: not valid JSON ({err})") from None
+    missing = [k for k in CONFIG_KEYS if k not in config] if isinstance(config, dict) else list(CONFIG_KEYS)
+    if missing:
+        raise ValueError(f"{path} is not a run config: it lacks {', '.join(missing)}")
+    return config
+
+
+def append_progress(run_dir: str | os.PathLike, row: dict[str, Any]) -> None:
+    """Append one epoch row to ``progress.csv`` (header written with the first row)."""
+    unknown = sorted(set(row) - set(PROGRESS_COLUMNS))
+    if unknown:
+        raise ValueError(f"progress row has unknown column(s) {', '.join(unknown)}")
+    path = Path(run_dir) / PROGRESS_FILE
+    new = not path.exists() or path.stat().st_size == 0
+    with open(path, "a", encoding="utf-8", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(PROGRESS_COLUMNS), lineterminator="\n")
+        if new:
+            writer.writeheader()
+        writer.writerow({k: _cell(row.get(k)) for k in PROGRESS_COLUMNS})
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def read_progress(run_dir: str | os.PathLike) -> list[dict[str, str]]:
+    """The rows of ``progress.csv`` as dicts of strings ([] if there is none yet)."""
+    path = Path(run_dir) / PROGRESS_FILE
+    if not path.exists():
+        return []
+    with open(path, encoding="utf-8", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def truncate_progress(run_dir: str | os.PathLike, epochs: int) -> list[dict[str, str]]:
+    """Keep the rows of the first ``epochs`` epochs (those a checkpoint covers); return them."""
+    rows = [r for r in read_progress(run_dir) if int(r["epoch"]) <= epochs]
+    atomic_write_csv(Path(run_dir) / PROGRESS_FILE, rows, PROGRESS_COLUMNS)
+    return rows
+
+
+def checkpoint_path(run_dir: str | os.PathLike, which: str = "last") -> Path:
+    """Path of checkpoint ``which`` (``last`` or ``best``)."""
+    if which not in CHECKPOINTS:
+        raise ValueError(f"checkpoint={which!r}: must be one of {', '.join(CHECKPOINTS)}")
+    return Path(run_dir) / CHECKPOINT_DIR / f"{which}.pt"
+
+
+def save_checkpoint(run_dir: str | os.PathLike, which: str, payload: dict[str, Any]) -> None:
+    """``torch.save`` ``payload`` to checkpoint ``which`` atomically."""
+    import torch
+
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    atomic_write_bytes(checkpoint_path(run_dir, which), buf.getvalue())
+
+
+def load_checkpoint(run_dir: str | os.PathLike, which: str = "last") -> dict[str, Any]:
+    """Load checkpoint ``which``; FileNotFoundError naming the path if it is missing."""
+    import torch
+
+    path = checkpoint_path(run_dir, which)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint {str(path)!r}: the run has not finished an epoch yet")
+    return torch.load(path, map_location="cpu", weights_only=False)
