@@ -1,0 +1,287 @@
+"""Collision statistics of SUMO evaluations: the event table, its aggregates, a map.
+
+The SUMO env writes ``eval/<env_id>/collisions.csv``, one row per collision event
+(a pair of cars that ``simulation.getCollisions()`` reported during one decision
+step, counted once per pair and step). The columns this module reads
+(:data:`EVENT_COLUMNS`; only ``episode`` and ``step`` are required, the others are
+NA where the file lacks them, and extra columns are kept):
+
+==============  ==========================================================
+episode         evaluation episode (as in episodes.csv)
+step            decision step of the episode (0-based)
+sumo_time       SUMO simulation time of the report, seconds
+junction        SUMO junction id; empty on a plain lane (derived from an
+                internal lane id ``:<junction>_<link>_<lane>`` when absent)
+lane            SUMO lane id where it happened
+x, y            network coordinates of the collision, metres
+collider        SUMO vehicle id of the colliding car
+victim          SUMO vehicle id of the other car
+collider_route  route name (gridworld.junction_layout route table)
+victim_route    route name of the victim
+collider_speed  m/s at the collision
+victim_speed    m/s at the collision
+sumo_type       SUMO's collision type (``collision``, ``frontal``, ``junction``...)
+==============  ==========================================================
+
+Added here: ``location`` (the junction id, or ``lane <id>`` off junctions),
+``location_kind`` (``junction`` / ``lane``) and ``route_pair`` (the two routes,
+sorted, joined by `` + ``).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis._io import new_figure, save_figure, write_table
+from analysis.runs import EVAL_DIR, BrokenRunWarning, _prepend, _run_columns, read_runs, split_env_id
+
+COLLISIONS_FILE = "collisions.csv"
+EVENT_COLUMNS = (
+    "episode", "step", "sumo_time", "junction", "lane", "x", "y", "collider", "victim",
+    "collider_route", "victim_route", "collider_speed", "victim_speed", "sumo_type",
+)
+REQUIRED_EVENTS = ("episode", "step")
+_NUMERIC = ("episode", "step", "sumo_time", "x", "y", "collider_speed", "victim_speed")
+
+
+def junction_of_lane(lane) -> str | None:
+    """The junction id of a SUMO internal lane id (``":J0_3_0"`` -> ``"J0"``), else None."""
+    if not isinstance(lane, str) or not lane.startswith(":"):
+        return None
+    parts = lane[1:].rsplit("_", 2)
+    return parts[0] if len(parts) == 3 else None
+
+
+def normalise_events(events: pd.DataFrame) -> pd.DataFrame:
+    """Give an event table every column of :data:`EVENT_COLUMNS` plus the derived ones.
+
+    Raises:
+        ValueError: ``episode`` or ``step`` is missing.
+    """
+    missing = [c for c in REQUIRED_EVENTS if c not in events.columns]
+    if missing:
+        raise ValueError(f"collision events lack column(s) {', '.join(missing)}; required: {', '.join(REQUIRED_EVENTS)}")
+    out = events.copy()
+    for col in EVENT_COLUMNS:
+        if col not in out.columns:
+            out[col] = np.nan if col in _NUMERIC else None
+    for col in _NUMERIC:
+        out[col] = pd.to_numeric(out[col], errors="coerce")
+    junction = out["junction"].astype(object).where(out["junction"].notna() & (out["junction"].astype(str) != ""), None)
+    derived = out["lane"].map(junction_of_lane)
+    out["junction"] = junction.where(junction.notna(), derived)
+    on_junction = out["junction"].notna()
+    out["location_kind"] = np.where(on_junction, "junction", "lane")
+    out["location"] = np.where(on_junction, out["junction"].astype(str), "lane " + out["lane"].astype(str))
+    a = out["collider_route"].astype(object).fillna("?").astype(str)
+    b = out["victim_route"].astype(object).fillna("?").astype(str)
+    out["route_pair"] = np.where(a <= b, a + " + " + b, b + " + " + a)
+    return out
+
+
+def load_collisions(paths) -> pd.DataFrame:
+    """Every collision event in ``eval/*/collisions.csv`` of the runs at ``paths``.
+
+    Returns:
+        The run columns of :func:`analysis.runs.load_runs`, ``train_env``,
+        ``eval_env`` and the normalised events (:func:`normalise_events`). A
+        collisions.csv with a header and no rows is an evaluation without
+        collisions; an empty, truncated or corrupt one is skipped with a
+        :class:`~analysis.runs.BrokenRunWarning`.
+    """
+    frames = []
+    for info in read_runs(paths):
+        for path in sorted((info.path / EVAL_DIR).glob(f"*/{COLLISIONS_FILE}")):
+            eval_env = path.parent.name
+            try:
+                events = read_events(path)
+            except ValueError as err:
+                warnings.warn(f"skipping {str(path)!r}: {err}", BrokenRunWarning, stacklevel=2)
+                continue
+            cols = _run_columns(info)
+            cols.update(train_env=info.env_id, eval_env=eval_env, eval_level=split_env_id(eval_env)[1])
+            frames.append(_prepend(events, cols))
+    if not frames:
+        return normalise_events(pd.DataFrame(columns=list(REQUIRED_EVENTS))).assign(run=None, eval_env=None)
+    return pd.concat(frames, ignore_index=True).sort_values(["run", "eval_env", "episode", "step"], kind="stable", ignore_index=True)
+
+
+def read_events(path: str | os.PathLike) -> pd.DataFrame:
+    """One collisions.csv, normalised (see the module docstring).
+
+    Raises:
+        ValueError: the file is empty, truncated (no final newline), or lacks
+            ``episode``/``step``.
+    """
+    path = Path(path)
+    text = path.read_text(encoding="utf-8", errors="replace")
+    if not text.strip():
+        raise ValueError(f"{path.name} is empty (not even a header)")
+    if not text.endswith("\n"):
+        raise ValueError(f"{path.name} is truncated (last line has no newline)")
+    try:
+        frame = pd.read_csv(path)
+    except pd.errors.ParserError as err:
+        raise ValueError(f"{path.name} is corrupt ({err})") from None
+    return normalise_events(frame)
+
+
+def collisions_per_episode(events: pd.DataFrame, episodes: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Collisions of each episode: columns ``episode, collisions``.
+
+    Args:
+        events: the events of one evaluation (one run on one env).
+        episodes: that evaluation's episodes.csv (any frame with ``episode``), so
+            that episodes without collisions count 0; without it only episodes with
+            collisions appear.
+    """
+    counts = events.groupby("episode").size()
+    if episodes is not None:
+        counts = counts.reindex(sorted(set(pd.to_numeric(episodes["episode"])) | set(counts.index)), fill_value=0)
+    out = counts.rename("collisions").rename_axis("episode").reset_index()
+    out["collisions"] = out["collisions"].astype(int)
+    return out
+
+
+def collisions_per_location(events: pd.DataFrame) -> pd.DataFrame:
+    """Collisions per junction (or lane): ``location, location_kind, collisions, episodes, share``.
+
+    ``episodes`` counts the episodes with a collision there, ``share`` the fraction
+    of all collisions; sorted by collisions, most first.
+    """
+    g = events.groupby(["location", "location_kind"], sort=True)
+    out = pd.DataFrame({"collisions": g.size(), "episodes": g["episode"].nunique()}).reset_index()
+    out["share"] = out["collisions"] / max(len(events), 1)
+    return out.sort_values(["collisions", "location"], ascending=[False, True], kind="stable", ignore_index=True)
+
+
+def collisions_per_route_pair(events: pd.DataFrame) -> pd.DataFrame:
+    """Collisions per unordered pair of routes: ``route_pair, collisions, share``, most first."""
+    out = events.groupby("route_pair", sort=True).size().rename("collisions").reset_index()
+    out["share"] = out["collisions"] / max(len(events), 1)
+    return out.sort_values(["collisions", "route_pair"], ascending=[False, True], kind="stable", ignore_index=True)
+
+
+def collisions_per_step(events: pd.DataFrame, n_episodes: int | None = None) -> pd.DataFrame:
+    """Collisions per decision step of the episode: ``step, collisions, per_episode``.
+
+    Args:
+        n_episodes: episodes evaluated; ``per_episode`` = collisions / n_episodes
+            (NaN without it). Steps without collisions between the first and the
+            last step with one count 0.
+
+    Raises:
+        ValueError: ``n_episodes`` < 1.
+    """
+    if n_episodes is not None and (isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or n_episodes < 1):
+        raise ValueError(f"n_episodes={n_episodes!r}: must be an integer >= 1 or None")
+    counts = events.groupby("step").size()
+    if len(counts):
+        counts = counts.reindex(range(int(counts.index.min()), int(counts.index.max()) + 1), fill_value=0)
+    out = counts.rename("collisions").rename_axis("step").reset_index()
+    out["collisions"] = out["collisions"].astype(int)
+    out["per_episode"] = out["collisions"] / n_episodes if n_episodes else np.nan
+    return out
+
+
+def collision_stats(events: pd.DataFrame, episodes: pd.DataFrame | None = None) -> dict[str, pd.DataFrame]:
+    """The event table and every aggregate of one evaluation, keyed by table name.
+
+    Keys: ``events``, ``per_episode``, ``per_location``, ``per_route_pair``,
+    ``per_step``.
+    """
+    n_ep = int(pd.to_numeric(episodes["episode"]).nunique()) if episodes is not None and len(episodes) else None
+    return {
+        "events": events,
+        "per_episode": collisions_per_episode(events, episodes),
+        "per_location": collisions_per_location(events),
+        "per_route_pair": collisions_per_route_pair(events),
+        "per_step": collisions_per_step(events, n_ep),
+    }
+
+
+def export_collision_stats(stats: dict[str, pd.DataFrame], out_dir: str | os.PathLike, formats=(".csv", ".parquet")) -> dict[str, list[Path]]:
+    """Write each table of :func:`collision_stats` as ``collisions_<name><ext>`` per format."""
+    out = Path(out_dir)
+    written: dict[str, list[Path]] = {}
+    for name, frame in stats.items():
+        written[name] = [write_table(frame, out / f"collisions_{name}{ext}") for ext in formats]
+    return written
+
+
+def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, eval_env: str | None = None) -> Path:
+    """Write every collision event of ``run_dir`` to ``out_file`` (CSV or Parquet by extension).
+
+    Args:
+        eval_env: keep only this evaluation env (default: all of the run's).
+
+    Raises:
+        ValueError: bad extension, or ``eval_env`` has no collisions.csv in the run.
+    """
+    events = load_collisions(run_dir)
+    if eval_env is not None:
+        if eval_env not in set(events["eval_env"]):
+            raise ValueError(f"eval_env {eval_env!r} has no {COLLISIONS_FILE} under {str(run_dir)!r}")
+        events = events[events["eval_env"] == eval_env]
+    return write_table(events.reset_index(drop=True), out_file)
+
+
+def plot_collision_map(
+    net_file: str | os.PathLike,
+    events: pd.DataFrame,
+    path: str | os.PathLike,
+    bin_m: float = 4.0,
+    title: str | None = None,
+) -> Path:
+    """Draw the SUMO network (lane shapes from ``net_file``) with a heatmap of collision places.
+
+    Args:
+        net_file: a ``.net.xml`` (read with sumolib, internal lanes included).
+        events: collision events with ``x``, ``y`` in network coordinates; rows
+            without coordinates are left out (the title counts them).
+        bin_m: side of a heatmap hexagon, metres.
+
+    Raises:
+        ValueError: ``net_file`` does not exist or ``bin_m`` <= 0.
+    """
+    import sumolib
+
+    if not Path(net_file).is_file():
+        raise ValueError(f"net_file {str(net_file)!r} does not exist")
+    if not (isinstance(bin_m, (int, float)) and bin_m > 0):
+        raise ValueError(f"bin_m={bin_m!r}: must be a number > 0")
+    net = sumolib.net.readNet(str(net_file), withInternal=True)
+    (xmin, ymin), (xmax, ymax) = net.getBBoxXY()
+    # Pad by a bin so that a network flat in one direction still has an area.
+    xmin, ymin, xmax, ymax = xmin - bin_m, ymin - bin_m, xmax + bin_m, ymax + bin_m
+    fig = new_figure(6.5, 6.0)
+    ax = fig.subplots()
+    for node in net.getNodes():
+        shape = node.getShape()
+        if len(shape) >= 3:
+            ax.fill(*zip(*shape), color="0.85", lw=0, zorder=1)
+    for edge in net.getEdges(withInternal=True):
+        internal = edge.getFunction() == "internal"
+        for lane in edge.getLanes():
+            xs, ys = zip(*lane.getShape())
+            ax.plot(xs, ys, color="0.6" if internal else "0.3", lw=0.8 if internal else 1.6, zorder=2)
+    pts = events[["x", "y"]].apply(pd.to_numeric, errors="coerce").dropna() if len(events) else pd.DataFrame(columns=["x", "y"])
+    if len(pts):
+        gridsize = (max(1, round((xmax - xmin) / bin_m)), max(1, round((ymax - ymin) / bin_m)))
+        hb = ax.hexbin(pts["x"], pts["y"], gridsize=gridsize, extent=(xmin, xmax, ymin, ymax), mincnt=1,
+                       cmap="inferno_r", alpha=0.85, zorder=3)
+        fig.colorbar(hb, ax=ax, label="collisions", shrink=0.8)
+    ax.set_aspect("equal")
+    ax.set_xlim(xmin, xmax)
+    ax.set_ylim(ymin, ymax)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    dropped = len(events) - len(pts)
+    note = f", {dropped} without position" if dropped else ""
+    ax.set_title(title or f"{Path(net_file).name}: {len(pts)} collisions{note}")
+    return save_figure(fig, path)

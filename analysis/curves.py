@@ -1,0 +1,102 @@
+"""Learning curves: mean ± std over seeds of a progress.csv metric against the epoch.
+
+Like the paper's Figures 9 (average reward) and 10 (steps taken): one figure per
+env, every agent in it, one panel per metric, a line for the mean over seeds and a
+band of ± one std.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis._io import new_figure, save_figure
+from analysis.tables import AGENT_NAMES
+
+#: metrics drawn by default, with their axis labels.
+CURVE_METRICS = {"reward": "average reward", "steps": "steps taken", "success": "success rate"}
+
+
+def _check_smooth(smooth: int) -> int:
+    if isinstance(smooth, bool) or not isinstance(smooth, (int, np.integer)) or smooth < 1:
+        raise ValueError(f"smooth={smooth!r}: the smoothing window must be an integer >= 1 (1 = none)")
+    return int(smooth)
+
+
+def curve_table(runs: pd.DataFrame, metric: str, smooth: int = 1, ddof: int = 1) -> pd.DataFrame:
+    """The numbers behind the curves of ``metric``.
+
+    Each run's series is first smoothed with a trailing rolling mean of ``smooth``
+    epochs (shorter at the start), then mean and std are taken over the runs of one
+    env and agent that reached that epoch.
+
+    Args:
+        runs: the frame of :func:`analysis.runs.load_runs`.
+        metric: a progress.csv column, e.g. ``reward``.
+        smooth: rolling window in epochs (1: none).
+        ddof: delta degrees of freedom of the std (1: sample std; NaN for one run).
+
+    Returns:
+        Columns ``env_id, agent, epoch, mean, std, n`` (n = runs at that epoch).
+
+    Raises:
+        ValueError: ``metric`` is not a column of ``runs``, or a bad ``smooth``.
+    """
+    smooth = _check_smooth(smooth)
+    if metric not in runs.columns:
+        raise ValueError(f"metric {metric!r} is not a progress column; columns: {', '.join(map(str, runs.columns))}")
+    cols = ["env_id", "agent", "epoch", "mean", "std", "n"]
+    if runs.empty:
+        return pd.DataFrame(columns=cols)
+    frame = runs[["run", "env_id", "agent", "epoch", metric]].copy()
+    frame[metric] = pd.to_numeric(frame[metric], errors="coerce")
+    frame = frame.sort_values(["run", "epoch"], kind="stable")
+    frame["value"] = frame.groupby("run", sort=False)[metric].transform(lambda s: s.rolling(smooth, min_periods=1).mean())
+    grouped = frame.groupby(["env_id", "agent", "epoch"], sort=True)["value"]
+    out = grouped.agg(mean="mean", n="count").reset_index()
+    out["std"] = grouped.std(ddof=ddof).to_numpy()
+    return out[cols]
+
+
+def plot_learning_curves(
+    runs: pd.DataFrame,
+    env_id: str,
+    path: str | os.PathLike,
+    metrics: tuple[str, ...] = tuple(CURVE_METRICS),
+    smooth: int = 1,
+) -> Path:
+    """Draw the learning curves of ``env_id`` (one panel per metric, agents as lines) to a PNG.
+
+    Metrics that the runs do not record (absent or all empty) are left out.
+
+    Raises:
+        ValueError: no run of ``env_id`` in ``runs``, or none of ``metrics`` recorded.
+    """
+    sel = runs[runs["env_id"] == env_id]
+    if sel.empty:
+        known = ", ".join(sorted(runs["env_id"].unique())) or "none"
+        raise ValueError(f"env_id {env_id!r} has no runs here; envs with runs: {known}")
+    shown = [m for m in metrics if m in sel.columns and pd.to_numeric(sel[m], errors="coerce").notna().any()]
+    if not shown:
+        raise ValueError(f"none of the metrics {', '.join(metrics)} is recorded in the runs of {env_id!r}")
+    fig = new_figure(4.2 * len(shown), 3.4)
+    axes = fig.subplots(1, len(shown), squeeze=False)[0]
+    for ax, metric in zip(axes, shown):
+        table = curve_table(sel, metric, smooth=smooth)
+        for i, (agent, curve) in enumerate(table.groupby("agent", sort=True)):
+            colour = f"C{i}"
+            n = int(curve["n"].max())
+            ax.plot(curve["epoch"], curve["mean"], color=colour, lw=1.5,
+                    label=f"{AGENT_NAMES.get(str(agent).lower(), agent)} ({n} seed{'s' if n != 1 else ''})")
+            std = curve["std"].fillna(0.0)
+            ax.fill_between(curve["epoch"], curve["mean"] - std, curve["mean"] + std, color=colour, alpha=0.2, lw=0)
+        ax.set_xlabel("epoch")
+        ax.set_ylabel(CURVE_METRICS.get(metric, metric))
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize="small")
+    smooth_note = f", rolling mean of {smooth} epochs" if smooth > 1 else ""
+    fig.suptitle(f"{env_id}: mean ± std over seeds{smooth_note}")
+    return save_figure(fig, path)

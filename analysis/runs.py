@@ -1,0 +1,278 @@
+"""Reading run folders (docs/CONTRACTS.md) into tidy pandas tables.
+
+A run folder holds ``config.json`` and ``progress.csv`` (one row per epoch), and
+after evaluation ``eval/<env_id>/episodes.csv``. :func:`load_runs` and
+:func:`load_episodes` accept run folders or any folder above them, find the runs
+recursively, and skip (with a warning naming the folder and the reason) every run
+that is broken or half-written, so that one crashed run never stops a report.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import warnings
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+CONFIG_FILE = "config.json"
+PROGRESS_FILE = "progress.csv"
+EVAL_DIR = "eval"
+EPISODES_FILE = "episodes.csv"
+
+#: progress.csv columns a run must have to be usable (the rest are optional).
+REQUIRED_PROGRESS = ("epoch", "success", "steps", "reward")
+#: episodes.csv columns an evaluation must have to be usable.
+REQUIRED_EPISODES = ("episode", "success", "steps")
+#: env families, by the prefix of their env ids (imanet_sumo/registry.py).
+FAMILIES = ("predator-prey", "grid-junction", "sumo-junction")
+#: columns describing a run, first in every frame this module returns.
+RUN_COLUMNS = ("run", "run_name", "env_id", "family", "level", "scenario", "agent", "seed", "overrides")
+
+
+class BrokenRunWarning(UserWarning):
+    """A run folder, or one of its files, could not be read and was skipped."""
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """One readable run folder.
+
+    Attributes:
+        path: the run folder.
+        config: the parsed ``config.json``.
+        env_id, agent, seed: from the config.
+        overrides: the env overrides the run was trained with (may be empty).
+    """
+
+    path: Path
+    config: dict[str, Any]
+    env_id: str
+    agent: str
+    seed: int
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+
+def split_env_id(env_id: str) -> tuple[str | None, str | None, str | None]:
+    """``(family, level, scenario)`` of an env id.
+
+    ``scenario`` is the part after the family (``small``, ``sparse``, ``easy``...);
+    ``level`` is the same for the junction families and None for Predator-Prey.
+    An id of no known family gives ``(None, None, None)``.
+
+    >>> split_env_id("sumo-junction-hard")
+    ('sumo-junction', 'hard', 'hard')
+    """
+    for family in FAMILIES:
+        if env_id.startswith(family + "-"):
+            scenario = env_id[len(family) + 1 :]
+            return family, (None if family == "predator-prey" else scenario), scenario
+    return None, None, None
+
+
+def discover_runs(paths: str | os.PathLike | Iterable[str | os.PathLike]) -> list[Path]:
+    """Every run folder at or below ``paths``, sorted, without duplicates.
+
+    A folder is a run when it holds ``config.json`` or ``progress.csv`` (a run
+    without its config is broken, and is reported by :func:`read_run`); the search
+    does not descend into a run folder.
+
+    Raises:
+        ValueError: a path that does not exist.
+    """
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    found: dict[Path, None] = {}
+    for p in paths:
+        root = Path(p)
+        if not root.exists():
+            raise ValueError(f"run path {str(p)!r} does not exist; give run folders or folders holding them")
+        if root.is_file():
+            if root.name != CONFIG_FILE:
+                raise ValueError(f"run path {str(p)!r} is a file; give a run folder (or its {CONFIG_FILE})")
+            root = root.parent
+        for dirpath, dirnames, filenames in os.walk(root):
+            dirnames.sort()
+            if CONFIG_FILE in filenames or PROGRESS_FILE in filenames:
+                found[Path(dirpath).resolve()] = None
+                dirnames.clear()
+    return sorted(found)
+
+
+def _warn(folder: Path, why: str) -> None:
+    warnings.warn(f"skipping run folder {str(folder)!r}: {why}", BrokenRunWarning, stacklevel=3)
+
+
+def read_config(folder: Path) -> RunInfo:
+    """The :class:`RunInfo` of ``folder`` from its ``config.json``.
+
+    Raises:
+        ValueError: config.json missing, not valid JSON, or lacking env_id, agent or
+            an integer seed (the message says which).
+    """
+    path = folder / CONFIG_FILE
+    if not path.is_file():
+        raise ValueError(f"{CONFIG_FILE} is missing")
+    try:
+        config = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{CONFIG_FILE} is not valid JSON ({err})") from None
+    if not isinstance(config, dict):
+        raise ValueError(f"{CONFIG_FILE} holds a {type(config).__name__}, not an object")
+    for key in ("env_id", "agent"):
+        if not isinstance(config.get(key), str) or not config[key]:
+            raise ValueError(f"{CONFIG_FILE} has no {key!r} string (got {config.get(key)!r})")
+    seed = config.get("seed")
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ValueError(f"{CONFIG_FILE} has no integer 'seed' (got {seed!r})")
+    overrides = config.get("overrides") or {}
+    if not isinstance(overrides, dict):
+        raise ValueError(f"{CONFIG_FILE} 'overrides' is a {type(overrides).__name__}, not an object")
+    return RunInfo(folder, config, config["env_id"], config["agent"], seed, dict(overrides))
+
+
+def read_csv_checked(path: Path, required: Iterable[str]) -> pd.DataFrame:
+    """Read a numeric results CSV, refusing one that is empty, truncated or corrupt.
+
+    Truncated means the last line lacks its newline or some row has the wrong
+    number of fields: the writer died mid-write, so the last numbers may be cut.
+
+    Raises:
+        ValueError: what is wrong with the file.
+    """
+    if not path.is_file():
+        raise ValueError(f"{path.name} is missing")
+    text = path.read_text(encoding="utf-8", errors="replace")
+    if not text.strip():
+        raise ValueError(f"{path.name} is empty")
+    if not text.endswith("\n"):
+        raise ValueError(f"{path.name} is truncated (last line has no newline)")
+    rows = list(csv.reader(text.splitlines()))
+    rows = [r for r in rows if r]
+    header = rows[0]
+    bad = [i + 1 for i, r in enumerate(rows) if len(r) != len(header)]
+    if bad:
+        raise ValueError(f"{path.name} is truncated or corrupt (line {bad[0]} has the wrong number of fields)")
+    missing = [c for c in required if c not in header]
+    if missing:
+        raise ValueError(f"{path.name} lacks column(s) {', '.join(missing)}")
+    if len(rows) == 1:
+        raise ValueError(f"{path.name} has a header but no rows")
+    frame = pd.read_csv(path)
+    for col in required:
+        try:
+            frame[col] = pd.to_numeric(frame[col])
+        except (ValueError, TypeError):
+            raise ValueError(f"{path.name} column {col!r} holds non-numeric values") from None
+    return frame
+
+
+def _run_columns(info: RunInfo) -> dict[str, Any]:
+    family, level, scenario = split_env_id(info.env_id)
+    cols: dict[str, Any] = {
+        "run": str(info.path),
+        "run_name": info.path.name,
+        "env_id": info.env_id,
+        "family": family,
+        "level": level,
+        "scenario": scenario,
+        "agent": info.agent,
+        "seed": info.seed,
+        "overrides": json.dumps(info.overrides, sort_keys=True),
+    }
+    for key, value in sorted(info.overrides.items()):
+        # An override named like a run column keeps both, the override prefixed.
+        cols[f"override_{key}" if key in cols else key] = value
+    return cols
+
+
+def _prepend(frame: pd.DataFrame, cols: dict[str, Any]) -> pd.DataFrame:
+    clash = [c for c in cols if c in frame.columns]
+    frame = frame.drop(columns=clash)
+    head = pd.DataFrame({k: [v] * len(frame) for k, v in cols.items()}, index=frame.index)
+    return pd.concat([head, frame], axis=1)
+
+
+def read_runs(paths) -> list[RunInfo]:
+    """The readable runs at or below ``paths`` (broken configs warned and skipped)."""
+    infos = []
+    for folder in discover_runs(paths):
+        try:
+            infos.append(read_config(folder))
+        except ValueError as err:
+            _warn(folder, str(err))
+    return infos
+
+
+def load_runs(paths) -> pd.DataFrame:
+    """Every run's config and ``progress.csv`` in one tidy frame.
+
+    Args:
+        paths: a run folder, a folder holding run folders (searched recursively),
+            or a list of those.
+
+    Returns:
+        One row per run and epoch: the columns of :data:`RUN_COLUMNS` (``overrides``
+        is the overrides as canonical JSON, for grouping), one column per env
+        override (named like the override; ``override_<name>`` if that name is
+        taken), then the ``progress.csv`` columns. Sorted by run and epoch. Runs that
+        are broken or half-written (config.json missing or invalid, progress.csv
+        missing, empty, truncated or without the columns of
+        :data:`REQUIRED_PROGRESS`) are skipped with a :class:`BrokenRunWarning`.
+
+    Raises:
+        ValueError: a path that does not exist.
+    """
+    frames = []
+    for info in read_runs(paths):
+        try:
+            progress = read_csv_checked(info.path / PROGRESS_FILE, REQUIRED_PROGRESS)
+        except ValueError as err:
+            _warn(info.path, str(err))
+            continue
+        frames.append(_prepend(progress, _run_columns(info)))
+    if not frames:
+        return pd.DataFrame(columns=[*RUN_COLUMNS, *REQUIRED_PROGRESS])
+    out = pd.concat(frames, ignore_index=True)
+    return out.sort_values(["run", "epoch"], kind="stable", ignore_index=True)
+
+
+def load_episodes(paths) -> pd.DataFrame:
+    """Every evaluation episode (``eval/<env_id>/episodes.csv``) of the runs at ``paths``.
+
+    Returns:
+        One row per run, evaluation env and episode: the run columns of
+        :func:`load_runs` (``env_id``, ``family``, ``level``, ``scenario`` describe
+        the *training* env), ``train_env`` (== ``env_id``), ``eval_env``,
+        ``eval_family``, ``eval_level``, ``eval_scenario``, then the columns of
+        episodes.csv. A run without evaluations adds nothing; an unreadable
+        episodes.csv is skipped with a :class:`BrokenRunWarning`.
+    """
+    frames = []
+    for info in read_runs(paths):
+        for folder in sorted((info.path / EVAL_DIR).glob(f"*/{EPISODES_FILE}")):
+            eval_env = folder.parent.name
+            try:
+                episodes = read_csv_checked(folder, REQUIRED_EPISODES)
+            except ValueError as err:
+                _warn(info.path, f"{EVAL_DIR}/{eval_env}/{err}")
+                continue
+            cols = _run_columns(info)
+            e_family, e_level, e_scenario = split_env_id(eval_env)
+            cols.update(
+                train_env=info.env_id,
+                eval_env=eval_env,
+                eval_family=e_family,
+                eval_level=e_level,
+                eval_scenario=e_scenario,
+            )
+            frames.append(_prepend(episodes, cols))
+    if not frames:
+        return pd.DataFrame(columns=[*RUN_COLUMNS, "train_env", "eval_env", *REQUIRED_EPISODES])
+    out = pd.concat(frames, ignore_index=True)
+    return out.sort_values(["run", "eval_env", "episode"], kind="stable", ignore_index=True)
