@@ -132,9 +132,14 @@ class PredatorPreyCore(BatchCore):
         self._started = False
 
         # Constant parts of the observation, built once.
-        self._offsets = np.arange(self._w, dtype=np.int64)
-        self._id_onehot = np.broadcast_to(np.eye(n, dtype=np.float32), (b, n, n))
-        self._env_index = np.arange(b, dtype=np.int64)[:, None, None, None]
+        p = self._g + 2 * self._v
+        self._id_onehot = np.eye(n, dtype=np.float32)
+        self._grid_base = np.arange(b, dtype=np.int64)[:, None] * (p * p)  # env b's grid offset
+        ring = np.ones((p, p), dtype=np.int64)
+        ring[self._v : self._v + self._g, self._v : self._v + self._g] = 0
+        self._outside = np.tile(2 * ring.ravel(), b)
+        offsets = np.arange(self._w, dtype=np.int64)
+        self._window_offsets = offsets[:, None] * p + offsets[None, :]
 
     # ------------------------------------------------------------- episode
 
@@ -150,10 +155,14 @@ class PredatorPreyCore(BatchCore):
         if seed is not None:
             self._rng.seed(seed)
         g, n = self._g, self.n_agents
-        # A uniformly random permutation of the cells per env; its first N + 1
-        # entries are distinct by construction. One draw of G*G values per env keeps
-        # batched and single envs in step.
-        cells = np.argsort(self._rng.random(g * g), axis=1, kind="stable")[:, : n + 1]
+        # The cells ordered by a uniform key each form a random permutation; its
+        # first N + 1 cells are distinct by construction. One draw of G*G keys per
+        # env keeps batched and single envs in step. argpartition finds those N + 1
+        # smallest keys without sorting all G*G of them.
+        keys = self._rng.random(g * g)
+        head = np.argpartition(keys, n, axis=1)[:, : n + 1]
+        order = np.argsort(np.take_along_axis(keys, head, axis=1), axis=1, kind="stable")
+        cells = np.take_along_axis(head, order, axis=1)
         rc = np.stack(np.divmod(cells, g), axis=-1)
         self.pred_pos = rc[:, :n].copy()
         self.prey_pos = rc[:, n].copy()
@@ -180,7 +189,9 @@ class PredatorPreyCore(BatchCore):
         acts = self.check_actions(actions)
         active = ~self.done
         moving = active[:, None] & ~self.on_prey
-        target = np.clip(self.pred_pos + _MOVES[acts], 0, self._g - 1)
+        target = self.pred_pos + _MOVES[acts]
+        np.maximum(target, 0, out=target)  # np.clip costs more per call
+        np.minimum(target, self._g - 1, out=target)
         self.pred_pos = np.where(moving[..., None], target, self.pred_pos)
 
         on = np.all(self.pred_pos == self.prey_pos[:, None, :], axis=-1)
@@ -207,7 +218,7 @@ class PredatorPreyCore(BatchCore):
                     "avg_reward": float(self.returns[b].mean()),
                 },
             }
-        alive = np.broadcast_to(~self.done[:, None], (self.num_envs, self.n_agents)).copy()
+        alive = np.repeat(~self.done[:, None], self.n_agents, axis=1)
         return StepResult(self.observe(), alive, rewards.astype(np.float32), self.done.copy(), infos)
 
     # --------------------------------------------------------- observation
@@ -215,31 +226,30 @@ class PredatorPreyCore(BatchCore):
     def observe(self) -> np.ndarray:
         """The observations [B, N, D] float32 of the current state (zero if done)."""
         b, n, g, v, w = self.num_envs, self.n_agents, self._g, self._v, self._w
-        row, col = self.pred_pos[..., 0], self.pred_pos[..., 1]
-
-        # Predator counts on a grid padded by v, so that every window is in range.
         p = g + 2 * v
-        flat = (np.arange(b)[:, None] * p + row + v) * p + col + v
-        counts = np.bincount(flat.ravel(), minlength=b * p * p).reshape(b, p, p)
+        # One int grid per env, padded by v so that every window is in range, holding
+        # bit 0 prey, bit 1 outside, bits 2+ the number of predators; one gather
+        # then reads all three channels of every window.
+        grid = np.bincount(
+            (self._grid_base + (self.pred_pos[..., 0] + v) * p + self.pred_pos[..., 1] + v).ravel(),
+            minlength=b * p * p,
+        )
+        grid <<= 2
+        grid += self._outside
+        grid[self._grid_base[:, 0] + (self.prey_pos[:, 0] + v) * p + self.prey_pos[:, 1] + v] += 1
         # Window cell (k, l) of a predator at (row, col) is padded cell (row+k, col+l).
-        win_r = (row[..., None] + self._offsets)[..., :, None]
-        win_c = (col[..., None] + self._offsets)[..., None, :]
-        others = counts[self._env_index, win_r, win_c]
-        others[:, :, v, v] -= 1  # not oneself
+        corner = self._grid_base + self.pred_pos[..., 0] * p + self.pred_pos[..., 1]
+        cells = grid.take(corner[..., None, None] + self._window_offsets)
+        cells[:, :, v, v] -= 4  # a predator is not among the others it sees
 
-        rel = self.prey_pos[:, None, :] - self.pred_pos + v  # prey in window coordinates
-        prey = (self._offsets[:, None] == rel[..., 0, None, None]) & (
-            self._offsets[None, :] == rel[..., 1, None, None]
-        )
-        out_r = (row[..., None] - v + self._offsets < 0) | (row[..., None] - v + self._offsets >= g)
-        out_c = (col[..., None] - v + self._offsets < 0) | (col[..., None] - v + self._offsets >= g)
-        outside = out_r[..., :, None] | out_c[..., None, :]
-
-        window = np.stack([prey, others > 0, outside], axis=-1).reshape(b, n, 3 * w * w)
-        obs = np.concatenate(
-            [window.astype(np.float32), self.pred_pos.astype(np.float32) / (g - 1), self._id_onehot],
-            axis=-1,
-        )
+        obs = np.empty((b, n, self.obs_dim), dtype=np.float32)
+        window = obs[..., : 3 * w * w].reshape(b, n, w, w, 3)
+        window[..., 0] = cells & 1
+        window[..., 1] = cells >= 4
+        window[..., 2] = (cells >> 1) & 1
+        obs[..., 3 * w * w : 3 * w * w + 2] = self.pred_pos
+        obs[..., 3 * w * w : 3 * w * w + 2] /= g - 1
+        obs[..., 3 * w * w + 2 :] = self._id_onehot
         obs[self.done] = 0.0
         return obs
 
