@@ -397,9 +397,12 @@ def _optimizer(model: BaseAgent, config: TrainConfig) -> torch.optim.Optimizer:
 
 
 def _package_version() -> str:
-    import imanet_sumo
+    from importlib.metadata import PackageNotFoundError, version
 
-    return imanet_sumo.__version__
+    try:
+        return version("imanet-sumo")
+    except PackageNotFoundError:  # running from a source tree that is not installed
+        return "unknown"
 
 
 def _loop(

@@ -1,0 +1,47 @@
+"""``imanet-sumo evaluate``: play episodes with a trained run and summarise the metrics."""
+
+from __future__ import annotations
+
+import argparse
+
+from imanet_sumo.commands.common import add_override_argument, parse_overrides
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "evaluate",
+        help="evaluate a trained run: episodes.csv, summary.json and a printed summary",
+        description="Play episodes with the policy of RUN_DIR and write RUN_DIR/eval/ENV_ID/: "
+        "episodes.csv (one row per episode), summary.json (mean and std), collisions.csv where "
+        "the env reports collision events, attention.npz for IMANet. Another env id with the "
+        "same observation size is allowed (grid policy on a SUMO junction).",
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a run folder written by 'imanet-sumo train'")
+    p.add_argument("--env", dest="env_id", metavar="ENV_ID", help="env to evaluate on (default: the run's env)")
+    p.add_argument("--episodes", type=int, default=100, help="number of episodes (default: 100)")
+    p.add_argument("--seed", type=int, default=0, help="env seed of episode 0; episode i gets SEED+i (default: 0)")
+    p.add_argument("--greedy", action="store_true", help="take the most likely action instead of sampling")
+    p.add_argument("--checkpoint", choices=("best", "last"), default="best", help="which weights (default: best)")
+    p.add_argument("--num-envs", type=int, default=50, help="envs stepped together (default: 50)")
+    p.add_argument("--no-attention", action="store_true", help="do not write attention.npz")
+    add_override_argument(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from imanet_sumo.evaluate import evaluate
+
+    summary = evaluate(
+        args.run_dir, env_id=args.env_id, episodes=args.episodes, seed=args.seed, greedy=args.greedy,
+        checkpoint=args.checkpoint, overrides=parse_overrides(args.overrides) if args.overrides else None,
+        num_envs=args.num_envs, save_attention=not args.no_attention,
+    )
+    mode = "greedy" if args.greedy else "sampled"
+    print(f"{summary['env_id']}: {summary['episodes']} episodes, {summary['agent']} ({mode}, "
+          f"{summary['checkpoint']} checkpoint of epoch {summary['checkpoint_epoch']}), seed {summary['seed']}")
+    import pandas as pd
+
+    table = pd.DataFrame(summary["metrics"]).T[["mean", "std"]]
+    print(table.to_string(float_format=lambda v: f"{v:.4f}"))
+    print(f"written to {args.run_dir}/eval/{summary['env_id']}/")
+    return 0

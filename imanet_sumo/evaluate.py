@@ -1,0 +1,203 @@
+"""Evaluation of a trained run: per-episode metrics, summary, attention, collision events.
+
+``evaluate`` plays ``episodes`` episodes with the run's model and writes
+``RUN_DIR/eval/<env_id>/``:
+
+- ``episodes.csv``: one row per episode (``episode, seed`` then every metric the
+  env reports), episode i played on env seed ``seed + i``;
+- ``summary.json``: mean and std of every metric, and what was evaluated;
+- ``collisions.csv``: one row per collision event, where the env reports them in
+  ``infos[b]["collision_events"]`` (the SUMO junctions); other list-valued extras
+  go to ``<key>.csv``;
+- ``attention.npz``: IMANet's attention weights of every step (see
+  :func:`collect_attention`).
+
+A policy may be evaluated on another env id with the same observation size and
+action count (grid policy on a SUMO junction); any other size is refused.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from gridworld.core import check_int
+from imanet_sumo import runs
+from imanet_sumo.agents import BaseAgent
+from imanet_sumo.registry import make_batch_env
+from imanet_sumo.train import derive_seed, load_model, run_round
+
+#: The per-episode extra whose events go to ``collisions.csv``.
+COLLISION_EVENTS = "collision_events"
+
+
+def _check_compatible(env, run_config: dict, env_id: str) -> None:
+    if env.obs_dim != run_config["obs_dim"]:
+        raise ValueError(
+            f"{env_id} has observation size {env.obs_dim} but the run was trained on "
+            f"{run_config['env_id']} with observation size {run_config['obs_dim']}"
+        )
+    if env.n_actions != run_config["n_actions"]:
+        raise ValueError(
+            f"{env_id} has {env.n_actions} actions but the run was trained on "
+            f"{run_config['env_id']} with {run_config['n_actions']} actions"
+        )
+
+
+def play_episodes(
+    model: BaseAgent, env, episodes: int, seed: int, greedy: bool, record_attention: bool = False
+) -> dict[str, Any]:
+    """Play ``episodes`` episodes, ``env.num_envs`` at a time, without gradients.
+
+    Episode i is played on env seed ``seed + i`` whatever the batch size (env b of
+    a batch seeded s is env seed s + b). Sampled actions come from a generator
+    seeded from ``seed`` and the batch index.
+
+    Returns:
+        ``metrics``: list of per-episode metric dicts; ``extras``: list of the
+        other keys of each episode's final info; and with ``record_attention``
+        ``attention`` [E, T, N, N] float32 (0 after an episode ends or where the
+        model has none), ``alive`` [E, T, N] bool, ``length`` [E] int.
+    """
+    batch, n_agents, t_max = env.num_envs, env.n_agents, env.max_steps
+    metrics: list[dict] = []
+    extras: list[dict] = []
+    att_chunks, alive_chunks = [], []
+    for k in range(math.ceil(episodes / batch)):
+        attention = np.zeros((batch, t_max, n_agents, n_agents), dtype=np.float32)
+        alive_rec = np.zeros((batch, t_max, n_agents), dtype=bool)
+
+        def record(t: int, info: dict, alive: np.ndarray) -> None:
+            alive_rec[:, t] = alive
+            if info.get("attention") is not None:
+                attention[:, t] = info["attention"].detach().numpy()
+
+        generator = torch.Generator().manual_seed(derive_seed(seed, k))
+        with torch.no_grad():
+            ro = run_round(model, env, seed + k * batch, generator, greedy=greedy,
+                           on_step=record if record_attention else None)
+        for ep in ro.episodes:
+            extras.append(ep.pop("extra"))
+            metrics.append(ep)
+        att_chunks.append(attention)
+        alive_chunks.append(alive_rec)
+    out: dict[str, Any] = {"metrics": metrics[:episodes], "extras": extras[:episodes]}
+    if record_attention:
+        out["attention"] = np.concatenate(att_chunks)[:episodes]
+        out["alive"] = np.concatenate(alive_chunks)[:episodes]
+        out["length"] = np.array([int(m["steps"]) for m in out["metrics"]], dtype=np.int64)
+    return out
+
+
+def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_envs: int):
+    env_id = env_id or run_config["env_id"]
+    if overrides is None:
+        # The run's own env overrides apply only to the env it was trained on.
+        overrides = run_config["overrides"] if env_id == run_config["env_id"] else {}
+    env = make_batch_env(env_id, num_envs=num_envs, **overrides)
+    try:
+        _check_compatible(env, run_config, env_id)
+    except ValueError:
+        env.close()
+        raise
+    return env, env_id, overrides
+
+
+def collect_attention(
+    run_dir: str | Path, env_id: str | None = None, episodes: int = 10, seed: int = 0, greedy: bool = True,
+    checkpoint: str = "best", overrides: dict[str, Any] | None = None, num_envs: int = 16,
+) -> dict[str, np.ndarray]:
+    """Per-step attention weights of a run's model over ``episodes`` episodes.
+
+    Returns:
+        ``attention`` [E, T, N(listener), N(speaker)] float32 (all 0 for models
+        without attention and after an episode's end), ``alive`` [E, T, N] bool
+        (slots alive at each step), ``length`` [E] episode lengths and ``seed``
+        [E] env seed of each episode.
+    """
+    episodes = check_int("episodes", episodes, 1)
+    model, run_config = load_model(run_dir, checkpoint)
+    env, _, _ = _open_env(run_config, env_id, overrides, min(check_int("num_envs", num_envs, 1), episodes))
+    try:
+        played = play_episodes(model, env, episodes, check_int("seed", seed, 0), greedy, record_attention=True)
+    finally:
+        env.close()
+    return {"attention": played["attention"], "alive": played["alive"], "length": played["length"],
+            "seed": np.arange(seed, seed + episodes, dtype=np.int64)}
+
+
+def _stats(rows: list[dict]) -> dict[str, dict[str, float]]:
+    keys = [k for k in rows[0] if k not in ("episode", "seed")]
+    out = {}
+    for k in keys:
+        values = np.array([float(r[k]) for r in rows if r.get(k) is not None], dtype=np.float64)
+        out[k] = {"mean": float(values.mean()), "std": float(values.std())}
+    return out
+
+
+def evaluate(
+    run_dir: str | Path, env_id: str | None = None, episodes: int = 100, seed: int = 0, greedy: bool = False,
+    checkpoint: str = "best", overrides: dict[str, Any] | None = None, num_envs: int = 50,
+    save_attention: bool = True,
+) -> dict[str, Any]:
+    """Evaluate a run and write ``RUN_DIR/eval/<env_id>/`` (see module docstring).
+
+    Args:
+        run_dir: a run folder written by :func:`imanet_sumo.train.train`.
+        env_id: env to play (default: the run's); same observation size needed.
+        episodes: number of episodes.
+        seed: env seed of episode 0 (episode i gets ``seed + i``).
+        greedy: take the most likely action instead of sampling.
+        checkpoint: ``best`` or ``last``.
+        overrides: env overrides (default: the run's, when ``env_id`` is the run's env).
+        num_envs: envs stepped together.
+        save_attention: also write ``attention.npz`` when the model has attention.
+
+    Returns:
+        The summary dict written to ``summary.json`` (with ``"extras"``, the per
+        episode extra info, added but not written there).
+
+    Raises:
+        FileNotFoundError: not a run folder, or no such checkpoint.
+        ValueError: unknown env, different observation size or action count.
+    """
+    episodes = check_int("episodes", episodes, 1)
+    seed = check_int("seed", seed, 0)
+    model, run_config = load_model(run_dir, checkpoint)
+    env, env_id, overrides = _open_env(run_config, env_id, overrides, min(check_int("num_envs", num_envs, 1), episodes))
+    try:
+        played = play_episodes(model, env, episodes, seed, greedy, record_attention=save_attention)
+    finally:
+        env.close()
+    rows = [{"episode": i, "seed": seed + i, **m} for i, m in enumerate(played["metrics"])]
+    columns: list[str] = []
+    for row in rows:
+        columns.extend(k for k in row if k not in columns)
+    out_dir = Path(run_dir) / "eval" / env_id
+    runs.atomic_write_csv(out_dir / "episodes.csv", rows, columns)
+    for key in sorted({k for e in played["extras"] for k, v in e.items() if isinstance(v, list)}):
+        events = [{"episode": i, **ev} for i, e in enumerate(played["extras"]) for ev in e.get(key, [])
+                  if isinstance(ev, dict)]
+        if events:
+            ev_columns: list[str] = []
+            for ev in events:
+                ev_columns.extend(k for k in ev if k not in ev_columns)
+            name = "collisions.csv" if key == COLLISION_EVENTS else f"{key}.csv"
+            runs.atomic_write_csv(out_dir / name, events, ev_columns)
+    if save_attention and run_config["agent"] == "imanet":
+        buf = io.BytesIO()
+        np.savez_compressed(buf, attention=played["attention"], alive=played["alive"], length=played["length"],
+                            seed=np.arange(seed, seed + episodes, dtype=np.int64))
+        runs.atomic_write_bytes(out_dir / "attention.npz", buf.getvalue())
+    summary = {
+        "run_dir": str(run_dir), "env_id": env_id, "trained_on": run_config["env_id"], "agent": run_config["agent"],
+        "overrides": overrides, "episodes": episodes, "seed": seed, "greedy": greedy, "checkpoint": checkpoint,
+        "checkpoint_epoch": int(runs.load_checkpoint(run_dir, checkpoint)["epoch"]), "metrics": _stats(rows),
+    }
+    runs.atomic_write_json(out_dir / "summary.json", summary)
+    return {**summary, "extras": played["extras"]}
