@@ -15,6 +15,8 @@ import sys
 SUBCOMMANDS = [
     "imanet_sumo.commands.envs",
     "imanet_sumo.commands.rollout",
+    "imanet_sumo.commands.train",
+    "imanet_sumo.commands.evaluate",
     "imanet_sumo.commands.demo",
 ]
 
