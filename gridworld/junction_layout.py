@@ -350,9 +350,6 @@ def encode_observations(
     l_max = layout.route_cells.shape[1]
     cell = pos_cell[rt * l_max + np.clip(progress.reshape(-1)[flat], 0, l_max - 1)]
     base = flat * dim
-    obs[base + (sl["slot"].start + slot)] = 1.0
-    obs[base + (sl["route"].start + rt)] = 1.0
-    obs[base + (sl["cell"].start + cell)] = 1.0
 
     # Cars per road cell and env (one spare bin per env for off-road window cells).
     bins = layout.n_cells + 1
@@ -360,11 +357,18 @@ def encode_observations(
     counts = np.bincount(env_bin + cell, minlength=b * bins)
     window = counts[env_bin[:, None] + window_cells[cell]]  # [K, (2v+1)^2]
     window[:, window.shape[1] // 2] -= 1  # the car itself
-    obs[(base + sl["window"].start)[:, None] + np.arange(window.shape[1])] = window > 0
+    car, square = np.nonzero(window)  # few windows hold a car: write only the ones
 
     last = last_action.reshape(-1)[flat]
     acted = last >= 0
-    obs[base[acted] + sl["last_action"].start + last[acted]] = 1.0
+    ones = np.concatenate([
+        base + (sl["slot"].start + slot),
+        base + (sl["route"].start + rt),
+        base + (sl["cell"].start + cell),
+        base[car] + (sl["window"].start + square),
+        base[acted] + (sl["last_action"].start + last[acted]),
+    ])
+    obs[ones] = 1.0
     return obs.reshape(b, n, dim)
 
 

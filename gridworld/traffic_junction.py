@@ -117,7 +117,7 @@ class TrafficJunctionConfig:
         build_layout(self.level, grid_size)  # raises if the grid is too small for the level
         object.__setattr__(self, "grid_size", grid_size)
         object.__setattr__(self, "n_max", check_int("n_max", self.n_max, 1))
-        object.__setattr__(self, "p_arrive", check_float("p_arrive", self.p_arrive, 0.0, 1.0))
+        object.__setattr__(self, "p_arrive", check_float("p_arrive", self.p_arrive, 0, 1))
         object.__setattr__(self, "max_steps", check_int("max_steps", self.max_steps, 1))
         object.__setattr__(self, "vision", check_int("vision", self.vision, 0, grid_size))
 
@@ -245,7 +245,7 @@ class TrafficJunctionCore(BatchCore):
         acted = self.alive.copy()  # finished envs hold no live car
         self.t += running
         self.tau += acted
-        self.last_action = np.where(acted, actions, self.last_action)
+        np.copyto(self.last_action, actions, where=acted)
 
         d, extra = self._move_and_collide(acted & (actions == FORWARD))
         d = np.where(acted, d, 0)
@@ -279,30 +279,35 @@ class TrafficJunctionCore(BatchCore):
         """Step 4: new cars at the arrival points of ``open_envs``.
 
         The draws have the same shape whatever the state, so env b's stream does
-        not depend on the other envs of the batch.
+        not depend on the other envs of the batch. Arrival points claim the free
+        slots in the layout's order, lowest slot first; slots in ``freed`` (left
+        on this step) wait one step.
         """
         n_entries = len(self._entry_routes)
-        u = self.rng.random(n_entries)  # [B, E]
-        pick = self.rng.integers(self._entry_n_routes, n_entries)  # [B, E]
-        want = (u < self.config.p_arrive) & open_envs[:, None]
+        u = self.rng.random(2, n_entries)  # [B, 2, E]: arrive?, which route
+        want = (u[:, 0] < self.config.p_arrive) & open_envs[:, None]
         if not want.any():
             return
-        blocked = freed.copy()  # slots freed on this step wait one step
-        for k in range(n_entries):
-            free = ~(self.alive | blocked)
-            env = np.flatnonzero(want[:, k] & free.any(axis=1))
-            if env.size == 0:
-                continue
-            slot = free[env].argmax(axis=1)
-            route = self._entry_routes[k, pick[env, k]]
-            self.alive[env, slot] = True
-            self.route[env, slot] = route
-            self.progress[env, slot] = 0
-            self.tau[env, slot] = 0
-            self.last_action[env, slot] = -1
-            self.car_return[env, slot] = 0.0
-            self.cars_entered[env] += 1
-            self._on_enter(env, slot, route)
+        free = ~(self.alive | freed)
+        rank = np.cumsum(want, axis=1) - 1  # k-th wanting point of its env takes its k-th free slot
+        accept = want & (rank < free.sum(axis=1)[:, None])
+        env, point = np.nonzero(accept)
+        if env.size == 0:
+            return
+        rows, row_of = np.unique(env, return_inverse=True)
+        free_first = np.argsort(~free[rows], axis=1, kind="stable")  # free slots, ascending, first
+        slot = free_first[row_of, rank[env, point]]
+        n_routes = self._entry_n_routes[point]
+        pick = np.minimum((u[env, 1, point] * n_routes).astype(np.int64), n_routes - 1)
+        route = self._entry_routes[point, pick]
+        self.alive[env, slot] = True
+        self.route[env, slot] = route
+        self.progress[env, slot] = 0
+        self.tau[env, slot] = 0
+        self.last_action[env, slot] = -1
+        self.car_return[env, slot] = 0.0
+        self.cars_entered += np.bincount(env, minlength=self.num_envs)
+        self._on_enter(env, slot, route)
 
     def _observe(self) -> np.ndarray:
         return encode_observations(self.layout, self.obs_layout, self.alive, self.route, self.progress,
