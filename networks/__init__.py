@@ -38,63 +38,12 @@ accounts for it, so always map through the track, never through ``k * L``.
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 from gridworld.junction_layout import LEVELS
-from networks.generate import CAR_LENGTH, check_cell_length, check_level
-from networks.generate import build as _build
+from networks.files import DATA_DIR, FILE_KINDS, network_files, tracks
+from networks.generate import CAR_LENGTH, build, check_cell_length, check_level
 from networks.tracks import RouteTrack, load_tracks
-
-DATA_DIR = Path(__file__).resolve().parent / "data"
-FILE_KINDS = ("net", "routes", "cells", "nodes", "edges", "connections")
-_EXT = {"net": "net", "routes": "rou", "cells": "cells", "nodes": "nod", "edges": "edg", "connections": "con"}
 
 __all__ = [
     "CAR_LENGTH", "DATA_DIR", "FILE_KINDS", "LEVELS", "RouteTrack", "build",
     "check_cell_length", "check_level", "load_tracks", "network_files", "tracks",
 ]
-
-
-def network_files(level: str, data_dir: str | os.PathLike | None = None) -> dict[str, Path]:
-    """Paths of the files of ``level`` (keys :data:`FILE_KINDS`).
-
-    Args:
-        level: easy, medium or hard.
-        data_dir: folder holding ``<level>/`` subfolders (as written by
-            :func:`build` with ``out_dir=data_dir/level``); default the shipped data.
-
-    Raises:
-        ValueError: unknown level.
-        FileNotFoundError: the network or routes file is missing.
-    """
-    check_level(level)
-    root = DATA_DIR if data_dir is None else Path(data_dir)
-    files = {k: root / level / f"{level}.{_EXT[k]}.xml" for k in FILE_KINDS}
-    for kind in ("net", "routes", "cells"):
-        if not files[kind].is_file():
-            raise FileNotFoundError(f"{kind} file of level {level} not found: {files[kind]} (run imanet-sumo networks build)")
-    return files
-
-
-def build(level: str, out_dir: str | os.PathLike, cell_length: float = 10.0) -> dict[str, Path]:
-    """Generate the network files of ``level`` into ``out_dir``.
-
-    Returns:
-        Paths by kind (:data:`FILE_KINDS`), file names ``<level>.<ext>.xml``.
-
-    Raises:
-        ValueError: unknown level, or a cell length a car does not fit in.
-        RuntimeError: netconvert failed or the geometry does not match the grid.
-    """
-    return _build(level, out_dir, cell_length)
-
-
-def tracks(level: str, data_dir: str | os.PathLike | None = None) -> tuple[RouteTrack, ...]:
-    """The route tracks (cell boundaries) of ``level``, index = route id.
-
-    Raises:
-        ValueError: unknown level.
-    """
-    return load_tracks(network_files(level, data_dir)["cells"])
-

@@ -95,16 +95,13 @@ def check_cell_length(cell_length: float) -> float:
     if isinstance(cell_length, bool) or not isinstance(cell_length, (int, float)):
         raise ValueError(f"cell_length={cell_length!r}: must be a number of metres")
     value = float(cell_length)
-    # A car must fit in one cell with room to spare, and the turn curves (radius
-    # JUNCTION_RADIUS plus half a lane) must stay inside their cell.
-    minimum = 1.5 * CAR_LENGTH
-    if not value >= minimum:  # also rejects NaN
+    # A car must fit in one cell: cars in neighbouring cells must not touch, since
+    # SUMO counts touching cars on a junction as a collision.
+    if not CAR_LENGTH < value < float("inf"):  # also rejects NaN
         raise ValueError(
-            f"cell_length={cell_length!r}: must be at least {minimum:g} m "
-            f"(1.5 x the {CAR_LENGTH:g} m car) and finite"
+            f"cell_length={cell_length!r}: must be a finite number of metres greater than "
+            f"the car length {CAR_LENGTH:g} m"
         )
-    if value == float("inf"):
-        raise ValueError(f"cell_length={cell_length!r}: must be finite")
     return value
 
 

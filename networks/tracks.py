@@ -124,6 +124,11 @@ def _route_lanes(edges: tuple[str, ...], via: dict[tuple[str, str], str]) -> lis
     return out
 
 
+# Pieces shorter than this are rounding slivers at a grid line (the net's
+# coordinates have 0.01 m precision), not visits of the next cell.
+_MIN_PIECE = 1e-3
+
+
 def _cell_pieces(shape, factor, start, cell_length, grid_size):
     """``(route distance, cell)`` of each piece of ``shape`` cut at the grid lines."""
     pieces = []
@@ -142,6 +147,8 @@ def _cell_pieces(shape, factor, start, cell_length, grid_size):
                         cuts.add(t)
         ts = sorted(cuts)
         for t0, t1 in zip(ts[:-1], ts[1:]):
+            if (t1 - t0) * seg < _MIN_PIECE:
+                continue
             tm = (t0 + t1) / 2
             x, y = x0 + tm * (x1 - x0), y0 + tm * (y1 - y0)
             cell = (grid_size - 1 - math.floor(y / cell_length), math.floor(x / cell_length))
