@@ -268,8 +268,11 @@ class PredatorPreyCore(BatchCore):
         return codes
 
     def render_text(self, env_index: int = 0) -> str:
-        """A text frame: ``X`` predator, ``P`` prey, ``@`` predators on the prey,
-        ``:`` a cell some predator sees, ``.`` empty."""
+        """A text frame of env ``env_index`` with a header line (step, predators on prey).
+
+        ``X`` predator, ``P`` prey, ``@`` predator(s) on the prey, ``:`` a cell that
+        some predator sees, ``.`` empty.
+        """
         codes = self._codes(env_index)
         header = (
             f"t={int(self.t[env_index])}/{self.max_steps} "
@@ -279,6 +282,9 @@ class PredatorPreyCore(BatchCore):
         return text_frame(codes, _CHARS, header)
 
     def render_rgb(self, env_index: int = 0) -> np.ndarray:
-        """An RGB frame [H, W, 3] uint8: red predators, green prey, purple predators
-        on the prey, yellow vision windows."""
+        """An RGB frame [16G, 16G, 3] uint8 of env ``env_index``.
+
+        Red predators, green prey, purple predator(s) on the prey, yellow cells that
+        some predator sees.
+        """
         return rgb_frame(self._codes(env_index), _PALETTE)
