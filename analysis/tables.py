@@ -165,7 +165,9 @@ def final_metrics(
         else:
             source, used = "progress", frame.tail(k)
         for m in metrics:
-            row[m] = float(pd.to_numeric(used[m], errors="coerce").mean()) if m in used else np.nan
+            # episodes.csv names the reward avg_reward (eq. 23); progress.csv names it reward
+            name = "avg_reward" if source == "eval" and m == "reward" and "avg_reward" in used else m
+            row[m] = float(pd.to_numeric(used[name], errors="coerce").mean()) if name in used else np.nan
         row.update(basis=source, n=len(used))
         rows.append(row)
     return pd.DataFrame(rows, columns=columns)
@@ -334,7 +336,7 @@ def paper_table(final: pd.DataFrame, key: str, k: int = 10, ddof: int = 1) -> Pa
     n_eval = int((used["basis"] == "eval").sum())
     n_prog = int((used["basis"] == "progress").sum())
     if n_eval and n_prog:
-        how = f"final = mean over evaluation episodes ({n_eval} runs) or of the last {k} epochs ({n_prog} runs without evaluation)"
+        how = f"final = mean over evaluation episodes ({n_eval} run(s)) or of the last {k} epochs ({n_prog} run(s) without evaluation)"
     elif n_eval:
         how = "final = mean over evaluation episodes on the training env"
     else:

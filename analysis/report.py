@@ -1,0 +1,240 @@
+"""A report folder from run folders: the paper tables, curves, collisions, attention.
+
+:func:`build_report` writes, under ``out_dir``::
+
+    index.md                       everything below, linked relatively
+    final.csv                      per-run final values (analysis.tables.final_metrics)
+    evaluation.csv                 evaluation summary per run and eval env
+    tables/table{1,3,4,5}.{md,tex,csv}
+    figures/curves_<env_id>.png    learning curves per training env
+    figures/collisions_<run>_<env>.png, figures/attention_<run>_<env>.png
+    collisions/<run>/<env>/collisions_<table>.{csv,parquet}
+    attention/<run>/<env>/attention_by_{distance,junction}.csv
+
+Runs or files that cannot be read are skipped with a warning and listed in the
+index. Every file is written atomically; index.md last.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis import attention as att
+from analysis import collisions as col
+from analysis._io import write_table, write_text
+from analysis.curves import plot_learning_curves
+from analysis.runs import EVAL_DIR, BrokenRunWarning, load_episodes, load_runs, split_env_id
+from analysis.tables import AGENT_NAMES, final_metrics, paper_tables
+
+#: episodes.csv columns summarised in the evaluation table, when present.
+EVAL_METRICS = ("success", "steps", "avg_reward", "collisions", "grid_collisions", "cars_completed", "travel_steps")
+
+
+def markdown_table(frame: pd.DataFrame, digits: int = 3) -> str:
+    """A GitHub markdown table of ``frame`` (index left out), floats to ``digits`` significant digits."""
+
+    def fmt(v) -> str:
+        if isinstance(v, (float, np.floating)):
+            return "—" if not np.isfinite(v) else f"{v:.{digits}g}"
+        return "—" if v is None or (isinstance(v, float) and np.isnan(v)) else str(v).replace("|", "\\|")
+
+    head = [str(c) for c in frame.columns]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * len(head)) + "|"]
+    for row in frame.itertuples(index=False):
+        lines.append("| " + " | ".join(fmt(v) for v in row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _run_labels(runs: list[str]) -> dict[str, str]:
+    """Short unique file-name-safe labels: the folder name, or more of the path when names clash."""
+    paths = [Path(r) for r in runs]
+    depth = 1
+    while depth < 64:
+        labels = ["-".join(p.parts[-depth:]) for p in paths]
+        if len(set(labels)) == len(labels):
+            break
+        depth += 1
+    safe = ["".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in lab) for lab in labels]
+    return dict(zip(runs, safe))
+
+
+def _net_file(level: str | None, net_files: dict[str, str | os.PathLike] | None) -> Path | None:
+    if not level:
+        return None
+    if net_files is not None:
+        return Path(net_files[level]) if level in net_files else None
+    try:
+        import networks
+
+        return networks.network_files(level)["net"]
+    except (ImportError, ValueError, FileNotFoundError):
+        return None
+
+
+def evaluation_summary(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Mean of :data:`EVAL_METRICS` per run and eval env, with the episode count."""
+    keys = ["run", "agent", "seed", "train_env", "eval_env"]
+    metrics = [m for m in EVAL_METRICS if m in episodes.columns]
+    if episodes.empty:
+        return pd.DataFrame(columns=[*keys, "episodes", *metrics])
+    g = episodes.groupby(keys, sort=True)
+    out = g[metrics].mean()
+    out.insert(0, "episodes", g.size())
+    return out.reset_index()
+
+
+def build_report(
+    run_paths,
+    out_dir: str | os.PathLike,
+    k: int = 10,
+    smooth: int = 1,
+    net_files: dict[str, str | os.PathLike] | None = None,
+) -> Path:
+    """Write the report of the runs at ``run_paths`` into ``out_dir``; return ``index.md``.
+
+    Args:
+        run_paths: run folders or folders holding them (see
+            :func:`analysis.runs.load_runs`).
+        out_dir: the report folder (created; files in it are replaced).
+        k: last epochs averaged for a run's final value when it has no evaluation.
+        smooth: rolling window of the learning curves, in epochs.
+        net_files: ``.net.xml`` per Traffic Junction level for the collision maps;
+            default the shipped networks (:func:`networks.network_files`).
+
+    Raises:
+        ValueError: no readable run at ``run_paths``, or bad ``k`` / ``smooth``.
+    """
+    out = Path(out_dir)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", BrokenRunWarning)
+        runs = load_runs(run_paths)
+        episodes = load_episodes(run_paths)
+        events = col.load_collisions(run_paths)
+    skipped: list[str] = []
+    for w in caught:  # each loader meets the same broken run: pass each on once, list it in the index
+        if str(w.message) in skipped:
+            continue
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        if issubclass(w.category, BrokenRunWarning):
+            skipped.append(str(w.message))
+    if runs.empty:
+        raise ValueError(f"no readable run folder under {run_paths!r}" + (f" ({len(skipped)} skipped)" if skipped else ""))
+
+    labels = _run_labels(sorted(runs["run"].unique()))
+    md = ["# Report", ""]
+    md.append(f"{runs['run'].nunique()} runs, {runs['env_id'].nunique()} training envs, "
+              f"{len(episodes)} evaluation episodes, {len(events)} collision events.")
+    md.append("")
+
+    final = final_metrics(runs, episodes, k=k)
+    final_out = final.assign(run=final["run"].map(labels))
+    write_table(final_out, out / "final.csv")
+
+    md += ["## Runs", "", markdown_table(final_out[["run", "env_id", "agent", "seed", "epochs", "basis", "n",
+                                                      "success", "steps", "reward"]]),
+           "Per-run final values: [final.csv](final.csv).", ""]
+
+    md += ["## Paper tables", ""]
+    empty = []
+    for key, table in paper_tables(final, k=k).items():
+        files = table.write(out / "tables")
+        links = ", ".join(f"[{ext}](tables/{p.name})" for ext, p in files.items())
+        if (table.cells.query("source == 'ours'")["n_seeds"] > 0).any():
+            md += [table.to_markdown(), f"Files: {links}.", ""]
+        else:
+            empty.append(f"{key} ({links})")
+    if empty:
+        md += ["Tables without any of our runs yet: " + "; ".join(empty) + ".", ""]
+
+    md += ["## Learning curves", ""]
+    for env_id in sorted(runs["env_id"].unique()):
+        try:
+            png = plot_learning_curves(runs, env_id, out / "figures" / f"curves_{env_id}.png", smooth=smooth)
+        except ValueError as err:
+            md += [f"- {env_id}: no curves ({err}).", ""]
+            continue
+        md += [f"### {env_id}", "", f"![learning curves of {env_id}](figures/{png.name})", ""]
+
+    if not episodes.empty:
+        summary = evaluation_summary(episodes)
+        summary = summary.assign(run=summary["run"].map(labels),
+                                 agent=summary["agent"].map(lambda a: AGENT_NAMES.get(str(a).lower(), a)))
+        write_table(summary, out / "evaluation.csv")
+        md += ["## Evaluation", "", "Mean per evaluation episode, by run and evaluation env.", "",
+               markdown_table(summary), "File: [evaluation.csv](evaluation.csv).", ""]
+
+    md += _collision_section(episodes, labels, out, net_files)
+
+    md += _attention_section(labels, out)
+
+    if skipped:
+        md += ["## Skipped", "", *[f"- {s}" for s in skipped], ""]
+    return write_text(out / "index.md", "\n".join(md))
+
+
+def _collision_section(episodes, labels, out: Path, net_files) -> list[str]:
+    md: list[str] = []
+    for run, label in labels.items():
+        for path in sorted((Path(run) / EVAL_DIR).glob(f"*/{col.COLLISIONS_FILE}")):
+            eval_env = path.parent.name
+            try:
+                ev = col.read_events(path)
+            except ValueError:
+                continue  # load_collisions has already warned about it
+            if not md:
+                md += ["## Collisions", ""]
+            eps = episodes[(episodes["run"] == run) & (episodes["eval_env"] == eval_env)] if not episodes.empty else None
+            stats = col.collision_stats(ev, eps if eps is not None and len(eps) else None)
+            rel = Path("collisions") / label / eval_env
+            col.export_collision_stats(stats, out / rel)
+            n_ep = len(stats["per_episode"])
+            md += [f"### {label} on {eval_env}", "",
+                   f"{len(ev)} collisions in {n_ep} episodes"
+                   + (f" ({len(ev) / n_ep:.3g} per episode)." if n_ep else "."), ""]
+            if len(ev):
+                md += ["Per junction / lane:", "", markdown_table(stats["per_location"]),
+                       "Per route pair (top 10):", "", markdown_table(stats["per_route_pair"].head(10))]
+            md.append("Tables (CSV and Parquet): " + ", ".join(
+                f"[{name}]({(rel / f'collisions_{name}.csv').as_posix()})" for name in stats) + ".")
+            md.append("")
+            net = _net_file(split_env_id(eval_env)[1], net_files)
+            if net is not None and net.is_file() and len(ev):
+                png = col.plot_collision_map(net, ev, out / "figures" / f"collisions_{label}_{eval_env}.png",
+                                             title=f"{label} on {eval_env}: {len(ev)} collisions")
+                md += [f"![collision map of {label} on {eval_env}](figures/{png.name})", ""]
+    return md
+
+
+def _attention_section(labels, out: Path) -> list[str]:
+    md: list[str] = []
+    for run, label in labels.items():
+        for path in sorted((Path(run) / EVAL_DIR).glob(f"*/{att.ATTENTION_FILE}")):
+            eval_env = path.parent.name
+            try:
+                data = att.load_attention(path)
+                level = split_env_id(eval_env)[1]
+                pairs = att.attention_pairs(
+                    data["weights"], data["alive"], data.get("positions"), data.get("junction"),
+                    data.get("episode"), data.get("cells"), level=level,
+                )
+            except (KeyError, ValueError) as err:
+                warnings.warn(f"skipping {str(path)!r}: {err}", BrokenRunWarning, stacklevel=2)
+                continue
+            if not md:
+                md += ["## Attention", ""]
+            rel = Path("attention") / label / eval_env
+            by_d = att.attention_by_distance(pairs)
+            by_j = att.attention_by_junction(pairs)
+            write_table(by_d, out / rel / "attention_by_distance.csv")
+            write_table(by_j, out / rel / "attention_by_junction.csv")
+            png = att.plot_attention(pairs, out / "figures" / f"attention_{label}_{eval_env}.png",
+                                     title=f"attention of {label} on {eval_env}")
+            md += [f"### {label} on {eval_env}", "", f"![attention of {label}](figures/{png.name})", "",
+                   markdown_table(by_j), f"Tables: [by distance]({(rel / 'attention_by_distance.csv').as_posix()}), "
+                   f"[by junction]({(rel / 'attention_by_junction.csv').as_posix()}).", ""]
+    return md
