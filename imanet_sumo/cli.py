@@ -18,6 +18,7 @@ SUBCOMMANDS = [
     "imanet_sumo.commands.train",
     "imanet_sumo.commands.evaluate",
     "imanet_sumo.commands.demo",
+    "imanet_sumo.commands.sweep",
     "imanet_sumo.commands.networks",
 ]
 

@@ -1,0 +1,68 @@
+"""``imanet-sumo sweep``: run every run of a sweep file, locally or on Ray."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "sweep",
+        help="run a sweep file (agents x envs x seeds x overrides) on a local pool or on Ray",
+        description="Run every run of SWEEP.toml, each in its own process and folder under the "
+        "sweep's output folder. A rerun skips finished runs, resumes interrupted ones from their "
+        "last checkpoint and skips failed ones (failed.json) unless --retry-failed. "
+        "Ctrl-C / SIGTERM stops the running runs, losing at most their unfinished epoch. "
+        "The file format is described in imanet_sumo/sweep.py; sweeps/ has the paper's.",
+    )
+    p.add_argument("sweep_file", metavar="SWEEP.toml", help="the sweep file")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local: a process pool on this machine; ray: one Ray task per run (default: local)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="runs side by side (default: one per CPU core); each run gets cores/workers threads")
+    p.add_argument("--address", default=None,
+                   help="join this Ray cluster (e.g. 'auto' or 'ray://head:10001'); default: a local Ray instance")
+    p.add_argument("--out", default=None, help="output folder (default: the file's 'out')")
+    p.add_argument("--quick", action="store_true", help="the file's [quick] scale, for a smoke run")
+    p.add_argument("--retry-failed", action="store_true", help="run the runs that failed before again")
+    p.add_argument("--dry-run", action="store_true", help="list the runs and what each would do, run nothing")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from imanet_sumo import sweep as sw
+
+    spec = sw.load_sweep(args.sweep_file, quick=args.quick, out=args.out)
+    if args.dry_run:
+        return _dry_run(spec, args)
+    stop = sw.threading.Event()
+    undo = sw.install_stop_handlers(stop)
+    try:
+        result = sw.run_sweep(spec, backend=args.backend, workers=args.workers, address=args.address,
+                              retry_failed=args.retry_failed, stop=stop)
+    finally:
+        undo()
+    for outcome in result.outcomes:
+        if outcome.status in ("failed", "skipped-failed"):
+            print(f"failed: {outcome.name}: {outcome.error} (see {spec.out / outcome.name / 'failed.json'})")
+    print(f"{spec.name}: {result.summary()}; index: {spec.out / 'runs.csv'}")
+    print(sw.aggregate(spec, result.run_dirs))
+    if result.run_dirs:
+        print(f"report: {spec.out / 'report'}")
+    return 1 if result.counts.get("failed") or result.counts.get("skipped-failed") else 0
+
+
+def _dry_run(spec, args) -> int:
+    from imanet_sumo import sweep as sw
+
+    workers = args.workers or sw.default_workers()
+    runs = spec.runs()
+    print(f"{spec.name}: {len(runs)} runs into {spec.out} ({args.backend}, {workers} workers, "
+          f"{sw.threads_per_run(workers)} threads each, {spec.epochs} epochs)")
+    for run in runs:
+        run_dir = spec.out / run.name
+        state = sw.run_state(run_dir, spec.epochs, spec.eval_envs_of(run))
+        if state == "failed" and args.retry_failed:
+            state = "retry"
+        print(f"  {state:8s} {run.name}")
+    return 0

@@ -1,0 +1,1028 @@
+"""Sweeps: many training runs (agents x envs x seeds x overrides) from one TOML file.
+
+A sweep file names what to cross and how to train::
+
+    name = "paper-predator-prey"          # optional, default: the file's stem
+    out = "runs/paper-predator-prey"      # relative to the current directory
+    agents = ["nc", "commnet", "imanet"]
+    envs = ["predator-prey-small", "predator-prey-medium"]
+    seeds = [0, 1, 2, 3, 4]
+
+    [overrides]        # env parameters; a list sweeps its values, a scalar is fixed
+    vision = [1, 2]
+
+    [train]            # flags of `imanet-sumo train` (dashes or underscores)
+    epochs = 1000      # required: a run is finished when progress.csv has them all
+    threads = 1        # torch threads per run; default: cores // workers
+
+    [evaluate]         # optional: `imanet-sumo evaluate RUN_DIR` after training
+    episodes = 100     # flags of `imanet-sumo evaluate`, plus
+    envs = ["grid-junction-easy"]   # the env ids to evaluate on (default: the run's)
+
+    [quick]            # what --quick changes, for a smoke run
+    seeds = [0]
+    train = { epochs = 2 }
+
+Each run is its own process running the train command (and the evaluate command
+if the file asks for it) in its own folder ``OUT/<env>[+<overrides>]/<agent>/seed-<s>``.
+The coupling to the trainer is only its command line and the run folder layout of
+``docs/CONTRACTS.md``, which is also what makes a sweep resumable: a rerun looks at
+each folder, skips finished runs, resumes interrupted ones with ``--resume`` and
+skips runs that left a ``failed.json`` unless asked to retry them.
+
+Two backends run the same :func:`execute_run`: a local pool (one thread per slot,
+each waiting on its run's process) and Ray (one task per run, ``num_cpus``
+declared), so both give the same results for the same sweep.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import itertools
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+import tomllib
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+BACKENDS = ("local", "ray")
+RAY_INSTALL_HINT = "pip install 'imanet-sumo[ray]'"
+
+_TOP_KEYS = ("name", "out", "agents", "envs", "seeds", "overrides", "train", "evaluate", "quick")
+_QUICK_KEYS = ("out", "agents", "envs", "seeds", "overrides", "train", "evaluate")
+# train/evaluate flags that the sweep sets itself for every run
+_SWEEP_TRAIN_FLAGS = ("env", "agent", "seed", "out", "resume", "set", "no_progress")
+_SWEEP_EVAL_FLAGS = ("env", "set")
+_STDERR_TAIL_LINES = 40
+_KILL_GRACE_S = 10.0
+
+
+# ----------------------------------------------------------------- the sweep file
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep.
+
+    Attributes:
+        env_id: the env id it trains on.
+        agent: the agent name.
+        seed: the training seed.
+        overrides: env parameters passed as ``--set KEY=VALUE``.
+        name: its folder relative to the sweep's output folder.
+    """
+
+    env_id: str
+    agent: str
+    seed: int
+    overrides: dict[str, Any]
+    name: str
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated sweep file (after ``--quick`` is applied).
+
+    Attributes:
+        name: the sweep's name (progress bar, messages).
+        out: the output folder; each run is a folder below it.
+        agents, envs, seeds: the lists crossed.
+        overrides: the env override sets crossed (``[{}]`` for none).
+        train: the ``imanet-sumo train`` options, ``epochs`` among them.
+        evaluate: the ``imanet-sumo evaluate`` options, or None for no evaluation.
+        eval_envs: env ids to evaluate on; empty means each run's own env.
+        source: the file it came from.
+    """
+
+    name: str
+    out: Path
+    agents: tuple[str, ...]
+    envs: tuple[str, ...]
+    seeds: tuple[int, ...]
+    overrides: tuple[dict[str, Any], ...]
+    train: dict[str, Any]
+    evaluate: dict[str, Any] | None
+    eval_envs: tuple[str, ...] = ()
+    source: Path | None = None
+
+    @property
+    def epochs(self) -> int:
+        """Epochs per run (``train.epochs``)."""
+        return int(self.train["epochs"])
+
+    def runs(self) -> list[RunSpec]:
+        """The cross product env x override set x agent x seed, in that order."""
+        out = []
+        for env_id, ov, agent, seed in itertools.product(self.envs, self.overrides, self.agents, self.seeds):
+            out.append(RunSpec(env_id, agent, seed, dict(ov), run_name(env_id, agent, seed, ov)))
+        return out
+
+    def eval_envs_of(self, run: RunSpec) -> tuple[str, ...]:
+        """The env ids ``run`` is evaluated on (none if evaluation is off)."""
+        if self.evaluate is None:
+            return ()
+        return self.eval_envs or (run.env_id,)
+
+
+def override_tag(overrides: dict[str, Any]) -> str:
+    """A short, filesystem-safe tag of an override set, e.g. ``+p_arrive=0.3+n_max=5``.
+
+    Values that don't survive sanitising, and long tags, get a hash of the exact
+    settings so two different sets never share a folder.
+    """
+    if not overrides:
+        return ""
+    raw = "".join(f"+{k}={json.dumps(v) if not isinstance(v, str) else v}" for k, v in sorted(overrides.items()))
+    safe = re.sub(r"[^A-Za-z0-9._=+-]", "-", raw)
+    if safe != raw or len(safe) > 48:
+        digest = hashlib.sha1(json.dumps(overrides, sort_keys=True).encode()).hexdigest()[:8]
+        safe = safe[:40] + "+" + digest
+    return safe
+
+
+def run_name(env_id: str, agent: str, seed: int, overrides: dict[str, Any]) -> str:
+    """The folder of a run relative to the sweep's output: ``env[+tag]/agent/seed-S``."""
+    return f"{env_id}{override_tag(overrides)}/{agent}/seed-{seed}"
+
+
+def known_agents() -> tuple[str, ...] | None:
+    """The agent names the trainer knows (its registry dict); None without the agents package."""
+    try:
+        from imanet_sumo.agents import AGENTS
+    except ImportError:
+        return None
+    return tuple(AGENTS)
+
+
+def _fail(source: str, msg: str) -> None:
+    raise ValueError(f"{source}: {msg}")
+
+
+def _check_keys(source: str, table: dict, allowed: Iterable[str], where: str) -> None:
+    allowed = tuple(allowed)
+    for key in table:
+        if key not in allowed:
+            _fail(source, f"unknown key {key!r} in {where}; allowed: {', '.join(allowed)}")
+
+
+def _str_list(source: str, value: Any, key: str, allowed: Sequence[str] | None) -> tuple[str, ...]:
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
+        _fail(source, f"{key} = {value!r}: must be a non-empty list of strings")
+    if len(set(value)) != len(value):
+        _fail(source, f"{key} = {value!r}: has duplicates")
+    if allowed is not None:
+        for v in value:
+            if v not in allowed:
+                _fail(source, f"{key}: unknown {key[:-1]} {v!r}; allowed: {', '.join(allowed)}")
+    return tuple(value)
+
+
+def _seeds(source: str, value: Any) -> tuple[int, ...]:
+    if isinstance(value, int) and not isinstance(value, bool):
+        value = [value]
+    if (
+        not isinstance(value, list)
+        or not value
+        or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in value)
+    ):
+        _fail(source, f"seeds = {value!r}: must be a non-empty list of integers >= 0")
+    if len(set(value)) != len(value):
+        _fail(source, f"seeds = {value!r}: has duplicates")
+    return tuple(value)
+
+
+def _override_sets(source: str, table: Any) -> tuple[dict[str, Any], ...]:
+    if not isinstance(table, dict):
+        _fail(source, f"overrides = {table!r}: must be a table of env parameters")
+    keys = sorted(table)
+    choices = []
+    for key in keys:
+        values = table[key] if isinstance(table[key], list) else [table[key]]
+        if not values:
+            _fail(source, f"overrides.{key} = []: give at least one value")
+        choices.append(values)
+    return tuple(dict(zip(keys, combo)) for combo in itertools.product(*choices))
+
+
+def _check_overrides(source: str, envs: Sequence[str], sets: Sequence[dict]) -> None:
+    from imanet_sumo.registry import env_spec
+
+    for env_id in envs:
+        for ov in sets:
+            try:
+                env_spec(env_id).config(**ov)
+            except ImportError:
+                # the env's module needs an extra that is missing here; the run will
+                # fail with the trainer's own message and be recorded in failed.json
+                return
+            except (ValueError, TypeError) as err:
+                _fail(source, f"overrides {ov} on {env_id}: {err}")
+
+
+def load_sweep(
+    path: str | os.PathLike,
+    quick: bool = False,
+    out: str | os.PathLike | None = None,
+) -> Sweep:
+    """Read and validate a sweep file.
+
+    Args:
+        path: the TOML file.
+        quick: apply its ``[quick]`` table (a smoke-run scale). Without ``out`` in
+            that table, the quick sweep writes to ``<out>-quick`` so that it never
+            mixes with the full-size runs.
+        out: replaces the file's output folder (``--out``).
+
+    Raises:
+        ValueError: naming the bad key or value and what is allowed.
+        FileNotFoundError: if the file does not exist.
+    """
+    path = Path(path)
+    source = str(path)
+    with open(path, "rb") as fh:
+        try:
+            data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as err:
+            _fail(source, f"not valid TOML: {err}")
+    _check_keys(source, data, _TOP_KEYS, "the sweep file")
+    for key in ("out", "agents", "envs", "seeds", "train"):
+        if key not in data:
+            _fail(source, f"missing key {key!r}")
+    if quick:
+        extra = data.get("quick")
+        if not isinstance(extra, dict):
+            _fail(source, "--quick needs a [quick] table in the sweep file")
+        _check_keys(source, extra, _QUICK_KEYS, "[quick]")
+        for key in ("train", "evaluate"):
+            if key in extra and not isinstance(extra[key], dict):
+                _fail(source, f"quick.{key} must be a table")
+        merged = dict(data)
+        merged.update({k: v for k, v in extra.items() if k not in ("train", "evaluate", "out")})
+        merged["train"] = {**data["train"], **extra.get("train", {})}
+        if "evaluate" in extra:
+            merged["evaluate"] = {**data.get("evaluate", {}), **extra["evaluate"]}
+        merged["out"] = extra.get("out", f"{data['out']}-quick" if isinstance(data["out"], str) else data["out"])
+        data = merged
+
+    from imanet_sumo.registry import ENV_IDS
+
+    name = data.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        _fail(source, f"name = {name!r}: must be a non-empty string")
+    out_dir = data["out"] if out is None else os.fspath(out)
+    if not isinstance(out_dir, str) or not out_dir:
+        _fail(source, f"out = {out_dir!r}: must be a folder path")
+    agents = _str_list(source, data["agents"], "agents", known_agents())
+    envs = _str_list(source, data["envs"], "envs", ENV_IDS)
+    seeds = _seeds(source, data["seeds"])
+    sets = _override_sets(source, data.get("overrides", {}))
+    _check_overrides(source, envs, sets)
+
+    train = data["train"]
+    if not isinstance(train, dict):
+        _fail(source, "train must be a table of `imanet-sumo train` options")
+    train = {k.replace("-", "_"): v for k, v in train.items()}
+    epochs = train.get("epochs")
+    if not isinstance(epochs, int) or isinstance(epochs, bool) or epochs < 1:
+        _fail(source, f"train.epochs = {epochs!r}: required, an integer >= 1")
+
+    evaluate = data.get("evaluate")
+    eval_envs: tuple[str, ...] = ()
+    if evaluate is not None:
+        if not isinstance(evaluate, dict):
+            _fail(source, "evaluate must be a table of `imanet-sumo evaluate` options")
+        evaluate = {k.replace("-", "_"): v for k, v in evaluate.items()}
+        if "envs" in evaluate:
+            eval_envs = _str_list(source, evaluate.pop("envs"), "evaluate.envs", ENV_IDS)
+    check_options(source, "train", train, _SWEEP_TRAIN_FLAGS)
+    if evaluate is not None:
+        check_options(source, "evaluate", evaluate, _SWEEP_EVAL_FLAGS)
+    return Sweep(
+        name=name, out=Path(out_dir), agents=agents, envs=envs, seeds=seeds, overrides=sets,
+        train=train, evaluate=evaluate, eval_envs=eval_envs, source=path,
+    )
+
+
+# -------------------------------------------------------- options -> command lines
+
+
+def subcommand_parser(command: str) -> argparse.ArgumentParser:
+    """The parser of ``imanet-sumo COMMAND`` (for checking and spelling its flags)."""
+    from imanet_sumo.cli import build_parser
+
+    parser = build_parser()
+    for action in parser._actions:  # argparse has no public accessor for subparsers
+        if isinstance(action, argparse._SubParsersAction):
+            if command not in action.choices:
+                raise ValueError(
+                    f"'imanet-sumo {command}' is not available in this installation; "
+                    f"commands: {', '.join(action.choices)}"
+                )
+            return action.choices[command]
+    raise ValueError("imanet-sumo has no subcommands")
+
+
+def _flag_actions(parser: argparse.ArgumentParser) -> dict[str, argparse.Action]:
+    flags = {}
+    for action in parser._actions:
+        for opt in action.option_strings:
+            if opt.startswith("--") and opt != "--help":
+                flags[opt[2:].replace("-", "_")] = action
+    return flags
+
+
+def check_options(source: str, command: str, options: dict[str, Any], reserved: Sequence[str]) -> None:
+    """Check sweep-file options against the flags of ``imanet-sumo COMMAND``."""
+    flags = _flag_actions(subcommand_parser(command))
+    allowed = [k for k in flags if k not in reserved and not k.startswith("no_")]
+    for key, value in options.items():
+        if key in reserved:
+            _fail(source, f"[{command}] {key}: set by the sweep for each run, not in the file")
+        if key not in flags:
+            _fail(source, f"[{command}] unknown option {key!r}; `imanet-sumo {command}` takes: {', '.join(allowed)}")
+        action = flags[key]
+        if action.nargs == 0 and not isinstance(value, bool):
+            _fail(source, f"[{command}] {key} = {value!r}: a switch, must be true or false")
+        if action.choices is not None and action.nargs != 0 and value not in action.choices:
+            _fail(source, f"[{command}] {key} = {value!r}: must be one of {', '.join(map(str, action.choices))}")
+
+
+def options_to_argv(options: dict[str, Any], parser: argparse.ArgumentParser | None = None) -> list[str]:
+    """``{"batch_size": 64, "greedy": True}`` -> ``["--batch-size", "64", "--greedy"]``.
+
+    With the command's ``parser``, switches are spelled the way it declares them
+    (``store_true``/``store_false``/``--x``/``--no-x``); without it, ``true`` gives
+    ``--x`` and ``false`` nothing.
+    """
+    flags = _flag_actions(parser) if parser is not None else {}
+    argv: list[str] = []
+    for key, value in options.items():
+        flag = "--" + key.replace("_", "-")
+        action = flags.get(key)
+        if isinstance(value, bool):
+            if isinstance(action, argparse.BooleanOptionalAction):
+                argv.append(flag if value else "--no-" + key.replace("_", "-"))
+            elif isinstance(action, argparse._StoreFalseAction):
+                argv += [] if value else [flag]
+            elif action is not None and action.nargs != 0:
+                argv += [flag, "true" if value else "false"]
+            elif value:
+                argv.append(flag)
+        elif isinstance(value, list):
+            argv += [flag, *map(str, value)]
+        else:
+            argv += [flag, str(value)]
+    return argv
+
+
+def _set_argv(overrides: dict[str, Any]) -> list[str]:
+    argv = []
+    for key, value in overrides.items():
+        text = value if isinstance(value, str) else json.dumps(value)
+        argv += ["--set", f"{key}={text}"]
+    return argv
+
+
+# ----------------------------------------------------------- state of a run folder
+
+
+def progress_epochs(run_dir: Path) -> int:
+    """Epoch rows in ``run_dir/progress.csv`` (0 if there is none)."""
+    try:
+        with open(run_dir / "progress.csv", newline="") as fh:
+            return sum(1 for _ in csv.DictReader(fh))
+    except FileNotFoundError:
+        return 0
+
+
+def checkpoint_epoch(run_dir: Path) -> int:
+    """The epoch that ``checkpoints/last.pt`` ends (0 if there is none)."""
+    from imanet_sumo import runs
+
+    if not runs.checkpoint_path(run_dir, "last").is_file():
+        return 0
+    return int(runs.load_checkpoint(run_dir, "last")["epoch"])
+
+
+def run_state(run_dir: Path, epochs: int, eval_envs: Sequence[str]) -> str:
+    """What a rerun does with a run folder.
+
+    Returns:
+        ``failed`` (a ``failed.json`` is there), ``done`` (all epochs and every
+        evaluation), ``evaluate`` (trained, evaluation missing), ``resume`` (a
+        started run: ``config.json`` is there), ``restart`` (a folder without a
+        config) or ``new``.
+    """
+    if (run_dir / "failed.json").exists():
+        return "failed"
+    # the trainer appends the epoch's row before it writes last.pt: a run stopped
+    # in between has every row but must still redo its last epoch
+    if progress_epochs(run_dir) >= epochs and checkpoint_epoch(run_dir) >= epochs:
+        if all((run_dir / "eval" / e / "episodes.csv").exists() for e in eval_envs):
+            return "done"
+        return "evaluate"
+    if (run_dir / "config.json").exists():
+        return "resume"
+    return "restart" if run_dir.exists() else "new"
+
+
+def _remove_empty_dirs(run_dir: Path) -> None:
+    """Remove the empty folders a run stopped before its config left (files stay)."""
+    for sub in sorted(run_dir.rglob("*"), key=lambda p: len(p.parts), reverse=True):
+        if sub.is_dir() and not any(sub.iterdir()):
+            sub.rmdir()
+
+
+def check_run_folder(run_dir: Path, run: RunSpec) -> None:
+    """Refuse a folder whose ``config.json`` belongs to another run (never overwrite it)."""
+    try:
+        config = json.loads((run_dir / "config.json").read_text())
+    except FileNotFoundError:
+        return
+    except (json.JSONDecodeError, OSError) as err:
+        raise ValueError(f"{run_dir}: unreadable config.json ({err}); move the folder away to rerun it") from None
+    expected = {"env_id": run.env_id, "agent": run.agent, "seed": run.seed, "overrides": run.overrides}
+    found = {k: config.get(k) for k in expected}
+    if found["overrides"] is None:
+        found["overrides"] = {}
+    if found != expected:
+        raise ValueError(
+            f"{run_dir} holds another run ({found}), not {expected}; "
+            "move it away or give the sweep another output folder"
+        )
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+# ------------------------------------------------------------------ running a run
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """Everything a worker needs to run one run (picklable, for Ray).
+
+    Attributes:
+        run: the run.
+        run_dir: its absolute folder.
+        log_dir: where its processes' stdout/stderr go.
+        epochs: epochs it must reach.
+        train_argv: ``imanet-sumo train`` options shared by all runs (already flags).
+        resume_argv: the options a resumed run is given (``--epochs``, ...).
+        eval_argv: ``imanet-sumo evaluate`` options, None for no evaluation.
+        eval_envs: env ids to evaluate on.
+        threads: CPU threads the run may use (OMP/MKL/torch).
+        retry_failed: run it again if it has a ``failed.json``.
+        command: the command prefix (``[python, -m, imanet_sumo.cli]`` if None,
+            resolved where the run executes, so a Ray node uses its own Python).
+    """
+
+    run: RunSpec
+    run_dir: Path
+    log_dir: Path
+    epochs: int
+    train_argv: tuple[str, ...]
+    resume_argv: tuple[str, ...]
+    eval_argv: tuple[str, ...] | None
+    eval_envs: tuple[str, ...]
+    threads: int
+    retry_failed: bool = False
+    command: tuple[str, ...] | None = None
+
+
+@dataclass
+class RunOutcome:
+    """What became of one run: ``done``, ``skipped``, ``failed``, ``skipped-failed``
+    (an earlier failure, not retried) or ``interrupted``."""
+
+    name: str
+    status: str
+    seconds: float = 0.0
+    error: str = ""
+    action: str = ""
+
+
+class _Stopped(Exception):
+    """The sweep was told to stop while this run's process was running."""
+
+
+# Linux: make the kernel send SIGTERM to the run's process if the thread that
+# started it dies, so a sweep killed even with SIGKILL leaves no orphans behind.
+_LAUNCHER = (
+    "import ctypes, os, signal, sys\n"
+    "ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))\n"
+    "if os.getppid() != int(sys.argv[1]):\n"
+    "    os._exit(143)\n"
+    "os.execv(sys.argv[2], sys.argv[2:])\n"
+)
+
+
+def default_command() -> list[str]:
+    """``imanet-sumo`` as run from this Python: ``[python, -m, imanet_sumo.cli]``."""
+    return [sys.executable, "-m", "imanet_sumo.cli"]
+
+
+def child_env(threads: int) -> dict[str, str]:
+    """The environment of a run's process: its thread budget, no progress bar."""
+    env = dict(os.environ)
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+        env[var] = str(threads)
+    env["TQDM_DISABLE"] = "1"  # tqdm >= 4.66 reads its defaults from TQDM_* variables
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _run_process(argv: list[str], log_base: Path, env: dict, stop: threading.Event | None) -> tuple[int, str]:
+    """Run ``argv`` in its own session; return (exit code, this attempt's stderr tail).
+
+    Polls ``stop``; when it is set, the whole process group gets SIGTERM (SIGKILL
+    after a grace period) and :class:`_Stopped` is raised.
+    """
+    log_base.parent.mkdir(parents=True, exist_ok=True)
+    err_path = log_base.with_name(log_base.name + ".stderr")
+    header = f"=== {time.strftime('%Y-%m-%dT%H:%M:%S')} {subprocess.list2cmdline(argv)}\n"
+    full = argv
+    if sys.platform.startswith("linux") and os.path.isabs(argv[0]):
+        full = [sys.executable, "-c", _LAUNCHER, str(os.getpid()), *argv]
+    with open(log_base.with_name(log_base.name + ".stdout"), "a") as out, open(err_path, "a") as err:
+        out.write(header)
+        err.write(header)
+        out.flush()
+        err.flush()
+        offset = err.tell()
+        proc = subprocess.Popen(full, stdout=out, stderr=err, stdin=subprocess.DEVNULL, env=env,
+                                start_new_session=True)
+        try:
+            while True:
+                try:
+                    rc = proc.wait(timeout=0.2)
+                    break
+                except subprocess.TimeoutExpired:
+                    if stop is not None and stop.is_set():
+                        raise _Stopped() from None
+        except BaseException:
+            _kill_group(proc)
+            raise
+    with open(err_path, errors="replace") as fh:
+        fh.seek(offset)
+        tail = "".join(fh.readlines()[-_STDERR_TAIL_LINES:])
+    return rc, tail
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    """SIGTERM the run's process group, SIGKILL it if it is still there after a grace."""
+    for sig, grace in ((signal.SIGTERM, _KILL_GRACE_S), (signal.SIGKILL, 5.0)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            pass
+        try:
+            proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            continue
+        # the leader is gone; make sure nothing else in its group survives it
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        return
+
+
+def _record_failure(run_dir: Path, argv: list[str], code: int | None, tail: str, message: str) -> None:
+    record = {
+        "command": argv,
+        "exit_code": code,
+        "error": message,
+        "stderr_tail": tail,
+        "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    _atomic_write_text(run_dir / "failed.json", json.dumps(record, indent=2) + "\n")
+
+
+def execute_run(plan: RunPlan, stop: threading.Event | None = None) -> RunOutcome:
+    """Bring one run to its finished state: train (fresh or resumed), then evaluate.
+
+    A process that fails (non-zero exit, or a trainer that ends short of its epochs)
+    leaves ``failed.json`` in the run folder; nothing is raised, so a sweep goes on.
+    A stop request (``stop`` set, or KeyboardInterrupt) kills the run's processes
+    and gives ``interrupted``; the run keeps its last checkpoint for a rerun.
+    """
+    start = time.monotonic()
+    run_dir, name = plan.run_dir, plan.run.name
+    command = list(plan.command) if plan.command is not None else default_command()
+    env = child_env(plan.threads)
+    log_base = plan.log_dir / name
+    try:
+        check_run_folder(run_dir, plan.run)
+        state = run_state(run_dir, plan.epochs, plan.eval_envs)
+        if state == "failed":
+            if not plan.retry_failed:
+                return RunOutcome(name, "skipped-failed", error=_failure_message(run_dir), action="failed")
+            (run_dir / "failed.json").unlink()
+            state = run_state(run_dir, plan.epochs, plan.eval_envs)
+        if state == "done":
+            return RunOutcome(name, "skipped", action="done")
+        action = state
+        if state in ("new", "restart", "resume"):
+            if state == "restart":
+                # stopped before its config was written; the trainer takes an empty
+                # folder and refuses one with files (reported as a failure)
+                _remove_empty_dirs(run_dir)
+            if state == "resume":
+                argv = [*command, "train", "--resume", str(run_dir), *plan.resume_argv]
+            else:
+                run_dir.parent.mkdir(parents=True, exist_ok=True)
+                argv = [
+                    *command, "train", "--env", plan.run.env_id, "--agent", plan.run.agent,
+                    "--seed", str(plan.run.seed), "--out", str(run_dir),
+                    *_set_argv(plan.run.overrides), *plan.train_argv,
+                ]
+            rc, tail = _run_process(argv, log_base.with_name(log_base.name + ".train"), env, stop)
+            if rc != 0:
+                _record_failure(run_dir, argv, rc, tail, f"train exited with code {rc}")
+                return RunOutcome(name, "failed", time.monotonic() - start, f"train exited with code {rc}", action)
+            got = min(progress_epochs(run_dir), checkpoint_epoch(run_dir))
+            if got < plan.epochs:
+                msg = f"train exited 0 but the run has {got} of {plan.epochs} epochs"
+                _record_failure(run_dir, argv, rc, tail, msg)
+                return RunOutcome(name, "failed", time.monotonic() - start, msg, action)
+        for eval_env in plan.eval_envs:
+            if (run_dir / "eval" / eval_env / "episodes.csv").exists():
+                continue
+            argv = [*command, "evaluate", str(run_dir), "--env", eval_env, *(plan.eval_argv or ())]
+            rc, tail = _run_process(argv, log_base.with_name(f"{log_base.name}.evaluate-{eval_env}"), env, stop)
+            if rc != 0 or not (run_dir / "eval" / eval_env / "episodes.csv").exists():
+                msg = f"evaluate on {eval_env} exited with code {rc}" + ("" if rc else " without episodes.csv")
+                _record_failure(run_dir, argv, rc, tail, msg)
+                return RunOutcome(name, "failed", time.monotonic() - start, msg, action)
+        return RunOutcome(name, "done", time.monotonic() - start, action=action)
+    except (_Stopped, KeyboardInterrupt):
+        return RunOutcome(name, "interrupted", time.monotonic() - start)
+    except (ValueError, OSError, RuntimeError) as err:
+        # a folder we must not touch, a disk error: the sweep reports it and goes on
+        return RunOutcome(name, "failed", time.monotonic() - start, str(err))
+
+
+def _failure_message(run_dir: Path) -> str:
+    try:
+        return json.loads((run_dir / "failed.json").read_text()).get("error", "failed")
+    except (OSError, json.JSONDecodeError):
+        return "failed (unreadable failed.json)"
+
+
+# ---------------------------------------------------------------------- backends
+
+
+def default_workers() -> int:
+    """Runs side by side on the local backend: one per core."""
+    return max(1, os.cpu_count() or 1)
+
+
+def threads_per_run(workers: int, cpus: int | None = None) -> int:
+    """CPU threads each run may use so that ``workers`` runs fill, not oversubscribe, the cores."""
+    cpus = cpus or os.cpu_count() or 1
+    return max(1, cpus // max(1, workers))
+
+
+Callback = Callable[[RunOutcome], None]
+
+
+def run_local(plans: Sequence[RunPlan], workers: int, on_done: Callback, stop: threading.Event) -> list[RunOutcome]:
+    """Run ``plans`` on a local pool of ``workers`` slots, one process per run.
+
+    Each slot is a thread that starts its run's process and waits on it, so a
+    stop (``stop`` set, e.g. by a signal) reaches every running process at once.
+    """
+    outcomes: list[RunOutcome] = []
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="sweep-run")
+
+    def job(plan: RunPlan) -> RunOutcome:
+        if stop.is_set():
+            return RunOutcome(plan.run.name, "interrupted")
+        return execute_run(plan, stop)
+
+    futures = {pool.submit(job, plan) for plan in plans}
+    try:
+        pending = futures
+        while pending:
+            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                outcomes.append(fut.result())
+                on_done(outcomes[-1])
+    finally:
+        # on the way out by an exception (a signal): running runs kill their processes
+        stop.set()
+        pool.shutdown(wait=True, cancel_futures=True)
+    return outcomes
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise ValueError(f"the ray backend needs Ray: {RAY_INSTALL_HINT}") from None
+    return ray
+
+
+def _ray_execute(plan: RunPlan) -> RunOutcome:
+    return execute_run(plan, None)
+
+
+def run_ray(
+    plans: Sequence[RunPlan],
+    workers: int,
+    threads: int,
+    on_done: Callback,
+    stop: threading.Event,
+    address: str | None = None,
+) -> list[RunOutcome]:
+    """Run ``plans`` as Ray tasks, each declaring ``num_cpus=threads``.
+
+    Without ``address`` a local Ray instance with ``workers * threads`` CPUs is
+    started (and shut down at the end); with it, the sweep joins that cluster and
+    keeps at most ``workers`` runs in flight. The run folders must then be on a
+    filesystem every node sees, under the same path.
+    """
+    ray = _import_ray()
+    own = address is None
+    if own:
+        ray.init(num_cpus=workers * threads, include_dashboard=False, log_to_driver=False,
+                 configure_logging=False)
+    else:
+        ray.init(address=address, log_to_driver=False, configure_logging=False)
+    remote = ray.remote(num_cpus=threads, max_retries=0)(_ray_execute)
+    outcomes: list[RunOutcome] = []
+    queue = list(plans)
+    limit = len(queue) if own else max(1, workers)
+    in_flight: dict = {}
+    try:
+        while queue or in_flight:
+            while queue and len(in_flight) < limit:
+                plan = queue.pop(0)
+                in_flight[remote.remote(plan)] = plan
+            ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=0.5)
+            for ref in ready:
+                plan = in_flight.pop(ref)
+                try:
+                    outcome = ray.get(ref)
+                except ray.exceptions.RayError as err:
+                    outcome = RunOutcome(plan.run.name, "failed", error=f"ray task failed: {err}")
+                outcomes.append(outcome)
+                on_done(outcome)
+            if stop.is_set():
+                raise KeyboardInterrupt
+    except BaseException:
+        stop.set()
+        # a cancelled task gets KeyboardInterrupt, which kills its run's processes
+        for ref in in_flight:
+            ray.cancel(ref, force=False)
+        deadline = time.monotonic() + _KILL_GRACE_S + 5
+        while in_flight and time.monotonic() < deadline:
+            ready, _ = ray.wait(list(in_flight), num_returns=len(in_flight), timeout=0.5)
+            for ref in ready:
+                in_flight.pop(ref)
+        raise
+    finally:
+        ray.shutdown()
+    return outcomes
+
+
+# ------------------------------------------------------------------- the whole sweep
+
+
+@dataclass
+class SweepResult:
+    """What a sweep did, run by run.
+
+    Attributes:
+        outcomes: one per run, in the sweep's run order.
+        counts: number of runs per status.
+        run_dirs: the folders of the runs that are finished.
+    """
+
+    outcomes: list[RunOutcome]
+    counts: dict[str, int] = field(default_factory=dict)
+    run_dirs: list[Path] = field(default_factory=list)
+
+    def summary(self) -> str:
+        """One line: done / skipped / failed (and interrupted, if any)."""
+        c = self.counts
+        parts = [f"{c.get('done', 0)} done", f"{c.get('skipped', 0)} skipped (finished before)",
+                 f"{c.get('failed', 0) + c.get('skipped-failed', 0)} failed"]
+        if c.get("skipped-failed"):
+            parts[-1] += f" ({c['skipped-failed']} from earlier attempts, not retried; --retry-failed reruns them)"
+        if c.get("interrupted"):
+            parts.append(f"{c['interrupted']} interrupted")
+        return f"{len(self.outcomes)} runs: " + ", ".join(parts)
+
+
+def run_threads(sweep: Sweep, workers: int) -> int:
+    """Threads of each run: the file's ``train.threads``, else cores // workers.
+
+    A run records its thread count in its config; results repeat bit for bit at
+    the same count, so a file that pins it gives the same numbers on any pool size.
+    """
+    return int(sweep.train["threads"]) if "threads" in sweep.train else threads_per_run(workers)
+
+
+def plan_runs(
+    sweep: Sweep,
+    threads: int,
+    retry_failed: bool = False,
+    command: Sequence[str] | None = None,
+) -> list[RunPlan]:
+    """One :class:`RunPlan` per run of ``sweep``; ``threads`` from :func:`run_threads`."""
+    out = sweep.out.resolve()
+    train_parser = subcommand_parser("train")
+    eval_parser = subcommand_parser("evaluate") if sweep.evaluate is not None else None
+    quiet = ["--no-progress"] if "no_progress" in _flag_actions(train_parser) else []
+    train_argv = tuple(options_to_argv({**sweep.train, "threads": threads}, train_parser) + quiet)
+    resume_argv = tuple(options_to_argv({"epochs": sweep.epochs}, train_parser) + quiet)
+    eval_argv = None if sweep.evaluate is None else tuple(options_to_argv(sweep.evaluate, eval_parser))
+    return [
+        RunPlan(
+            run=run, run_dir=out / run.name, log_dir=out / "logs", epochs=sweep.epochs,
+            train_argv=train_argv, resume_argv=resume_argv, eval_argv=eval_argv,
+            eval_envs=sweep.eval_envs_of(run),
+            threads=threads, retry_failed=retry_failed,
+            command=None if command is None else tuple(command),
+        )
+        for run in sweep.runs()
+    ]
+
+
+def write_index(sweep: Sweep, outcomes: Sequence[RunOutcome]) -> Path:
+    """Write ``OUT/runs.csv``: every run, its settings, its status and its last epoch."""
+    by_name = {o.name: o for o in outcomes}
+    rows = []
+    for run in sweep.runs():
+        run_dir = sweep.out / run.name
+        row = {"run": run.name, "env_id": run.env_id, "agent": run.agent, "seed": run.seed,
+               "overrides": json.dumps(run.overrides, sort_keys=True),
+               "status": by_name[run.name].status if run.name in by_name else "not-run",
+               "epochs": progress_epochs(run_dir), "success": "", "steps": "", "reward": "",
+               "error": by_name[run.name].error if run.name in by_name else ""}
+        try:
+            with open(run_dir / "progress.csv", newline="") as fh:
+                last = None
+                for last in csv.DictReader(fh):
+                    pass
+            if last:
+                row.update({k: last.get(k, "") for k in ("success", "steps", "reward")})
+        except FileNotFoundError:
+            pass
+        rows.append(row)
+    path = sweep.out / "runs.csv"
+    import io
+
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]) if rows else ["run"])
+    writer.writeheader()
+    writer.writerows(rows)
+    _atomic_write_text(path, buf.getvalue())
+    return path
+
+
+def run_sweep(
+    sweep: Sweep,
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    retry_failed: bool = False,
+    command: Sequence[str] | None = None,
+    progress: bool = True,
+    stop: threading.Event | None = None,
+) -> SweepResult:
+    """Run every unfinished run of ``sweep`` and write ``OUT/runs.csv``.
+
+    Args:
+        sweep: from :func:`load_sweep`.
+        backend: ``local`` (a process pool on this machine) or ``ray``.
+        workers: runs side by side (default: one per core).
+        address: a Ray cluster to join (``ray`` only).
+        retry_failed: rerun runs that left a ``failed.json``.
+        command: the ``imanet-sumo`` command prefix; None is this Python's
+            ``-m imanet_sumo.cli``. It must take the same flags (tests pass a
+            wrapper of the real CLI that makes chosen runs fail).
+        progress: show a progress bar over runs.
+        stop: set it to stop the sweep (signal handlers do).
+
+    Raises:
+        KeyboardInterrupt: if stopped; the running runs' processes are killed first.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend {backend!r}: must be one of {', '.join(BACKENDS)}")
+    if address is not None and backend != "ray":
+        raise ValueError("--address joins a Ray cluster: use it with --backend ray")
+    if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool) or workers < 1):
+        raise ValueError(f"workers={workers!r}: must be an integer >= 1")
+    if backend == "ray":
+        _import_ray()
+    workers = workers or default_workers()
+    threads = run_threads(sweep, workers)
+    plans = plan_runs(sweep, threads, retry_failed, command)
+    sweep.out.mkdir(parents=True, exist_ok=True)
+    stop = stop or threading.Event()
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(plans), desc=sweep.name, unit="run", disable=not progress, dynamic_ncols=True)
+    counts: dict[str, int] = {}
+
+    def on_done(outcome: RunOutcome) -> None:
+        counts[outcome.status] = counts.get(outcome.status, 0) + 1
+        if outcome.status == "failed":
+            bar.write(f"failed: {outcome.name}: {outcome.error}")
+        bar.update(1)
+        bar.set_postfix(done=counts.get("done", 0), skipped=counts.get("skipped", 0),
+                        failed=counts.get("failed", 0) + counts.get("skipped-failed", 0))
+
+    outcomes: list[RunOutcome] = []
+    try:
+        if backend == "local":
+            outcomes = run_local(plans, min(workers, max(1, len(plans))), on_done, stop)
+        else:
+            outcomes = run_ray(plans, workers, threads, on_done, stop, address)
+    finally:
+        bar.close()
+        write_index(sweep, outcomes)
+    order = {p.run.name: i for i, p in enumerate(plans)}
+    outcomes.sort(key=lambda o: order[o.name])
+    result = SweepResult(outcomes, counts)
+    result.run_dirs = [sweep.out / o.name for o in outcomes if o.status in ("done", "skipped")]
+    return result
+
+
+def install_stop_handlers(stop: threading.Event) -> Callable[[], None]:
+    """Make SIGINT and SIGTERM stop the sweep (main thread only); returns the undo.
+
+    The handler sets ``stop`` and raises KeyboardInterrupt in the main thread, so
+    the backend kills its runs' processes on the way out.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def handler(signum, frame):
+        stop.set()
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def undo() -> None:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+
+    return undo
+
+
+def final_frame(run_dirs: Sequence[Path]):
+    """One row per finished run (final success, steps, reward), from :mod:`analysis`."""
+    from analysis.runs import load_episodes, load_runs
+    from analysis.tables import final_metrics
+
+    paths = [str(p) for p in run_dirs]
+    return final_metrics(load_runs(paths), load_episodes(paths))
+
+
+def aggregate(sweep: Sweep, run_dirs: Sequence[Path]) -> str:
+    """The paper tables over the sweep's finished runs, written to ``OUT/report/``.
+
+    Prints (returns) every paper table that has at least one of this sweep's runs
+    in it. When :mod:`analysis` offers ``build_report`` it writes the whole report
+    (tables and figures); until then the tables alone go to ``OUT/report/``.
+    """
+    import analysis
+    from analysis.tables import paper_tables
+
+    if not run_dirs:
+        return "(no finished runs: no tables)"
+    report = sweep.out / "report"
+    build_report = getattr(analysis, "build_report", None)  # the hook to the full report
+    if build_report is not None:
+        build_report([str(p) for p in run_dirs], str(report))
+    final = final_frame(run_dirs)
+    texts = []
+    for table in paper_tables(final).values():
+        ours = table.cells[(table.cells["source"] == "ours") & (table.cells["n_seeds"] > 0)]
+        if ours.empty:
+            continue
+        if build_report is None:
+            table.write(report)
+        texts.append(table.to_markdown())
+    return "\n".join(texts) if texts else "(none of the paper tables covers this sweep's envs)"
