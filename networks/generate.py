@@ -44,6 +44,10 @@ LANE_SPEED = 50.0
 # curve stays inside its crossing cell for the smallest allowed cell length.
 JUNCTION_RADIUS = 1.5
 JUNCTION_TYPE = "priority"
+LANE_WIDTH = 3.2  # SUMO's default
+# Width of a crossing junction: a lane plus the turn curve on both sides.
+JUNCTION_SIZE = LANE_WIDTH + 2 * JUNCTION_RADIUS
+MIN_CELL_LENGTH = max(CAR_LENGTH, JUNCTION_SIZE)
 
 # netconvert options besides the input and output files. Internal links are on
 # (the default; named for clarity), turnarounds off (only the table's moves exist),
@@ -95,12 +99,14 @@ def check_cell_length(cell_length: float) -> float:
     if isinstance(cell_length, bool) or not isinstance(cell_length, (int, float)):
         raise ValueError(f"cell_length={cell_length!r}: must be a number of metres")
     value = float(cell_length)
-    # A car must fit in one cell: cars in neighbouring cells must not touch, since
-    # SUMO counts touching cars on a junction as a collision.
-    if not CAR_LENGTH < value < float("inf"):  # also rejects NaN
+    # A car must fit in one cell (SUMO counts touching cars on a junction as a
+    # collision), and a junction in its cell: with less, netconvert squeezes the
+    # edges between the nodes of a 2x2 block to stubs and the junctions overlap.
+    if not MIN_CELL_LENGTH < value < float("inf"):  # also rejects NaN
         raise ValueError(
             f"cell_length={cell_length!r}: must be a finite number of metres greater than "
-            f"the car length {CAR_LENGTH:g} m"
+            f"{MIN_CELL_LENGTH:g} (the {CAR_LENGTH:g} m car and the {JUNCTION_SIZE:g} m junction "
+            "must fit in a cell)"
         )
     return value
 
@@ -220,7 +226,7 @@ def write_plain(p: Plan, out_dir: Path) -> dict[str, Path]:
     for edge_id, a, b in p.edges:
         ET.SubElement(edges, "edge", {
             "id": edge_id, "from": a, "to": b, "numLanes": "1", "priority": "1",
-            "speed": _num(LANE_SPEED), "spreadType": "center",
+            "speed": _num(LANE_SPEED), "width": _num(LANE_WIDTH), "spreadType": "center",
         })
     _write_xml(edges, files["edges"])
 

@@ -114,7 +114,7 @@ def test_tracks_match_grid_cells(level):
         np.testing.assert_array_equal(track.cell_index(track.cell_start), np.arange(track.n_cells))
 
 
-@pytest.mark.parametrize("cell_length", [12.5, 6.0])
+@pytest.mark.parametrize("cell_length", [12.5, 7.0])
 def test_other_cell_length_scales_routes(tmp_path, cell_length):
     files = networks.build("medium", tmp_path, cell_length=cell_length)
     layout = build_layout("medium")
@@ -131,7 +131,7 @@ def test_bad_input(tmp_path):
         networks.build("foo", tmp_path)
     with pytest.raises(ValueError, match="level='foo'"):
         networks.network_files("foo")
-    for bad in (0, -1.0, 5.0, 3, float("nan"), float("inf")):
+    for bad in (0, -1.0, 5.0, 6.2, 3, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="cell_length"):
             networks.build("easy", tmp_path, cell_length=bad)
     with pytest.raises(ValueError, match="must be a number"):

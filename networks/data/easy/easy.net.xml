@@ -6,23 +6,23 @@
     <location netOffset="0.00,0.00" convBoundary="0.00,0.00,70.00,70.00" origBoundary="0.00,0.00,70.00,70.00" projParameter="!"/>
 
     <edge id=":J3_3_0" function="internal">
-        <lane id=":J3_3_0_0" index="0" speed="50.00" length="6.20" shape="35.00,38.10 35.00,31.90"/>
+        <lane id=":J3_3_0_0" index="0" speed="50.00" length="6.20" width="3.20" shape="35.00,38.10 35.00,31.90"/>
     </edge>
     <edge id=":J3_3_1" function="internal">
-        <lane id=":J3_3_1_0" index="0" speed="50.00" length="6.20" shape="31.90,35.00 38.10,35.00"/>
+        <lane id=":J3_3_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="31.90,35.00 38.10,35.00"/>
     </edge>
 
     <edge id="E3_0" from="E3_in" to="J3_3" priority="1" spreadType="center">
-        <lane id="E3_0_0" index="0" speed="50.00" length="31.90" shape="0.00,35.00 31.90,35.00"/>
+        <lane id="E3_0_0" index="0" speed="50.00" length="31.90" width="3.20" shape="0.00,35.00 31.90,35.00"/>
     </edge>
     <edge id="E3_1" from="J3_3" to="E3_out" priority="1" spreadType="center">
-        <lane id="E3_1_0" index="0" speed="50.00" length="31.90" shape="38.10,35.00 70.00,35.00"/>
+        <lane id="E3_1_0" index="0" speed="50.00" length="31.90" width="3.20" shape="38.10,35.00 70.00,35.00"/>
     </edge>
     <edge id="S3_0" from="S3_in" to="J3_3" priority="1" spreadType="center">
-        <lane id="S3_0_0" index="0" speed="50.00" length="31.90" shape="35.00,70.00 35.00,38.10"/>
+        <lane id="S3_0_0" index="0" speed="50.00" length="31.90" width="3.20" shape="35.00,70.00 35.00,38.10"/>
     </edge>
     <edge id="S3_1" from="J3_3" to="S3_out" priority="1" spreadType="center">
-        <lane id="S3_1_0" index="0" speed="50.00" length="31.90" shape="35.00,31.90 35.00,0.00"/>
+        <lane id="S3_1_0" index="0" speed="50.00" length="31.90" width="3.20" shape="35.00,31.90 35.00,0.00"/>
     </edge>
 
     <junction id="E3_in" type="dead_end" x="0.00" y="35.00" incLanes="" intLanes="" shape="0.00,36.60 0.00,33.40"/>

@@ -1,43 +1,43 @@
 <?xml version='1.0' encoding='UTF-8'?>
 <edges>
-  <edge id="E4_0" from="E4_in" to="J4_3" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="E4_1" from="J4_3" to="J4_4" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="E4_2" from="J4_4" to="J4_10" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="E4_3" from="J4_10" to="J4_11" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="E4_4" from="J4_11" to="E4_out" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="W3_0" from="W3_in" to="J3_11" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="W3_1" from="J3_11" to="J3_10" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="W3_2" from="J3_10" to="J3_4" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="W3_3" from="J3_4" to="J3_3" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="W3_4" from="J3_3" to="W3_out" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="E11_0" from="E11_in" to="J11_3" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="E11_1" from="J11_3" to="J11_4" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="E11_2" from="J11_4" to="J11_10" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="E11_3" from="J11_10" to="J11_11" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="E11_4" from="J11_11" to="E11_out" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="W10_0" from="W10_in" to="J10_11" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="W10_1" from="J10_11" to="J10_10" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="W10_2" from="J10_10" to="J10_4" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="W10_3" from="J10_4" to="J10_3" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="W10_4" from="J10_3" to="W10_out" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="S3_0" from="S3_in" to="J3_3" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="S3_1" from="J3_3" to="J4_3" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="S3_2" from="J4_3" to="J10_3" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="S3_3" from="J10_3" to="J11_3" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="S3_4" from="J11_3" to="S3_out" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="N4_0" from="N4_in" to="J11_4" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="N4_1" from="J11_4" to="J10_4" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="N4_2" from="J10_4" to="J4_4" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="N4_3" from="J4_4" to="J3_4" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="N4_4" from="J3_4" to="N4_out" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="S10_0" from="S10_in" to="J3_10" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="S10_1" from="J3_10" to="J4_10" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="S10_2" from="J4_10" to="J10_10" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="S10_3" from="J10_10" to="J11_10" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="S10_4" from="J11_10" to="S10_out" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="N11_0" from="N11_in" to="J11_11" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="N11_1" from="J11_11" to="J10_11" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="N11_2" from="J10_11" to="J4_11" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="N11_3" from="J4_11" to="J3_11" numLanes="1" priority="1" speed="50.00" spreadType="center" />
-  <edge id="N11_4" from="J3_11" to="N11_out" numLanes="1" priority="1" speed="50.00" spreadType="center" />
+  <edge id="E4_0" from="E4_in" to="J4_3" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="E4_1" from="J4_3" to="J4_4" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="E4_2" from="J4_4" to="J4_10" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="E4_3" from="J4_10" to="J4_11" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="E4_4" from="J4_11" to="E4_out" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="W3_0" from="W3_in" to="J3_11" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="W3_1" from="J3_11" to="J3_10" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="W3_2" from="J3_10" to="J3_4" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="W3_3" from="J3_4" to="J3_3" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="W3_4" from="J3_3" to="W3_out" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="E11_0" from="E11_in" to="J11_3" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="E11_1" from="J11_3" to="J11_4" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="E11_2" from="J11_4" to="J11_10" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="E11_3" from="J11_10" to="J11_11" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="E11_4" from="J11_11" to="E11_out" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="W10_0" from="W10_in" to="J10_11" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="W10_1" from="J10_11" to="J10_10" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="W10_2" from="J10_10" to="J10_4" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="W10_3" from="J10_4" to="J10_3" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="W10_4" from="J10_3" to="W10_out" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="S3_0" from="S3_in" to="J3_3" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="S3_1" from="J3_3" to="J4_3" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="S3_2" from="J4_3" to="J10_3" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="S3_3" from="J10_3" to="J11_3" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="S3_4" from="J11_3" to="S3_out" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="N4_0" from="N4_in" to="J11_4" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="N4_1" from="J11_4" to="J10_4" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="N4_2" from="J10_4" to="J4_4" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="N4_3" from="J4_4" to="J3_4" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="N4_4" from="J3_4" to="N4_out" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="S10_0" from="S10_in" to="J3_10" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="S10_1" from="J3_10" to="J4_10" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="S10_2" from="J4_10" to="J10_10" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="S10_3" from="J10_10" to="J11_10" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="S10_4" from="J11_10" to="S10_out" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="N11_0" from="N11_in" to="J11_11" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="N11_1" from="J11_11" to="J10_11" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="N11_2" from="J10_11" to="J4_11" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="N11_3" from="J4_11" to="J3_11" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
+  <edge id="N11_4" from="J3_11" to="N11_out" numLanes="1" priority="1" speed="50.00" width="3.20" spreadType="center" />
 </edges>

@@ -6,365 +6,365 @@
     <location netOffset="0.00,0.00" convBoundary="0.00,0.00,150.00,150.00" origBoundary="0.00,0.00,150.00,150.00" projParameter="!"/>
 
     <edge id=":J10_10_0" function="internal">
-        <lane id=":J10_10_0_0" index="0" speed="50.00" length="5.00" shape="105.00,48.10 104.81,46.74 104.22,45.77 103.26,45.19 101.90,45.00"/>
+        <lane id=":J10_10_0_0" index="0" speed="50.00" length="5.00" width="3.20" shape="105.00,48.10 104.81,46.74 104.22,45.77 103.26,45.19 101.90,45.00"/>
     </edge>
     <edge id=":J10_10_1" function="internal">
-        <lane id=":J10_10_1_0" index="0" speed="50.00" length="6.20" shape="105.00,48.10 105.00,41.90"/>
+        <lane id=":J10_10_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="105.00,48.10 105.00,41.90"/>
     </edge>
     <edge id=":J10_10_2" function="internal">
-        <lane id=":J10_10_2_0" index="0" speed="50.00" length="6.20" shape="108.10,45.00 101.90,45.00"/>
+        <lane id=":J10_10_2_0" index="0" speed="50.00" length="6.20" width="3.20" shape="108.10,45.00 101.90,45.00"/>
     </edge>
     <edge id=":J10_10_3" function="internal">
-        <lane id=":J10_10_3_0" index="0" speed="50.00" length="1.37" shape="108.10,45.00 106.74,44.81"/>
+        <lane id=":J10_10_3_0" index="0" speed="50.00" length="1.37" width="3.20" shape="108.10,45.00 106.74,44.81"/>
     </edge>
     <edge id=":J10_10_4" function="internal">
-        <lane id=":J10_10_4_0" index="0" speed="50.00" length="3.63" shape="106.74,44.81 105.78,44.23 105.19,43.26 105.00,41.90"/>
+        <lane id=":J10_10_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="106.74,44.81 105.78,44.23 105.19,43.26 105.00,41.90"/>
     </edge>
     <edge id=":J10_11_0" function="internal">
-        <lane id=":J10_11_0_0" index="0" speed="50.00" length="5.00" shape="118.10,45.00 116.74,45.19 115.78,45.77 115.19,46.74 115.00,48.10"/>
+        <lane id=":J10_11_0_0" index="0" speed="50.00" length="5.00" width="3.20" shape="118.10,45.00 116.74,45.19 115.78,45.77 115.19,46.74 115.00,48.10"/>
     </edge>
     <edge id=":J10_11_1" function="internal">
-        <lane id=":J10_11_1_0" index="0" speed="50.00" length="6.20" shape="118.10,45.00 111.90,45.00"/>
+        <lane id=":J10_11_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="118.10,45.00 111.90,45.00"/>
     </edge>
     <edge id=":J10_11_2" function="internal">
-        <lane id=":J10_11_2_0" index="0" speed="50.00" length="6.20" shape="115.00,41.90 115.00,48.10"/>
+        <lane id=":J10_11_2_0" index="0" speed="50.00" length="6.20" width="3.20" shape="115.00,41.90 115.00,48.10"/>
     </edge>
     <edge id=":J10_11_3" function="internal">
-        <lane id=":J10_11_3_0" index="0" speed="50.00" length="1.37" shape="115.00,41.90 114.81,43.26"/>
+        <lane id=":J10_11_3_0" index="0" speed="50.00" length="1.37" width="3.20" shape="115.00,41.90 114.81,43.26"/>
     </edge>
     <edge id=":J10_11_4" function="internal">
-        <lane id=":J10_11_4_0" index="0" speed="50.00" length="3.63" shape="114.81,43.26 114.22,44.23 113.26,44.81 111.90,45.00"/>
+        <lane id=":J10_11_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="114.81,43.26 114.22,44.23 113.26,44.81 111.90,45.00"/>
     </edge>
     <edge id=":J10_3_0" function="internal">
-        <lane id=":J10_3_0_0" index="0" speed="50.00" length="5.00" shape="35.00,48.10 34.81,46.74 34.23,45.77 33.26,45.19 31.90,45.00"/>
+        <lane id=":J10_3_0_0" index="0" speed="50.00" length="5.00" width="3.20" shape="35.00,48.10 34.81,46.74 34.23,45.77 33.26,45.19 31.90,45.00"/>
     </edge>
     <edge id=":J10_3_1" function="internal">
-        <lane id=":J10_3_1_0" index="0" speed="50.00" length="6.20" shape="35.00,48.10 35.00,41.90"/>
+        <lane id=":J10_3_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="35.00,48.10 35.00,41.90"/>
     </edge>
     <edge id=":J10_3_2" function="internal">
-        <lane id=":J10_3_2_0" index="0" speed="50.00" length="6.20" shape="38.10,45.00 31.90,45.00"/>
+        <lane id=":J10_3_2_0" index="0" speed="50.00" length="6.20" width="3.20" shape="38.10,45.00 31.90,45.00"/>
     </edge>
     <edge id=":J10_3_3" function="internal">
-        <lane id=":J10_3_3_0" index="0" speed="50.00" length="1.37" shape="38.10,45.00 36.74,44.81"/>
+        <lane id=":J10_3_3_0" index="0" speed="50.00" length="1.37" width="3.20" shape="38.10,45.00 36.74,44.81"/>
     </edge>
     <edge id=":J10_3_4" function="internal">
-        <lane id=":J10_3_4_0" index="0" speed="50.00" length="3.63" shape="36.74,44.81 35.77,44.23 35.19,43.26 35.00,41.90"/>
+        <lane id=":J10_3_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="36.74,44.81 35.77,44.23 35.19,43.26 35.00,41.90"/>
     </edge>
     <edge id=":J10_4_0" function="internal">
-        <lane id=":J10_4_0_0" index="0" speed="50.00" length="5.00" shape="48.10,45.00 46.74,45.19 45.77,45.77 45.19,46.74 45.00,48.10"/>
+        <lane id=":J10_4_0_0" index="0" speed="50.00" length="5.00" width="3.20" shape="48.10,45.00 46.74,45.19 45.77,45.77 45.19,46.74 45.00,48.10"/>
     </edge>
     <edge id=":J10_4_1" function="internal">
-        <lane id=":J10_4_1_0" index="0" speed="50.00" length="6.20" shape="48.10,45.00 41.90,45.00"/>
+        <lane id=":J10_4_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="48.10,45.00 41.90,45.00"/>
     </edge>
     <edge id=":J10_4_2" function="internal">
-        <lane id=":J10_4_2_0" index="0" speed="50.00" length="6.20" shape="45.00,41.90 45.00,48.10"/>
+        <lane id=":J10_4_2_0" index="0" speed="50.00" length="6.20" width="3.20" shape="45.00,41.90 45.00,48.10"/>
     </edge>
     <edge id=":J10_4_3" function="internal">
-        <lane id=":J10_4_3_0" index="0" speed="50.00" length="1.37" shape="45.00,41.90 44.81,43.26"/>
+        <lane id=":J10_4_3_0" index="0" speed="50.00" length="1.37" width="3.20" shape="45.00,41.90 44.81,43.26"/>
     </edge>
     <edge id=":J10_4_4" function="internal">
-        <lane id=":J10_4_4_0" index="0" speed="50.00" length="3.63" shape="44.81,43.26 44.23,44.23 43.26,44.81 41.90,45.00"/>
+        <lane id=":J10_4_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="44.81,43.26 44.23,44.23 43.26,44.81 41.90,45.00"/>
     </edge>
     <edge id=":J11_10_0" function="internal">
-        <lane id=":J11_10_0_0" index="0" speed="50.00" length="6.20" shape="105.00,38.10 105.00,31.90"/>
+        <lane id=":J11_10_0_0" index="0" speed="50.00" length="6.20" width="3.20" shape="105.00,38.10 105.00,31.90"/>
     </edge>
     <edge id=":J11_10_1" function="internal">
-        <lane id=":J11_10_1_0" index="0" speed="50.00" length="1.37" shape="105.00,38.10 105.19,36.74"/>
+        <lane id=":J11_10_1_0" index="0" speed="50.00" length="1.37" width="3.20" shape="105.00,38.10 105.19,36.74"/>
     </edge>
     <edge id=":J11_10_4" function="internal">
-        <lane id=":J11_10_4_0" index="0" speed="50.00" length="3.63" shape="105.19,36.74 105.78,35.77 106.74,35.19 108.10,35.00"/>
+        <lane id=":J11_10_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="105.19,36.74 105.78,35.77 106.74,35.19 108.10,35.00"/>
     </edge>
     <edge id=":J11_10_2" function="internal">
-        <lane id=":J11_10_2_0" index="0" speed="50.00" length="5.00" shape="101.90,35.00 103.26,34.81 104.22,34.23 104.81,33.26 105.00,31.90"/>
+        <lane id=":J11_10_2_0" index="0" speed="50.00" length="5.00" width="3.20" shape="101.90,35.00 103.26,34.81 104.22,34.23 104.81,33.26 105.00,31.90"/>
     </edge>
     <edge id=":J11_10_3" function="internal">
-        <lane id=":J11_10_3_0" index="0" speed="50.00" length="6.20" shape="101.90,35.00 108.10,35.00"/>
+        <lane id=":J11_10_3_0" index="0" speed="50.00" length="6.20" width="3.20" shape="101.90,35.00 108.10,35.00"/>
     </edge>
     <edge id=":J11_11_0" function="internal">
-        <lane id=":J11_11_0_0" index="0" speed="50.00" length="5.00" shape="115.00,31.90 115.19,33.26 115.78,34.23 116.74,34.81 118.10,35.00"/>
+        <lane id=":J11_11_0_0" index="0" speed="50.00" length="5.00" width="3.20" shape="115.00,31.90 115.19,33.26 115.78,34.23 116.74,34.81 118.10,35.00"/>
     </edge>
     <edge id=":J11_11_1" function="internal">
-        <lane id=":J11_11_1_0" index="0" speed="50.00" length="6.20" shape="115.00,31.90 115.00,38.10"/>
+        <lane id=":J11_11_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="115.00,31.90 115.00,38.10"/>
     </edge>
     <edge id=":J11_11_2" function="internal">
-        <lane id=":J11_11_2_0" index="0" speed="50.00" length="6.20" shape="111.90,35.00 118.10,35.00"/>
+        <lane id=":J11_11_2_0" index="0" speed="50.00" length="6.20" width="3.20" shape="111.90,35.00 118.10,35.00"/>
     </edge>
     <edge id=":J11_11_3" function="internal">
-        <lane id=":J11_11_3_0" index="0" speed="50.00" length="1.37" shape="111.90,35.00 113.26,35.19"/>
+        <lane id=":J11_11_3_0" index="0" speed="50.00" length="1.37" width="3.20" shape="111.90,35.00 113.26,35.19"/>
     </edge>
     <edge id=":J11_11_4" function="internal">
-        <lane id=":J11_11_4_0" index="0" speed="50.00" length="3.63" shape="113.26,35.19 114.22,35.77 114.81,36.74 115.00,38.10"/>
+        <lane id=":J11_11_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="113.26,35.19 114.22,35.77 114.81,36.74 115.00,38.10"/>
     </edge>
     <edge id=":J11_3_0" function="internal">
-        <lane id=":J11_3_0_0" index="0" speed="50.00" length="6.20" shape="35.00,38.10 35.00,31.90"/>
+        <lane id=":J11_3_0_0" index="0" speed="50.00" length="6.20" width="3.20" shape="35.00,38.10 35.00,31.90"/>
     </edge>
     <edge id=":J11_3_1" function="internal">
-        <lane id=":J11_3_1_0" index="0" speed="50.00" length="1.37" shape="35.00,38.10 35.19,36.74"/>
+        <lane id=":J11_3_1_0" index="0" speed="50.00" length="1.37" width="3.20" shape="35.00,38.10 35.19,36.74"/>
     </edge>
     <edge id=":J11_3_4" function="internal">
-        <lane id=":J11_3_4_0" index="0" speed="50.00" length="3.63" shape="35.19,36.74 35.77,35.77 36.74,35.19 38.10,35.00"/>
+        <lane id=":J11_3_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="35.19,36.74 35.77,35.77 36.74,35.19 38.10,35.00"/>
     </edge>
     <edge id=":J11_3_2" function="internal">
-        <lane id=":J11_3_2_0" index="0" speed="50.00" length="5.00" shape="31.90,35.00 33.26,34.81 34.23,34.23 34.81,33.26 35.00,31.90"/>
+        <lane id=":J11_3_2_0" index="0" speed="50.00" length="5.00" width="3.20" shape="31.90,35.00 33.26,34.81 34.23,34.23 34.81,33.26 35.00,31.90"/>
     </edge>
     <edge id=":J11_3_3" function="internal">
-        <lane id=":J11_3_3_0" index="0" speed="50.00" length="6.20" shape="31.90,35.00 38.10,35.00"/>
+        <lane id=":J11_3_3_0" index="0" speed="50.00" length="6.20" width="3.20" shape="31.90,35.00 38.10,35.00"/>
     </edge>
     <edge id=":J11_4_0" function="internal">
-        <lane id=":J11_4_0_0" index="0" speed="50.00" length="5.00" shape="45.00,31.90 45.19,33.26 45.77,34.23 46.74,34.81 48.10,35.00"/>
+        <lane id=":J11_4_0_0" index="0" speed="50.00" length="5.00" width="3.20" shape="45.00,31.90 45.19,33.26 45.77,34.23 46.74,34.81 48.10,35.00"/>
     </edge>
     <edge id=":J11_4_1" function="internal">
-        <lane id=":J11_4_1_0" index="0" speed="50.00" length="6.20" shape="45.00,31.90 45.00,38.10"/>
+        <lane id=":J11_4_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="45.00,31.90 45.00,38.10"/>
     </edge>
     <edge id=":J11_4_2" function="internal">
-        <lane id=":J11_4_2_0" index="0" speed="50.00" length="6.20" shape="41.90,35.00 48.10,35.00"/>
+        <lane id=":J11_4_2_0" index="0" speed="50.00" length="6.20" width="3.20" shape="41.90,35.00 48.10,35.00"/>
     </edge>
     <edge id=":J11_4_3" function="internal">
-        <lane id=":J11_4_3_0" index="0" speed="50.00" length="1.37" shape="41.90,35.00 43.26,35.19"/>
+        <lane id=":J11_4_3_0" index="0" speed="50.00" length="1.37" width="3.20" shape="41.90,35.00 43.26,35.19"/>
     </edge>
     <edge id=":J11_4_4" function="internal">
-        <lane id=":J11_4_4_0" index="0" speed="50.00" length="3.63" shape="43.26,35.19 44.23,35.77 44.81,36.74 45.00,38.10"/>
+        <lane id=":J11_4_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="43.26,35.19 44.23,35.77 44.81,36.74 45.00,38.10"/>
     </edge>
     <edge id=":J3_10_0" function="internal">
-        <lane id=":J3_10_0_0" index="0" speed="50.00" length="5.00" shape="105.00,118.10 104.81,116.74 104.22,115.78 103.26,115.19 101.90,115.00"/>
+        <lane id=":J3_10_0_0" index="0" speed="50.00" length="5.00" width="3.20" shape="105.00,118.10 104.81,116.74 104.22,115.78 103.26,115.19 101.90,115.00"/>
     </edge>
     <edge id=":J3_10_1" function="internal">
-        <lane id=":J3_10_1_0" index="0" speed="50.00" length="6.20" shape="105.00,118.10 105.00,111.90"/>
+        <lane id=":J3_10_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="105.00,118.10 105.00,111.90"/>
     </edge>
     <edge id=":J3_10_2" function="internal">
-        <lane id=":J3_10_2_0" index="0" speed="50.00" length="6.20" shape="108.10,115.00 101.90,115.00"/>
+        <lane id=":J3_10_2_0" index="0" speed="50.00" length="6.20" width="3.20" shape="108.10,115.00 101.90,115.00"/>
     </edge>
     <edge id=":J3_10_3" function="internal">
-        <lane id=":J3_10_3_0" index="0" speed="50.00" length="1.37" shape="108.10,115.00 106.74,114.81"/>
+        <lane id=":J3_10_3_0" index="0" speed="50.00" length="1.37" width="3.20" shape="108.10,115.00 106.74,114.81"/>
     </edge>
     <edge id=":J3_10_4" function="internal">
-        <lane id=":J3_10_4_0" index="0" speed="50.00" length="3.63" shape="106.74,114.81 105.78,114.22 105.19,113.26 105.00,111.90"/>
+        <lane id=":J3_10_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="106.74,114.81 105.78,114.22 105.19,113.26 105.00,111.90"/>
     </edge>
     <edge id=":J3_11_0" function="internal">
-        <lane id=":J3_11_0_0" index="0" speed="50.00" length="5.00" shape="118.10,115.00 116.74,115.19 115.78,115.78 115.19,116.74 115.00,118.10"/>
+        <lane id=":J3_11_0_0" index="0" speed="50.00" length="5.00" width="3.20" shape="118.10,115.00 116.74,115.19 115.78,115.78 115.19,116.74 115.00,118.10"/>
     </edge>
     <edge id=":J3_11_1" function="internal">
-        <lane id=":J3_11_1_0" index="0" speed="50.00" length="6.20" shape="118.10,115.00 111.90,115.00"/>
+        <lane id=":J3_11_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="118.10,115.00 111.90,115.00"/>
     </edge>
     <edge id=":J3_11_2" function="internal">
-        <lane id=":J3_11_2_0" index="0" speed="50.00" length="6.20" shape="115.00,111.90 115.00,118.10"/>
+        <lane id=":J3_11_2_0" index="0" speed="50.00" length="6.20" width="3.20" shape="115.00,111.90 115.00,118.10"/>
     </edge>
     <edge id=":J3_11_3" function="internal">
-        <lane id=":J3_11_3_0" index="0" speed="50.00" length="1.37" shape="115.00,111.90 114.81,113.26"/>
+        <lane id=":J3_11_3_0" index="0" speed="50.00" length="1.37" width="3.20" shape="115.00,111.90 114.81,113.26"/>
     </edge>
     <edge id=":J3_11_4" function="internal">
-        <lane id=":J3_11_4_0" index="0" speed="50.00" length="3.63" shape="114.81,113.26 114.22,114.22 113.26,114.81 111.90,115.00"/>
+        <lane id=":J3_11_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="114.81,113.26 114.22,114.22 113.26,114.81 111.90,115.00"/>
     </edge>
     <edge id=":J3_3_0" function="internal">
-        <lane id=":J3_3_0_0" index="0" speed="50.00" length="5.00" shape="35.00,118.10 34.81,116.74 34.23,115.78 33.26,115.19 31.90,115.00"/>
+        <lane id=":J3_3_0_0" index="0" speed="50.00" length="5.00" width="3.20" shape="35.00,118.10 34.81,116.74 34.23,115.78 33.26,115.19 31.90,115.00"/>
     </edge>
     <edge id=":J3_3_1" function="internal">
-        <lane id=":J3_3_1_0" index="0" speed="50.00" length="6.20" shape="35.00,118.10 35.00,111.90"/>
+        <lane id=":J3_3_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="35.00,118.10 35.00,111.90"/>
     </edge>
     <edge id=":J3_3_2" function="internal">
-        <lane id=":J3_3_2_0" index="0" speed="50.00" length="6.20" shape="38.10,115.00 31.90,115.00"/>
+        <lane id=":J3_3_2_0" index="0" speed="50.00" length="6.20" width="3.20" shape="38.10,115.00 31.90,115.00"/>
     </edge>
     <edge id=":J3_3_3" function="internal">
-        <lane id=":J3_3_3_0" index="0" speed="50.00" length="1.37" shape="38.10,115.00 36.74,114.81"/>
+        <lane id=":J3_3_3_0" index="0" speed="50.00" length="1.37" width="3.20" shape="38.10,115.00 36.74,114.81"/>
     </edge>
     <edge id=":J3_3_4" function="internal">
-        <lane id=":J3_3_4_0" index="0" speed="50.00" length="3.63" shape="36.74,114.81 35.77,114.22 35.19,113.26 35.00,111.90"/>
+        <lane id=":J3_3_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="36.74,114.81 35.77,114.22 35.19,113.26 35.00,111.90"/>
     </edge>
     <edge id=":J3_4_0" function="internal">
-        <lane id=":J3_4_0_0" index="0" speed="50.00" length="5.00" shape="48.10,115.00 46.74,115.19 45.77,115.78 45.19,116.74 45.00,118.10"/>
+        <lane id=":J3_4_0_0" index="0" speed="50.00" length="5.00" width="3.20" shape="48.10,115.00 46.74,115.19 45.77,115.78 45.19,116.74 45.00,118.10"/>
     </edge>
     <edge id=":J3_4_1" function="internal">
-        <lane id=":J3_4_1_0" index="0" speed="50.00" length="6.20" shape="48.10,115.00 41.90,115.00"/>
+        <lane id=":J3_4_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="48.10,115.00 41.90,115.00"/>
     </edge>
     <edge id=":J3_4_2" function="internal">
-        <lane id=":J3_4_2_0" index="0" speed="50.00" length="6.20" shape="45.00,111.90 45.00,118.10"/>
+        <lane id=":J3_4_2_0" index="0" speed="50.00" length="6.20" width="3.20" shape="45.00,111.90 45.00,118.10"/>
     </edge>
     <edge id=":J3_4_3" function="internal">
-        <lane id=":J3_4_3_0" index="0" speed="50.00" length="1.37" shape="45.00,111.90 44.81,113.26"/>
+        <lane id=":J3_4_3_0" index="0" speed="50.00" length="1.37" width="3.20" shape="45.00,111.90 44.81,113.26"/>
     </edge>
     <edge id=":J3_4_4" function="internal">
-        <lane id=":J3_4_4_0" index="0" speed="50.00" length="3.63" shape="44.81,113.26 44.23,114.22 43.26,114.81 41.90,115.00"/>
+        <lane id=":J3_4_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="44.81,113.26 44.23,114.22 43.26,114.81 41.90,115.00"/>
     </edge>
     <edge id=":J4_10_0" function="internal">
-        <lane id=":J4_10_0_0" index="0" speed="50.00" length="6.20" shape="105.00,108.10 105.00,101.90"/>
+        <lane id=":J4_10_0_0" index="0" speed="50.00" length="6.20" width="3.20" shape="105.00,108.10 105.00,101.90"/>
     </edge>
     <edge id=":J4_10_1" function="internal">
-        <lane id=":J4_10_1_0" index="0" speed="50.00" length="1.37" shape="105.00,108.10 105.19,106.74"/>
+        <lane id=":J4_10_1_0" index="0" speed="50.00" length="1.37" width="3.20" shape="105.00,108.10 105.19,106.74"/>
     </edge>
     <edge id=":J4_10_4" function="internal">
-        <lane id=":J4_10_4_0" index="0" speed="50.00" length="3.63" shape="105.19,106.74 105.78,105.78 106.74,105.19 108.10,105.00"/>
+        <lane id=":J4_10_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="105.19,106.74 105.78,105.78 106.74,105.19 108.10,105.00"/>
     </edge>
     <edge id=":J4_10_2" function="internal">
-        <lane id=":J4_10_2_0" index="0" speed="50.00" length="5.00" shape="101.90,105.00 103.26,104.81 104.22,104.22 104.81,103.26 105.00,101.90"/>
+        <lane id=":J4_10_2_0" index="0" speed="50.00" length="5.00" width="3.20" shape="101.90,105.00 103.26,104.81 104.22,104.22 104.81,103.26 105.00,101.90"/>
     </edge>
     <edge id=":J4_10_3" function="internal">
-        <lane id=":J4_10_3_0" index="0" speed="50.00" length="6.20" shape="101.90,105.00 108.10,105.00"/>
+        <lane id=":J4_10_3_0" index="0" speed="50.00" length="6.20" width="3.20" shape="101.90,105.00 108.10,105.00"/>
     </edge>
     <edge id=":J4_11_0" function="internal">
-        <lane id=":J4_11_0_0" index="0" speed="50.00" length="5.00" shape="115.00,101.90 115.19,103.26 115.78,104.22 116.74,104.81 118.10,105.00"/>
+        <lane id=":J4_11_0_0" index="0" speed="50.00" length="5.00" width="3.20" shape="115.00,101.90 115.19,103.26 115.78,104.22 116.74,104.81 118.10,105.00"/>
     </edge>
     <edge id=":J4_11_1" function="internal">
-        <lane id=":J4_11_1_0" index="0" speed="50.00" length="6.20" shape="115.00,101.90 115.00,108.10"/>
+        <lane id=":J4_11_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="115.00,101.90 115.00,108.10"/>
     </edge>
     <edge id=":J4_11_2" function="internal">
-        <lane id=":J4_11_2_0" index="0" speed="50.00" length="6.20" shape="111.90,105.00 118.10,105.00"/>
+        <lane id=":J4_11_2_0" index="0" speed="50.00" length="6.20" width="3.20" shape="111.90,105.00 118.10,105.00"/>
     </edge>
     <edge id=":J4_11_3" function="internal">
-        <lane id=":J4_11_3_0" index="0" speed="50.00" length="1.37" shape="111.90,105.00 113.26,105.19"/>
+        <lane id=":J4_11_3_0" index="0" speed="50.00" length="1.37" width="3.20" shape="111.90,105.00 113.26,105.19"/>
     </edge>
     <edge id=":J4_11_4" function="internal">
-        <lane id=":J4_11_4_0" index="0" speed="50.00" length="3.63" shape="113.26,105.19 114.22,105.78 114.81,106.74 115.00,108.10"/>
+        <lane id=":J4_11_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="113.26,105.19 114.22,105.78 114.81,106.74 115.00,108.10"/>
     </edge>
     <edge id=":J4_3_0" function="internal">
-        <lane id=":J4_3_0_0" index="0" speed="50.00" length="6.20" shape="35.00,108.10 35.00,101.90"/>
+        <lane id=":J4_3_0_0" index="0" speed="50.00" length="6.20" width="3.20" shape="35.00,108.10 35.00,101.90"/>
     </edge>
     <edge id=":J4_3_1" function="internal">
-        <lane id=":J4_3_1_0" index="0" speed="50.00" length="1.37" shape="35.00,108.10 35.19,106.74"/>
+        <lane id=":J4_3_1_0" index="0" speed="50.00" length="1.37" width="3.20" shape="35.00,108.10 35.19,106.74"/>
     </edge>
     <edge id=":J4_3_4" function="internal">
-        <lane id=":J4_3_4_0" index="0" speed="50.00" length="3.63" shape="35.19,106.74 35.77,105.78 36.74,105.19 38.10,105.00"/>
+        <lane id=":J4_3_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="35.19,106.74 35.77,105.78 36.74,105.19 38.10,105.00"/>
     </edge>
     <edge id=":J4_3_2" function="internal">
-        <lane id=":J4_3_2_0" index="0" speed="50.00" length="5.00" shape="31.90,105.00 33.26,104.81 34.23,104.22 34.81,103.26 35.00,101.90"/>
+        <lane id=":J4_3_2_0" index="0" speed="50.00" length="5.00" width="3.20" shape="31.90,105.00 33.26,104.81 34.23,104.22 34.81,103.26 35.00,101.90"/>
     </edge>
     <edge id=":J4_3_3" function="internal">
-        <lane id=":J4_3_3_0" index="0" speed="50.00" length="6.20" shape="31.90,105.00 38.10,105.00"/>
+        <lane id=":J4_3_3_0" index="0" speed="50.00" length="6.20" width="3.20" shape="31.90,105.00 38.10,105.00"/>
     </edge>
     <edge id=":J4_4_0" function="internal">
-        <lane id=":J4_4_0_0" index="0" speed="50.00" length="5.00" shape="45.00,101.90 45.19,103.26 45.77,104.22 46.74,104.81 48.10,105.00"/>
+        <lane id=":J4_4_0_0" index="0" speed="50.00" length="5.00" width="3.20" shape="45.00,101.90 45.19,103.26 45.77,104.22 46.74,104.81 48.10,105.00"/>
     </edge>
     <edge id=":J4_4_1" function="internal">
-        <lane id=":J4_4_1_0" index="0" speed="50.00" length="6.20" shape="45.00,101.90 45.00,108.10"/>
+        <lane id=":J4_4_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="45.00,101.90 45.00,108.10"/>
     </edge>
     <edge id=":J4_4_2" function="internal">
-        <lane id=":J4_4_2_0" index="0" speed="50.00" length="6.20" shape="41.90,105.00 48.10,105.00"/>
+        <lane id=":J4_4_2_0" index="0" speed="50.00" length="6.20" width="3.20" shape="41.90,105.00 48.10,105.00"/>
     </edge>
     <edge id=":J4_4_3" function="internal">
-        <lane id=":J4_4_3_0" index="0" speed="50.00" length="1.37" shape="41.90,105.00 43.26,105.19"/>
+        <lane id=":J4_4_3_0" index="0" speed="50.00" length="1.37" width="3.20" shape="41.90,105.00 43.26,105.19"/>
     </edge>
     <edge id=":J4_4_4" function="internal">
-        <lane id=":J4_4_4_0" index="0" speed="50.00" length="3.63" shape="43.26,105.19 44.23,105.78 44.81,106.74 45.00,108.10"/>
+        <lane id=":J4_4_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="43.26,105.19 44.23,105.78 44.81,106.74 45.00,108.10"/>
     </edge>
 
     <edge id="E11_0" from="E11_in" to="J11_3" priority="1" spreadType="center">
-        <lane id="E11_0_0" index="0" speed="50.00" length="31.90" shape="0.00,35.00 31.90,35.00"/>
+        <lane id="E11_0_0" index="0" speed="50.00" length="31.90" width="3.20" shape="0.00,35.00 31.90,35.00"/>
     </edge>
     <edge id="E11_1" from="J11_3" to="J11_4" priority="1" spreadType="center">
-        <lane id="E11_1_0" index="0" speed="50.00" length="3.80" shape="38.10,35.00 41.90,35.00"/>
+        <lane id="E11_1_0" index="0" speed="50.00" length="3.80" width="3.20" shape="38.10,35.00 41.90,35.00"/>
     </edge>
     <edge id="E11_2" from="J11_4" to="J11_10" priority="1" spreadType="center">
-        <lane id="E11_2_0" index="0" speed="50.00" length="53.80" shape="48.10,35.00 101.90,35.00"/>
+        <lane id="E11_2_0" index="0" speed="50.00" length="53.80" width="3.20" shape="48.10,35.00 101.90,35.00"/>
     </edge>
     <edge id="E11_3" from="J11_10" to="J11_11" priority="1" spreadType="center">
-        <lane id="E11_3_0" index="0" speed="50.00" length="3.80" shape="108.10,35.00 111.90,35.00"/>
+        <lane id="E11_3_0" index="0" speed="50.00" length="3.80" width="3.20" shape="108.10,35.00 111.90,35.00"/>
     </edge>
     <edge id="E11_4" from="J11_11" to="E11_out" priority="1" spreadType="center">
-        <lane id="E11_4_0" index="0" speed="50.00" length="31.90" shape="118.10,35.00 150.00,35.00"/>
+        <lane id="E11_4_0" index="0" speed="50.00" length="31.90" width="3.20" shape="118.10,35.00 150.00,35.00"/>
     </edge>
     <edge id="E4_0" from="E4_in" to="J4_3" priority="1" spreadType="center">
-        <lane id="E4_0_0" index="0" speed="50.00" length="31.90" shape="0.00,105.00 31.90,105.00"/>
+        <lane id="E4_0_0" index="0" speed="50.00" length="31.90" width="3.20" shape="0.00,105.00 31.90,105.00"/>
     </edge>
     <edge id="E4_1" from="J4_3" to="J4_4" priority="1" spreadType="center">
-        <lane id="E4_1_0" index="0" speed="50.00" length="3.80" shape="38.10,105.00 41.90,105.00"/>
+        <lane id="E4_1_0" index="0" speed="50.00" length="3.80" width="3.20" shape="38.10,105.00 41.90,105.00"/>
     </edge>
     <edge id="E4_2" from="J4_4" to="J4_10" priority="1" spreadType="center">
-        <lane id="E4_2_0" index="0" speed="50.00" length="53.80" shape="48.10,105.00 101.90,105.00"/>
+        <lane id="E4_2_0" index="0" speed="50.00" length="53.80" width="3.20" shape="48.10,105.00 101.90,105.00"/>
     </edge>
     <edge id="E4_3" from="J4_10" to="J4_11" priority="1" spreadType="center">
-        <lane id="E4_3_0" index="0" speed="50.00" length="3.80" shape="108.10,105.00 111.90,105.00"/>
+        <lane id="E4_3_0" index="0" speed="50.00" length="3.80" width="3.20" shape="108.10,105.00 111.90,105.00"/>
     </edge>
     <edge id="E4_4" from="J4_11" to="E4_out" priority="1" spreadType="center">
-        <lane id="E4_4_0" index="0" speed="50.00" length="31.90" shape="118.10,105.00 150.00,105.00"/>
+        <lane id="E4_4_0" index="0" speed="50.00" length="31.90" width="3.20" shape="118.10,105.00 150.00,105.00"/>
     </edge>
     <edge id="N11_0" from="N11_in" to="J11_11" priority="1" spreadType="center">
-        <lane id="N11_0_0" index="0" speed="50.00" length="31.90" shape="115.00,0.00 115.00,31.90"/>
+        <lane id="N11_0_0" index="0" speed="50.00" length="31.90" width="3.20" shape="115.00,0.00 115.00,31.90"/>
     </edge>
     <edge id="N11_1" from="J11_11" to="J10_11" priority="1" spreadType="center">
-        <lane id="N11_1_0" index="0" speed="50.00" length="3.80" shape="115.00,38.10 115.00,41.90"/>
+        <lane id="N11_1_0" index="0" speed="50.00" length="3.80" width="3.20" shape="115.00,38.10 115.00,41.90"/>
     </edge>
     <edge id="N11_2" from="J10_11" to="J4_11" priority="1" spreadType="center">
-        <lane id="N11_2_0" index="0" speed="50.00" length="53.80" shape="115.00,48.10 115.00,101.90"/>
+        <lane id="N11_2_0" index="0" speed="50.00" length="53.80" width="3.20" shape="115.00,48.10 115.00,101.90"/>
     </edge>
     <edge id="N11_3" from="J4_11" to="J3_11" priority="1" spreadType="center">
-        <lane id="N11_3_0" index="0" speed="50.00" length="3.80" shape="115.00,108.10 115.00,111.90"/>
+        <lane id="N11_3_0" index="0" speed="50.00" length="3.80" width="3.20" shape="115.00,108.10 115.00,111.90"/>
     </edge>
     <edge id="N11_4" from="J3_11" to="N11_out" priority="1" spreadType="center">
-        <lane id="N11_4_0" index="0" speed="50.00" length="31.90" shape="115.00,118.10 115.00,150.00"/>
+        <lane id="N11_4_0" index="0" speed="50.00" length="31.90" width="3.20" shape="115.00,118.10 115.00,150.00"/>
     </edge>
     <edge id="N4_0" from="N4_in" to="J11_4" priority="1" spreadType="center">
-        <lane id="N4_0_0" index="0" speed="50.00" length="31.90" shape="45.00,0.00 45.00,31.90"/>
+        <lane id="N4_0_0" index="0" speed="50.00" length="31.90" width="3.20" shape="45.00,0.00 45.00,31.90"/>
     </edge>
     <edge id="N4_1" from="J11_4" to="J10_4" priority="1" spreadType="center">
-        <lane id="N4_1_0" index="0" speed="50.00" length="3.80" shape="45.00,38.10 45.00,41.90"/>
+        <lane id="N4_1_0" index="0" speed="50.00" length="3.80" width="3.20" shape="45.00,38.10 45.00,41.90"/>
     </edge>
     <edge id="N4_2" from="J10_4" to="J4_4" priority="1" spreadType="center">
-        <lane id="N4_2_0" index="0" speed="50.00" length="53.80" shape="45.00,48.10 45.00,101.90"/>
+        <lane id="N4_2_0" index="0" speed="50.00" length="53.80" width="3.20" shape="45.00,48.10 45.00,101.90"/>
     </edge>
     <edge id="N4_3" from="J4_4" to="J3_4" priority="1" spreadType="center">
-        <lane id="N4_3_0" index="0" speed="50.00" length="3.80" shape="45.00,108.10 45.00,111.90"/>
+        <lane id="N4_3_0" index="0" speed="50.00" length="3.80" width="3.20" shape="45.00,108.10 45.00,111.90"/>
     </edge>
     <edge id="N4_4" from="J3_4" to="N4_out" priority="1" spreadType="center">
-        <lane id="N4_4_0" index="0" speed="50.00" length="31.90" shape="45.00,118.10 45.00,150.00"/>
+        <lane id="N4_4_0" index="0" speed="50.00" length="31.90" width="3.20" shape="45.00,118.10 45.00,150.00"/>
     </edge>
     <edge id="S10_0" from="S10_in" to="J3_10" priority="1" spreadType="center">
-        <lane id="S10_0_0" index="0" speed="50.00" length="31.90" shape="105.00,150.00 105.00,118.10"/>
+        <lane id="S10_0_0" index="0" speed="50.00" length="31.90" width="3.20" shape="105.00,150.00 105.00,118.10"/>
     </edge>
     <edge id="S10_1" from="J3_10" to="J4_10" priority="1" spreadType="center">
-        <lane id="S10_1_0" index="0" speed="50.00" length="3.80" shape="105.00,111.90 105.00,108.10"/>
+        <lane id="S10_1_0" index="0" speed="50.00" length="3.80" width="3.20" shape="105.00,111.90 105.00,108.10"/>
     </edge>
     <edge id="S10_2" from="J4_10" to="J10_10" priority="1" spreadType="center">
-        <lane id="S10_2_0" index="0" speed="50.00" length="53.80" shape="105.00,101.90 105.00,48.10"/>
+        <lane id="S10_2_0" index="0" speed="50.00" length="53.80" width="3.20" shape="105.00,101.90 105.00,48.10"/>
     </edge>
     <edge id="S10_3" from="J10_10" to="J11_10" priority="1" spreadType="center">
-        <lane id="S10_3_0" index="0" speed="50.00" length="3.80" shape="105.00,41.90 105.00,38.10"/>
+        <lane id="S10_3_0" index="0" speed="50.00" length="3.80" width="3.20" shape="105.00,41.90 105.00,38.10"/>
     </edge>
     <edge id="S10_4" from="J11_10" to="S10_out" priority="1" spreadType="center">
-        <lane id="S10_4_0" index="0" speed="50.00" length="31.90" shape="105.00,31.90 105.00,0.00"/>
+        <lane id="S10_4_0" index="0" speed="50.00" length="31.90" width="3.20" shape="105.00,31.90 105.00,0.00"/>
     </edge>
     <edge id="S3_0" from="S3_in" to="J3_3" priority="1" spreadType="center">
-        <lane id="S3_0_0" index="0" speed="50.00" length="31.90" shape="35.00,150.00 35.00,118.10"/>
+        <lane id="S3_0_0" index="0" speed="50.00" length="31.90" width="3.20" shape="35.00,150.00 35.00,118.10"/>
     </edge>
     <edge id="S3_1" from="J3_3" to="J4_3" priority="1" spreadType="center">
-        <lane id="S3_1_0" index="0" speed="50.00" length="3.80" shape="35.00,111.90 35.00,108.10"/>
+        <lane id="S3_1_0" index="0" speed="50.00" length="3.80" width="3.20" shape="35.00,111.90 35.00,108.10"/>
     </edge>
     <edge id="S3_2" from="J4_3" to="J10_3" priority="1" spreadType="center">
-        <lane id="S3_2_0" index="0" speed="50.00" length="53.80" shape="35.00,101.90 35.00,48.10"/>
+        <lane id="S3_2_0" index="0" speed="50.00" length="53.80" width="3.20" shape="35.00,101.90 35.00,48.10"/>
     </edge>
     <edge id="S3_3" from="J10_3" to="J11_3" priority="1" spreadType="center">
-        <lane id="S3_3_0" index="0" speed="50.00" length="3.80" shape="35.00,41.90 35.00,38.10"/>
+        <lane id="S3_3_0" index="0" speed="50.00" length="3.80" width="3.20" shape="35.00,41.90 35.00,38.10"/>
     </edge>
     <edge id="S3_4" from="J11_3" to="S3_out" priority="1" spreadType="center">
-        <lane id="S3_4_0" index="0" speed="50.00" length="31.90" shape="35.00,31.90 35.00,0.00"/>
+        <lane id="S3_4_0" index="0" speed="50.00" length="31.90" width="3.20" shape="35.00,31.90 35.00,0.00"/>
     </edge>
     <edge id="W10_0" from="W10_in" to="J10_11" priority="1" spreadType="center">
-        <lane id="W10_0_0" index="0" speed="50.00" length="31.90" shape="150.00,45.00 118.10,45.00"/>
+        <lane id="W10_0_0" index="0" speed="50.00" length="31.90" width="3.20" shape="150.00,45.00 118.10,45.00"/>
     </edge>
     <edge id="W10_1" from="J10_11" to="J10_10" priority="1" spreadType="center">
-        <lane id="W10_1_0" index="0" speed="50.00" length="3.80" shape="111.90,45.00 108.10,45.00"/>
+        <lane id="W10_1_0" index="0" speed="50.00" length="3.80" width="3.20" shape="111.90,45.00 108.10,45.00"/>
     </edge>
     <edge id="W10_2" from="J10_10" to="J10_4" priority="1" spreadType="center">
-        <lane id="W10_2_0" index="0" speed="50.00" length="53.80" shape="101.90,45.00 48.10,45.00"/>
+        <lane id="W10_2_0" index="0" speed="50.00" length="53.80" width="3.20" shape="101.90,45.00 48.10,45.00"/>
     </edge>
     <edge id="W10_3" from="J10_4" to="J10_3" priority="1" spreadType="center">
-        <lane id="W10_3_0" index="0" speed="50.00" length="3.80" shape="41.90,45.00 38.10,45.00"/>
+        <lane id="W10_3_0" index="0" speed="50.00" length="3.80" width="3.20" shape="41.90,45.00 38.10,45.00"/>
     </edge>
     <edge id="W10_4" from="J10_3" to="W10_out" priority="1" spreadType="center">
-        <lane id="W10_4_0" index="0" speed="50.00" length="31.90" shape="31.90,45.00 0.00,45.00"/>
+        <lane id="W10_4_0" index="0" speed="50.00" length="31.90" width="3.20" shape="31.90,45.00 0.00,45.00"/>
     </edge>
     <edge id="W3_0" from="W3_in" to="J3_11" priority="1" spreadType="center">
-        <lane id="W3_0_0" index="0" speed="50.00" length="31.90" shape="150.00,115.00 118.10,115.00"/>
+        <lane id="W3_0_0" index="0" speed="50.00" length="31.90" width="3.20" shape="150.00,115.00 118.10,115.00"/>
     </edge>
     <edge id="W3_1" from="J3_11" to="J3_10" priority="1" spreadType="center">
-        <lane id="W3_1_0" index="0" speed="50.00" length="3.80" shape="111.90,115.00 108.10,115.00"/>
+        <lane id="W3_1_0" index="0" speed="50.00" length="3.80" width="3.20" shape="111.90,115.00 108.10,115.00"/>
     </edge>
     <edge id="W3_2" from="J3_10" to="J3_4" priority="1" spreadType="center">
-        <lane id="W3_2_0" index="0" speed="50.00" length="53.80" shape="101.90,115.00 48.10,115.00"/>
+        <lane id="W3_2_0" index="0" speed="50.00" length="53.80" width="3.20" shape="101.90,115.00 48.10,115.00"/>
     </edge>
     <edge id="W3_3" from="J3_4" to="J3_3" priority="1" spreadType="center">
-        <lane id="W3_3_0" index="0" speed="50.00" length="3.80" shape="41.90,115.00 38.10,115.00"/>
+        <lane id="W3_3_0" index="0" speed="50.00" length="3.80" width="3.20" shape="41.90,115.00 38.10,115.00"/>
     </edge>
     <edge id="W3_4" from="J3_3" to="W3_out" priority="1" spreadType="center">
-        <lane id="W3_4_0" index="0" speed="50.00" length="31.90" shape="31.90,115.00 0.00,115.00"/>
+        <lane id="W3_4_0" index="0" speed="50.00" length="31.90" width="3.20" shape="31.90,115.00 0.00,115.00"/>
     </edge>
 
     <junction id="E11_in" type="dead_end" x="0.00" y="35.00" incLanes="" intLanes="" shape="0.00,36.60 0.00,33.40"/>

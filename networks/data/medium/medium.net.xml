@@ -6,101 +6,101 @@
     <location netOffset="0.00,0.00" convBoundary="0.00,0.00,140.00,140.00" origBoundary="0.00,0.00,140.00,140.00" projParameter="!"/>
 
     <edge id=":J6_6_0" function="internal">
-        <lane id=":J6_6_0_0" index="0" speed="50.00" length="5.00" shape="65.00,78.10 64.81,76.74 64.22,75.78 63.26,75.19 61.90,75.00"/>
+        <lane id=":J6_6_0_0" index="0" speed="50.00" length="5.00" width="3.20" shape="65.00,78.10 64.81,76.74 64.22,75.78 63.26,75.19 61.90,75.00"/>
     </edge>
     <edge id=":J6_6_1" function="internal">
-        <lane id=":J6_6_1_0" index="0" speed="50.00" length="6.20" shape="65.00,78.10 65.00,71.90"/>
+        <lane id=":J6_6_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="65.00,78.10 65.00,71.90"/>
     </edge>
     <edge id=":J6_6_2" function="internal">
-        <lane id=":J6_6_2_0" index="0" speed="50.00" length="6.20" shape="68.10,75.00 61.90,75.00"/>
+        <lane id=":J6_6_2_0" index="0" speed="50.00" length="6.20" width="3.20" shape="68.10,75.00 61.90,75.00"/>
     </edge>
     <edge id=":J6_6_3" function="internal">
-        <lane id=":J6_6_3_0" index="0" speed="50.00" length="1.37" shape="68.10,75.00 66.74,74.81"/>
+        <lane id=":J6_6_3_0" index="0" speed="50.00" length="1.37" width="3.20" shape="68.10,75.00 66.74,74.81"/>
     </edge>
     <edge id=":J6_6_4" function="internal">
-        <lane id=":J6_6_4_0" index="0" speed="50.00" length="3.63" shape="66.74,74.81 65.78,74.22 65.19,73.26 65.00,71.90"/>
+        <lane id=":J6_6_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="66.74,74.81 65.78,74.22 65.19,73.26 65.00,71.90"/>
     </edge>
     <edge id=":J6_7_0" function="internal">
-        <lane id=":J6_7_0_0" index="0" speed="50.00" length="5.00" shape="78.10,75.00 76.74,75.19 75.78,75.78 75.19,76.74 75.00,78.10"/>
+        <lane id=":J6_7_0_0" index="0" speed="50.00" length="5.00" width="3.20" shape="78.10,75.00 76.74,75.19 75.78,75.78 75.19,76.74 75.00,78.10"/>
     </edge>
     <edge id=":J6_7_1" function="internal">
-        <lane id=":J6_7_1_0" index="0" speed="50.00" length="6.20" shape="78.10,75.00 71.90,75.00"/>
+        <lane id=":J6_7_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="78.10,75.00 71.90,75.00"/>
     </edge>
     <edge id=":J6_7_2" function="internal">
-        <lane id=":J6_7_2_0" index="0" speed="50.00" length="6.20" shape="75.00,71.90 75.00,78.10"/>
+        <lane id=":J6_7_2_0" index="0" speed="50.00" length="6.20" width="3.20" shape="75.00,71.90 75.00,78.10"/>
     </edge>
     <edge id=":J6_7_3" function="internal">
-        <lane id=":J6_7_3_0" index="0" speed="50.00" length="1.37" shape="75.00,71.90 74.81,73.26"/>
+        <lane id=":J6_7_3_0" index="0" speed="50.00" length="1.37" width="3.20" shape="75.00,71.90 74.81,73.26"/>
     </edge>
     <edge id=":J6_7_4" function="internal">
-        <lane id=":J6_7_4_0" index="0" speed="50.00" length="3.63" shape="74.81,73.26 74.22,74.22 73.26,74.81 71.90,75.00"/>
+        <lane id=":J6_7_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="74.81,73.26 74.22,74.22 73.26,74.81 71.90,75.00"/>
     </edge>
     <edge id=":J7_6_0" function="internal">
-        <lane id=":J7_6_0_0" index="0" speed="50.00" length="6.20" shape="65.00,68.10 65.00,61.90"/>
+        <lane id=":J7_6_0_0" index="0" speed="50.00" length="6.20" width="3.20" shape="65.00,68.10 65.00,61.90"/>
     </edge>
     <edge id=":J7_6_1" function="internal">
-        <lane id=":J7_6_1_0" index="0" speed="50.00" length="1.37" shape="65.00,68.10 65.19,66.74"/>
+        <lane id=":J7_6_1_0" index="0" speed="50.00" length="1.37" width="3.20" shape="65.00,68.10 65.19,66.74"/>
     </edge>
     <edge id=":J7_6_4" function="internal">
-        <lane id=":J7_6_4_0" index="0" speed="50.00" length="3.63" shape="65.19,66.74 65.78,65.78 66.74,65.19 68.10,65.00"/>
+        <lane id=":J7_6_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="65.19,66.74 65.78,65.78 66.74,65.19 68.10,65.00"/>
     </edge>
     <edge id=":J7_6_2" function="internal">
-        <lane id=":J7_6_2_0" index="0" speed="50.00" length="5.00" shape="61.90,65.00 63.26,64.81 64.22,64.22 64.81,63.26 65.00,61.90"/>
+        <lane id=":J7_6_2_0" index="0" speed="50.00" length="5.00" width="3.20" shape="61.90,65.00 63.26,64.81 64.22,64.22 64.81,63.26 65.00,61.90"/>
     </edge>
     <edge id=":J7_6_3" function="internal">
-        <lane id=":J7_6_3_0" index="0" speed="50.00" length="6.20" shape="61.90,65.00 68.10,65.00"/>
+        <lane id=":J7_6_3_0" index="0" speed="50.00" length="6.20" width="3.20" shape="61.90,65.00 68.10,65.00"/>
     </edge>
     <edge id=":J7_7_0" function="internal">
-        <lane id=":J7_7_0_0" index="0" speed="50.00" length="5.00" shape="75.00,61.90 75.19,63.26 75.78,64.22 76.74,64.81 78.10,65.00"/>
+        <lane id=":J7_7_0_0" index="0" speed="50.00" length="5.00" width="3.20" shape="75.00,61.90 75.19,63.26 75.78,64.22 76.74,64.81 78.10,65.00"/>
     </edge>
     <edge id=":J7_7_1" function="internal">
-        <lane id=":J7_7_1_0" index="0" speed="50.00" length="6.20" shape="75.00,61.90 75.00,68.10"/>
+        <lane id=":J7_7_1_0" index="0" speed="50.00" length="6.20" width="3.20" shape="75.00,61.90 75.00,68.10"/>
     </edge>
     <edge id=":J7_7_2" function="internal">
-        <lane id=":J7_7_2_0" index="0" speed="50.00" length="6.20" shape="71.90,65.00 78.10,65.00"/>
+        <lane id=":J7_7_2_0" index="0" speed="50.00" length="6.20" width="3.20" shape="71.90,65.00 78.10,65.00"/>
     </edge>
     <edge id=":J7_7_3" function="internal">
-        <lane id=":J7_7_3_0" index="0" speed="50.00" length="1.37" shape="71.90,65.00 73.26,65.19"/>
+        <lane id=":J7_7_3_0" index="0" speed="50.00" length="1.37" width="3.20" shape="71.90,65.00 73.26,65.19"/>
     </edge>
     <edge id=":J7_7_4" function="internal">
-        <lane id=":J7_7_4_0" index="0" speed="50.00" length="3.63" shape="73.26,65.19 74.22,65.78 74.81,66.74 75.00,68.10"/>
+        <lane id=":J7_7_4_0" index="0" speed="50.00" length="3.63" width="3.20" shape="73.26,65.19 74.22,65.78 74.81,66.74 75.00,68.10"/>
     </edge>
 
     <edge id="E7_0" from="E7_in" to="J7_6" priority="1" spreadType="center">
-        <lane id="E7_0_0" index="0" speed="50.00" length="61.90" shape="0.00,65.00 61.90,65.00"/>
+        <lane id="E7_0_0" index="0" speed="50.00" length="61.90" width="3.20" shape="0.00,65.00 61.90,65.00"/>
     </edge>
     <edge id="E7_1" from="J7_6" to="J7_7" priority="1" spreadType="center">
-        <lane id="E7_1_0" index="0" speed="50.00" length="3.80" shape="68.10,65.00 71.90,65.00"/>
+        <lane id="E7_1_0" index="0" speed="50.00" length="3.80" width="3.20" shape="68.10,65.00 71.90,65.00"/>
     </edge>
     <edge id="E7_2" from="J7_7" to="E7_out" priority="1" spreadType="center">
-        <lane id="E7_2_0" index="0" speed="50.00" length="61.90" shape="78.10,65.00 140.00,65.00"/>
+        <lane id="E7_2_0" index="0" speed="50.00" length="61.90" width="3.20" shape="78.10,65.00 140.00,65.00"/>
     </edge>
     <edge id="N7_0" from="N7_in" to="J7_7" priority="1" spreadType="center">
-        <lane id="N7_0_0" index="0" speed="50.00" length="61.90" shape="75.00,0.00 75.00,61.90"/>
+        <lane id="N7_0_0" index="0" speed="50.00" length="61.90" width="3.20" shape="75.00,0.00 75.00,61.90"/>
     </edge>
     <edge id="N7_1" from="J7_7" to="J6_7" priority="1" spreadType="center">
-        <lane id="N7_1_0" index="0" speed="50.00" length="3.80" shape="75.00,68.10 75.00,71.90"/>
+        <lane id="N7_1_0" index="0" speed="50.00" length="3.80" width="3.20" shape="75.00,68.10 75.00,71.90"/>
     </edge>
     <edge id="N7_2" from="J6_7" to="N7_out" priority="1" spreadType="center">
-        <lane id="N7_2_0" index="0" speed="50.00" length="61.90" shape="75.00,78.10 75.00,140.00"/>
+        <lane id="N7_2_0" index="0" speed="50.00" length="61.90" width="3.20" shape="75.00,78.10 75.00,140.00"/>
     </edge>
     <edge id="S6_0" from="S6_in" to="J6_6" priority="1" spreadType="center">
-        <lane id="S6_0_0" index="0" speed="50.00" length="61.90" shape="65.00,140.00 65.00,78.10"/>
+        <lane id="S6_0_0" index="0" speed="50.00" length="61.90" width="3.20" shape="65.00,140.00 65.00,78.10"/>
     </edge>
     <edge id="S6_1" from="J6_6" to="J7_6" priority="1" spreadType="center">
-        <lane id="S6_1_0" index="0" speed="50.00" length="3.80" shape="65.00,71.90 65.00,68.10"/>
+        <lane id="S6_1_0" index="0" speed="50.00" length="3.80" width="3.20" shape="65.00,71.90 65.00,68.10"/>
     </edge>
     <edge id="S6_2" from="J7_6" to="S6_out" priority="1" spreadType="center">
-        <lane id="S6_2_0" index="0" speed="50.00" length="61.90" shape="65.00,61.90 65.00,0.00"/>
+        <lane id="S6_2_0" index="0" speed="50.00" length="61.90" width="3.20" shape="65.00,61.90 65.00,0.00"/>
     </edge>
     <edge id="W6_0" from="W6_in" to="J6_7" priority="1" spreadType="center">
-        <lane id="W6_0_0" index="0" speed="50.00" length="61.90" shape="140.00,75.00 78.10,75.00"/>
+        <lane id="W6_0_0" index="0" speed="50.00" length="61.90" width="3.20" shape="140.00,75.00 78.10,75.00"/>
     </edge>
     <edge id="W6_1" from="J6_7" to="J6_6" priority="1" spreadType="center">
-        <lane id="W6_1_0" index="0" speed="50.00" length="3.80" shape="71.90,75.00 68.10,75.00"/>
+        <lane id="W6_1_0" index="0" speed="50.00" length="3.80" width="3.20" shape="71.90,75.00 68.10,75.00"/>
     </edge>
     <edge id="W6_2" from="J6_6" to="W6_out" priority="1" spreadType="center">
-        <lane id="W6_2_0" index="0" speed="50.00" length="61.90" shape="61.90,75.00 0.00,75.00"/>
+        <lane id="W6_2_0" index="0" speed="50.00" length="61.90" width="3.20" shape="61.90,75.00 0.00,75.00"/>
     </edge>
 
     <junction id="E7_in" type="dead_end" x="0.00" y="65.00" incLanes="" intLanes="" shape="0.00,66.60 0.00,63.40"/>
