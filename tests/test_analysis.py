@@ -1,0 +1,483 @@
+"""The analysis package on small synthetic run folders with answers computed by hand."""
+
+from __future__ import annotations
+
+import json
+import re
+import struct
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis import attention as att
+from analysis import collisions as col
+from analysis.curves import curve_table, plot_learning_curves
+from analysis.report import build_report
+from analysis.runs import BrokenRunWarning, discover_runs, load_episodes, load_runs, split_env_id
+from analysis.tables import TABLES, final_metrics, paper_table, paper_tables
+
+PROGRESS_HEADER = "epoch,env_steps,episodes,success,steps,reward,collisions,entropy,policy_loss,value_loss,wall_time"
+EPISODE_HEADER = "episode,seed,success,steps,steps_per_agent,avg_reward,collisions"
+EVENT_HEADER = ",".join(col.EVENT_COLUMNS)
+
+
+def make_run(root: Path, name: str, env_id: str, agent: str, seed: int, rows, overrides=None) -> Path:
+    """A run folder with config.json and progress.csv; ``rows`` are (success, steps, reward) per epoch."""
+    run = root / name
+    run.mkdir(parents=True)
+    config = {"env_id": env_id, "agent": agent, "seed": seed, "overrides": overrides or {},
+              "train": {"epochs": len(rows)}, "model": {}, "obs_dim": 3, "n_agents": 2, "n_actions": 2}
+    (run / "config.json").write_text(json.dumps(config))
+    lines = [PROGRESS_HEADER] + [
+        f"{e},{100 * e},{10 * e},{s},{st},{r},,0.5,0.1,0.2,{0.5 * e}" for e, (s, st, r) in enumerate(rows, 1)
+    ]
+    (run / "progress.csv").write_text("\n".join(lines) + "\n")
+    return run
+
+
+def write_eval(run: Path, env_id: str, episodes, events=None) -> Path:
+    """eval/<env_id>/episodes.csv from (success, steps, avg_reward, collisions) rows, plus collisions.csv."""
+    folder = run / "eval" / env_id
+    folder.mkdir(parents=True)
+    lines = [EPISODE_HEADER] + [f"{i},{100 + i},{s},{st},{st / 2},{r},{c}" for i, (s, st, r, c) in enumerate(episodes)]
+    (folder / "episodes.csv").write_text("\n".join(lines) + "\n")
+    if events is not None:
+        (folder / "collisions.csv").write_text("\n".join([EVENT_HEADER, *events]) + "\n")
+    return folder
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    """(width, height) from the IHDR chunk; fails unless the file is a PNG."""
+    head = Path(path).read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG"
+    assert head[12:16] == b"IHDR"
+    return struct.unpack(">II", head[16:24])
+
+
+def assert_sensible_png(path: Path, min_w: int = 300, min_h: int = 200) -> None:
+    w, h = png_size(path)
+    assert min_w <= w <= 5000 and min_h <= h <= 5000, (w, h)
+
+
+# ---------------------------------------------------------------------- runs
+
+
+@pytest.fixture
+def pp_runs(tmp_path):
+    """Three IMANet seeds on predator-prey-small with final successes 0.5 / 0.7 / 0.9 (last 2 epochs)."""
+    root = tmp_path / "runs"
+    make_run(root, "s0", "predator-prey-small", "imanet", 0, [(0.1, 20, -1.0), (0.5, 10, 1.0), (0.5, 8, 2.0)])
+    make_run(root, "s1", "predator-prey-small", "imanet", 1, [(0.2, 20, -1.0), (0.6, 10, 1.0), (0.8, 6, 3.0)])
+    make_run(root / "nested", "s2", "predator-prey-small", "imanet", 2, [(0.3, 20, -1.0), (0.9, 4, 4.0), (0.9, 4, 4.0)])
+    make_run(root, "nc0", "predator-prey-small", "nc", 0, [(0.4, 12, 0.0)])
+    make_run(root, "tj", "grid-junction-easy", "nc", 0, [(0.25, 20, -2.0)], overrides={"n_max": 5, "level": "easy"})
+    return root
+
+
+def test_load_runs_one_row_per_run_and_epoch(pp_runs):
+    frame = load_runs(pp_runs)
+    assert len(frame) == 3 + 3 + 3 + 1 + 1
+    assert frame["run_name"].nunique() == 5
+    assert {"env_id", "family", "level", "scenario", "agent", "seed", "epoch", "success", "n_max"} <= set(frame.columns)
+    tj = frame[frame["run_name"] == "tj"].iloc[0]
+    assert (tj["family"], tj["level"], tj["scenario"], tj["n_max"]) == ("grid-junction", "easy", "easy", 5)
+    assert tj["override_level"] == "easy"  # an override named like a run column is prefixed
+    assert json.loads(tj["overrides"]) == {"n_max": 5, "level": "easy"}
+    assert frame[frame["run_name"] == "s0"]["epoch"].tolist() == [1, 2, 3]
+    assert pd.isna(frame.loc[frame["run_name"] == "s0", "n_max"]).all()
+    # A parent folder finds the nested run; explicit run folders give the same frame.
+    folders = discover_runs(pp_runs)
+    assert [p.name for p in folders] == ["nc0", "s2", "s0", "s1", "tj"]
+    pd.testing.assert_frame_equal(load_runs([str(p) for p in folders]), frame)
+
+
+@pytest.mark.parametrize("env_id, expected", [
+    ("predator-prey-crowded", ("predator-prey", None, "crowded")),
+    ("grid-junction-medium", ("grid-junction", "medium", "medium")),
+    ("sumo-junction-hard", ("sumo-junction", "hard", "hard")),
+    ("cartpole", (None, None, None)),
+])
+def test_split_env_id(env_id, expected):
+    assert split_env_id(env_id) == expected
+
+
+def _missing_config(run):
+    (run / "config.json").unlink()
+
+
+def _bad_json(run):
+    (run / "config.json").write_text('{"env_id": "predator-prey-small", ')
+
+
+def _no_seed(run):
+    (run / "config.json").write_text(json.dumps({"env_id": "predator-prey-small", "agent": "nc"}))
+
+
+def _empty_progress(run):
+    (run / "progress.csv").write_text("")
+
+
+def _header_only(run):
+    (run / "progress.csv").write_text(PROGRESS_HEADER + "\n")
+
+
+def _cut_mid_row(run):
+    text = (run / "progress.csv").read_text()
+    (run / "progress.csv").write_text(text[: len(text) - 9])
+
+
+def _short_row(run):
+    with open(run / "progress.csv", "a") as f:
+        f.write("3,300,30,0.5\n")
+
+
+def _no_progress(run):
+    (run / "progress.csv").unlink()
+
+
+@pytest.mark.parametrize("damage, reason", [
+    (_missing_config, "config.json is missing"),
+    (_bad_json, "not valid JSON"),
+    (_no_seed, "no integer 'seed'"),
+    (_empty_progress, "progress.csv is empty"),
+    (_header_only, "header but no rows"),
+    (_cut_mid_row, "truncated"),
+    (_short_row, "wrong number of fields"),
+    (_no_progress, "progress.csv is missing"),
+])
+def test_half_written_run_is_skipped_with_a_warning(tmp_path, damage, reason):
+    make_run(tmp_path, "good", "predator-prey-small", "nc", 0, [(0.5, 10, 1.0)])
+    bad = make_run(tmp_path, "bad", "predator-prey-small", "nc", 1, [(0.5, 10, 1.0), (0.6, 9, 1.5)])
+    damage(bad)
+    with pytest.warns(BrokenRunWarning, match=rf"'.*bad'.*{re.escape(reason)}"):
+        frame = load_runs(tmp_path)
+    assert frame["run_name"].unique().tolist() == ["good"]
+
+
+def test_missing_path_raises(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        load_runs(tmp_path / "nope")
+
+
+def test_load_episodes_names_train_and_eval_env(pp_runs):
+    write_eval(pp_runs / "s0", "predator-prey-small", [(1, 4, 0.5, 0)])
+    write_eval(pp_runs / "s0", "sumo-junction-easy", [(0, 20, -3.0, 2), (1, 20, -1.0, 0)])
+    (pp_runs / "s1" / "eval" / "grid-junction-easy").mkdir(parents=True)
+    (pp_runs / "s1" / "eval" / "grid-junction-easy" / "episodes.csv").write_text("episode,success,steps\n0,1")
+    with pytest.warns(BrokenRunWarning, match="grid-junction-easy/episodes.csv is truncated"):
+        eps = load_episodes(pp_runs)
+    assert len(eps) == 3
+    sumo = eps[eps["eval_env"] == "sumo-junction-easy"]
+    assert set(sumo["train_env"]) == {"predator-prey-small"}
+    assert set(sumo["eval_family"]) == {"sumo-junction"} and set(sumo["eval_level"]) == {"easy"}
+    assert sumo["collisions"].tolist() == [2, 0]
+
+
+# ---------------------------------------------------------------------- tables
+
+
+def by_name(final: pd.DataFrame) -> pd.DataFrame:
+    return final.assign(name=final["run"].map(lambda r: Path(r).name)).set_index("name")
+
+
+def test_final_metrics_mean_of_last_k_epochs_or_eval(pp_runs):
+    runs = load_runs(pp_runs)
+    final = by_name(final_metrics(runs, k=2))
+    assert len(final) == 5
+    assert final.loc["s1", "success"] == pytest.approx(0.7)  # (0.6 + 0.8) / 2
+    assert final.loc["s1", "steps"] == pytest.approx(8.0)
+    assert final.loc["s1", "basis"] == "progress" and final.loc["s1", "n"] == 2
+    assert final.loc["s1", "epochs"] == 3
+    assert final.loc["nc0", "n"] == 1  # fewer epochs than k: all of them
+    assert by_name(final_metrics(runs, k=10)).loc["s1", "success"] == pytest.approx((0.2 + 0.6 + 0.8) / 3)
+    # With evaluation episodes on the run's own env, they give the final value.
+    write_eval(pp_runs / "s1", "predator-prey-small", [(1, 4, 1.0, 0), (0, 20, -1.0, 0), (1, 6, 2.0, 0), (1, 2, 3.0, 0)])
+    write_eval(pp_runs / "s0", "sumo-junction-easy", [(0, 20, -3.0, 2)])  # another env: not used
+    eps = load_episodes(pp_runs)
+    f = by_name(final_metrics(runs, eps, k=2))
+    assert f.loc["s1", "success"] == pytest.approx(0.75) and f.loc["s1", "steps"] == pytest.approx(8.0)
+    assert f.loc["s1", "reward"] == pytest.approx(1.25) and f.loc["s1", "basis"] == "eval"
+    assert f.loc["s1", "n"] == 4 and f.loc["s0", "basis"] == "progress"
+    assert by_name(final_metrics(runs, eps, basis="eval")).index.tolist() == ["s1"]
+    assert by_name(final_metrics(runs, eps, k=2, basis="progress")).loc["s1", "success"] == pytest.approx(0.7)
+    with pytest.raises(ValueError, match="k=0"):
+        final_metrics(runs, k=0)
+    with pytest.raises(ValueError, match="basis='best'"):
+        final_metrics(runs, basis="best")
+
+
+def test_table3_cells_layout_and_paper_column(pp_runs):
+    final = final_metrics(load_runs(pp_runs), k=2)
+    table = paper_table(final, "table3", k=2)
+    wide = table.wide()
+    assert wide.index.tolist() == ["CommNet", "NC", "IMANet"]
+    assert [c[1:] for c in wide.columns] == [
+        (s, src) for s in ("small", "medium", "large") for src in ("ours", "paper")
+    ]
+    # IMANet seeds: 50, 70, 90 % -> mean 70, sample std 20.
+    assert wide.loc["IMANet", ("Predator-Prey", "small", "ours")] == "70.0 ± 20.0"
+    assert wide.loc["NC", ("Predator-Prey", "small", "ours")] == "40.0"  # one seed: no std
+    assert wide.loc["IMANet", ("Predator-Prey", "small", "paper")] == "99.9 ± 0.1"
+    assert wide.loc["CommNet", ("Predator-Prey", "large", "paper")] == "49.0 ± 0.4"
+    assert wide.loc["CommNet", ("Predator-Prey", "small", "ours")] == "—"
+    cell = table.cells.query("agent == 'imanet' and scenario == 'small' and source == 'ours'").iloc[0]
+    assert (cell["mean"], cell["std"], cell["n_seeds"]) == (pytest.approx(70.0), pytest.approx(20.0), 3)
+    assert "last 2 training epochs" in table.caption
+    assert "1–3 seeds per cell" in table.caption and "1–3 epochs per run" in table.caption
+    md = table.to_markdown()
+    assert md.count("\n| ") == 4  # header + 3 agents
+    assert "| IMANet | 70.0 ± 20.0 | 99.9 ± 0.1 | — | 99.0 ± 0.9 | — | 67.3 ± 6.0 |" in md
+
+
+def test_table4_steps_and_table1_rows(pp_runs):
+    final = final_metrics(load_runs(pp_runs), k=2)
+    t4 = paper_table(final, "table4", k=2).wide()
+    # IMANet steps: 9, 8, 4 -> mean 7, sample std sqrt(7) = 2.65
+    assert t4.loc["IMANet", ("Predator-Prey", "small", "ours")] == "7.0 ± 2.65"
+    assert t4.loc["IMANet", ("Predator-Prey", "large", "paper")] == "58.3 ± 0.09"
+    t1 = paper_table(final, "table1").wide()
+    assert t1.index.tolist() == ["NC", "IMANet"]
+    assert t1.loc["NC", ("Predator-Prey", "sparse", "paper")] == "83.3 ± 0.9"
+    assert (t1.xs("ours", axis=1, level="source") == "—").all().all()
+
+
+def test_table5_grid_and_sumo_groups(tmp_path):
+    make_run(tmp_path, "g0", "grid-junction-easy", "imanet", 0, [(0.9, 20, -1.0)])
+    make_run(tmp_path, "g1", "grid-junction-easy", "imanet", 1, [(0.7, 20, -1.0)])
+    make_run(tmp_path, "s0", "sumo-junction-hard", "commnet", 0, [(0.4, 80, -5.0)])
+    make_run(tmp_path, "o0", "sumo-junction-hard", "commnet", 1, [(0.0, 80, -5.0)], overrides={"n_max": 3})
+    table = paper_table(final_metrics(load_runs(tmp_path)), "table5")
+    wide = table.wide()
+    groups = [c[0] for c in wide.columns]
+    assert groups == ["grid"] * 6 + ["SUMO"] * 3  # the paper's numbers sit beside the grid ones only
+    assert ("SUMO", "easy", "paper") not in wide.columns
+    assert wide.loc["IMANet", ("grid", "easy", "ours")] == "80.0 ± 14.1"
+    assert wide.loc["IMANet", ("grid", "hard", "paper")] == "68.3 ± 7.8"
+    assert wide.loc["IMANet", ("grid", "medium", "paper")] == "—"
+    assert wide.loc["CommNet", ("SUMO", "hard", "ours")] == "40.0"  # the overridden run is left out
+    assert "1 run(s) with env overrides left out" in table.caption
+    files = table.write(tmp_path / "out")
+    tex = files["tex"].read_text()
+    assert r"\multicolumn{6}{c}{grid}" in tex and r"\multicolumn{3}{c}{SUMO}" in tex
+    assert r"$80.0 \pm 14.1$" in tex and "\\label{tab:table5}" in tex
+    cells = pd.read_csv(files["csv"])
+    assert len(cells) == 3 * 3 * 3  # agents x levels x (grid ours, grid paper, SUMO ours)
+    assert "grid difficult (hard) (paper)" in files["md"].read_text()
+
+
+def test_paper_tables_hold_the_papers_numbers():
+    assert set(TABLES) == {"table1", "table3", "table4", "table5"}
+    assert TABLES["table1"].paper[("imanet", "sparse")] == (90.3, 0.8)
+    assert TABLES["table3"].paper[("nc", "large")] == (43.9, 6.9)
+    assert TABLES["table4"].paper[("commnet", "medium")] == (18.1, 0.13)
+    assert TABLES["table5"].paper[("nc", "hard")] == (50.3, 0.7)
+    empty = paper_tables(final_metrics(pd.DataFrame()))
+    assert all((t.wide().xs("ours", axis=1, level="source") == "—").all().all() for t in empty.values())
+    with pytest.raises(ValueError, match="table2"):
+        paper_table(final_metrics(pd.DataFrame()), "table2")
+
+
+# ---------------------------------------------------------------------- curves
+
+
+def test_curve_table_mean_std_and_smoothing(pp_runs):
+    runs = load_runs(pp_runs)
+    imanet = runs[runs["agent"] == "imanet"]
+    t = curve_table(imanet, "success").set_index("epoch")
+    assert t.loc[1, "mean"] == pytest.approx(0.2) and t.loc[1, "std"] == pytest.approx(0.1)
+    assert t.loc[3, "mean"] == pytest.approx((0.5 + 0.8 + 0.9) / 3) and t.loc[3, "n"] == 3
+    s = curve_table(imanet, "success", smooth=2).set_index("epoch")
+    # seed 0 smoothed: 0.1, 0.3, 0.5; seed 1: 0.2, 0.4, 0.7; seed 2: 0.3, 0.6, 0.9
+    assert s.loc[2, "mean"] == pytest.approx((0.3 + 0.4 + 0.6) / 3)
+    one = curve_table(runs[runs["agent"] == "nc"], "reward")
+    assert np.isnan(one["std"]).all()
+    with pytest.raises(ValueError, match="metric 'loss'"):
+        curve_table(runs, "loss")
+    with pytest.raises(ValueError, match="smooth=0"):
+        curve_table(runs, "success", smooth=0)
+
+
+def test_learning_curve_figure_is_a_png(pp_runs, tmp_path):
+    runs = load_runs(pp_runs)
+    out = plot_learning_curves(runs, "predator-prey-small", tmp_path / "fig" / "c.png", smooth=2)
+    assert_sensible_png(out, min_w=600)
+    with pytest.raises(ValueError, match="sumo-junction-easy"):
+        plot_learning_curves(runs, "sumo-junction-easy", tmp_path / "x.png")
+
+
+# ---------------------------------------------------------------------- collisions
+
+EVENTS = [  # episode, step, sumo_time, junction, lane, x, y, collider, victim, routes, speeds, type
+    "0,5,5.25,,:J3_3_0_0,35.0,35.5,c1,c2,E3-straight,S3-straight,10.0,9.0,junction",
+    "0,6,6.00,,:J3_3_1_0,35.5,35.0,c1,c3,S3-straight,E3-straight,10.0,0.0,junction",
+    "2,9,9.50,,E3_1_0,50.0,35.0,c4,c5,E3-straight,E3-straight,10.0,0.0,collision",
+    "3,5,5.50,J3_3,,34.0,34.0,c6,c7,E3-straight,S3-straight,8.0,8.0,junction",
+]
+
+
+def test_collision_aggregates_known_answers(tmp_path):
+    events = col.normalise_events(pd.read_csv(pd.io.common.StringIO("\n".join([EVENT_HEADER, *EVENTS]) + "\n")))
+    assert events["junction"].tolist()[:2] == ["J3_3", "J3_3"]  # from the internal lane ids
+    assert events["location"].tolist() == ["J3_3", "J3_3", "lane E3_1_0", "J3_3"]
+    assert events["route_pair"].nunique() == 2  # (E, S) and (S, E) are one pair
+    episodes = pd.DataFrame({"episode": [0, 1, 2, 3, 4]})
+    stats = col.collision_stats(events, episodes)
+    assert stats["per_episode"]["collisions"].tolist() == [2, 0, 1, 1, 0]
+    loc = stats["per_location"].set_index("location")
+    assert loc.loc["J3_3", "collisions"] == 3 and loc.loc["J3_3", "episodes"] == 2
+    assert loc.loc["J3_3", "share"] == pytest.approx(0.75) and loc.loc["lane E3_1_0", "location_kind"] == "lane"
+    pairs = stats["per_route_pair"].set_index("route_pair")["collisions"]
+    assert pairs.to_dict() == {"E3-straight + S3-straight": 3, "E3-straight + E3-straight": 1}
+    steps = stats["per_step"].set_index("step")
+    assert steps["collisions"].to_dict() == {5: 2, 6: 1, 7: 0, 8: 0, 9: 1}
+    assert steps.loc[5, "per_episode"] == pytest.approx(2 / 5)
+    with pytest.raises(ValueError, match="n_episodes=0"):
+        col.collisions_per_step(events, 0)
+    with pytest.raises(ValueError, match="lack column"):
+        col.normalise_events(pd.DataFrame({"episode": [0]}))
+
+
+def test_collision_export_csv_and_parquet(tmp_path):
+    run = make_run(tmp_path / "runs", "r", "sumo-junction-easy", "imanet", 0, [(0.5, 20, -1.0)])
+    write_eval(run, "sumo-junction-easy", [(0, 20, -3.0, 2), (1, 20, -1.0, 0)], EVENTS[:2])
+    csv_path = col.export_collisions(run, tmp_path / "c.csv")
+    pq_path = col.export_collisions(run, tmp_path / "c.parquet")
+    from_csv, from_pq = pd.read_csv(csv_path), pd.read_parquet(pq_path)
+    assert len(from_csv) == len(from_pq) == 2
+    assert from_pq["collider"].tolist() == ["c1", "c1"] and from_pq["sumo_time"].tolist() == [5.25, 6.0]
+    assert from_csv["eval_env"].tolist() == ["sumo-junction-easy"] * 2
+    with pytest.raises(ValueError, match="'.xlsx'"):
+        col.export_collisions(run, tmp_path / "c.xlsx")
+    with pytest.raises(ValueError, match="grid-junction-easy"):
+        col.export_collisions(run, tmp_path / "c.csv", eval_env="grid-junction-easy")
+    written = col.export_collision_stats(col.collision_stats(col.load_collisions(run)), tmp_path / "stats")
+    assert sorted(p.name for paths in written.values() for p in paths)[:2] == [
+        "collisions_events.csv", "collisions_events.parquet"]
+
+
+def test_load_collisions_empty_and_truncated_files(tmp_path):
+    a = make_run(tmp_path, "a", "sumo-junction-easy", "nc", 0, [(1.0, 20, -1.0)])
+    b = make_run(tmp_path, "b", "sumo-junction-easy", "nc", 1, [(1.0, 20, -1.0)])
+    write_eval(a, "sumo-junction-easy", [(1, 20, -1.0, 0)], events=[])  # no collisions: header only
+    write_eval(b, "sumo-junction-easy", [(1, 20, -1.0, 0)], events=EVENTS[:1])
+    path = b / "eval" / "sumo-junction-easy" / "collisions.csv"
+    path.write_text(path.read_text()[:-5])
+    with pytest.warns(BrokenRunWarning, match="truncated"):
+        events = col.load_collisions(tmp_path)
+    assert len(events) == 0
+
+
+def test_collision_map_on_the_shipped_network(tmp_path):
+    networks = pytest.importorskip("networks")
+    net = networks.network_files("easy")["net"]
+    events = col.normalise_events(pd.read_csv(pd.io.common.StringIO("\n".join([EVENT_HEADER, *EVENTS]) + "\n")))
+    assert_sensible_png(col.plot_collision_map(net, events, tmp_path / "map.png"))
+    assert_sensible_png(col.plot_collision_map(net, events.iloc[:0], tmp_path / "empty.png"))
+    with pytest.raises(ValueError, match="does not exist"):
+        col.plot_collision_map(tmp_path / "none.net.xml", events, tmp_path / "x.png")
+
+
+# ---------------------------------------------------------------------- attention
+
+
+def _attention_case():
+    t, n = 3, 3
+    w = np.zeros((t, n, n))
+    w[:, 0, 1], w[:, 0, 2] = 0.75, 0.25
+    w[:, 1, 0], w[:, 1, 2] = 0.5, 0.5
+    w[:, 2, 0], w[:, 2, 1] = 0.1, 0.9
+    alive = np.ones((t, n), dtype=bool)
+    alive[2, 2] = False  # at t=2 each car hears one other: left out (min_others=2)
+    pos = np.zeros((t, n, 2))
+    pos[:, 1, 0], pos[:, 2, 0] = 1.0, 3.0  # distances 0-1: 1, 0-2: 3, 1-2: 2
+    junction = np.array([[-1, -1, -1], [0, 0, 1], [0, 0, -1]])
+    return w, alive, pos, junction
+
+
+def test_attention_pairs_and_tables_known_answers():
+    w, alive, pos, junction = _attention_case()
+    pairs = att.attention_pairs(w, alive, pos, junction)
+    assert len(pairs) == 12 and set(pairs["t"]) == {0, 1}
+    p01 = pairs[(pairs.i == 0) & (pairs.j == 1)]
+    assert p01["distance"].tolist() == [1.0, 1.0] and p01["same_junction_next"].tolist() == [True, True]
+    assert not pairs[(pairs.i == 0) & (pairs.j == 2)]["same_junction_next"].any()
+    by_d = att.attention_by_distance(pairs, bins=[0, 2, 4])
+    assert by_d["pairs"].tolist() == [4, 8]
+    assert by_d["mean_weight"].tolist() == pytest.approx([0.625, 0.4375])  # (.75+.5)/2; (.25+.5+.1+.9)/4
+    assert by_d["ratio"].tolist() == pytest.approx([1.25, 0.875])
+    by_j = att.attention_by_junction(pairs).set_index("same_junction_next")
+    assert by_j.loc[True, "mean_weight"] == pytest.approx(0.625) and by_j.loc[False, "pairs"] == 8
+    # A new episode starting at t=1 cuts "next step" across the boundary.
+    cut = att.attention_pairs(w, alive, pos, junction, episode=np.array([0, 1, 1]))
+    assert not cut[cut.t == 0]["same_junction_next"].any()
+    assert len(att.attention_pairs(w, alive, pos, junction, min_others=1)) == 14
+
+
+def test_attention_from_grid_cells_and_bad_shapes(tmp_path):
+    # easy: the junction is cell (3, 3); cars 0 and 1 both reach it at t=1 (a collision, but fine here)
+    cells = np.array([[[3, 2], [2, 3], [6, 3]], [[3, 3], [3, 3], [6, 3]]])
+    assert att.junctions_from_cells(cells, "easy").tolist() == [[-1, -1, -1], [0, 0, -1]]
+    w = np.full((2, 3, 3), 0.5)
+    pairs = att.attention_pairs(w, np.ones((2, 3), bool), cells=cells, level="easy")
+    assert pairs[(pairs.t == 0) & (pairs.i == 0) & (pairs.j == 1)]["same_junction_next"].item()
+    assert pairs[(pairs.t == 0) & (pairs.i == 0) & (pairs.j == 1)]["distance"].item() == pytest.approx(np.sqrt(2))
+    with pytest.raises(ValueError, match=r"alive shape \(2, 2\)"):
+        att.attention_pairs(w, np.ones((2, 2), bool), cells=cells)
+    with pytest.raises(ValueError, match="positions"):
+        att.attention_pairs(w, np.ones((2, 3), bool))
+    np.savez(tmp_path / "attention.npz", weights=w, alive=np.ones((2, 3), bool), cells=cells)
+    data = att.load_attention(tmp_path)
+    assert set(data) == {"weights", "alive", "cells"}
+    assert_sensible_png(att.plot_attention(pairs, tmp_path / "a.png"))
+    with pytest.raises(ValueError, match="does not exist"):
+        att.load_attention(tmp_path / "missing.npz")
+
+
+# ---------------------------------------------------------------------- report
+
+
+def test_build_report_index_links_existing_files(pp_runs, tmp_path):
+    write_eval(pp_runs / "s0", "sumo-junction-easy", [(0, 20, -3.0, 2), (1, 20, -1.0, 0), (0, 20, -2.0, 1)],
+               EVENTS[:3])
+    w, alive, pos, junction = _attention_case()
+    np.savez(pp_runs / "s0" / "eval" / "sumo-junction-easy" / "attention.npz",
+             weights=w, alive=alive, positions=pos, junction=junction)
+    broken = make_run(pp_runs, "zz_broken", "predator-prey-small", "nc", 3, [(0.5, 10, 1.0)])
+    _cut_mid_row(broken)
+    out = tmp_path / "report"
+    with pytest.warns(BrokenRunWarning, match="zz_broken"):
+        index = build_report([pp_runs], out, k=2)
+    text = index.read_text()
+    links = re.findall(r"\]\(([^)]+)\)", text)
+    assert links and all(not Path(link).is_absolute() for link in links)
+    for link in links:
+        assert (out / link).is_file(), link
+    pngs = [link for link in links if link.endswith(".png")]
+    assert {Path(p).name for p in pngs} == {
+        "curves_predator-prey-small.png", "curves_grid-junction-easy.png",
+        "collisions_s0_sumo-junction-easy.png", "attention_s0_sumo-junction-easy.png",
+    }
+    for png in pngs:
+        assert_sensible_png(out / png)
+    assert "| IMANet | 70.0 ± 20.0 |" in text  # Table 3 shown with our cell
+    assert "## Skipped" in text and "zz_broken" in text
+    assert "3 collisions in 3 episodes" in text
+    for ext in ("csv", "parquet"):
+        assert (out / "collisions" / "s0" / "sumo-junction-easy" / f"collisions_per_location.{ext}").is_file()
+    assert (out / "tables" / "table5.tex").is_file()
+    with pytest.raises(ValueError, match="no readable run"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            build_report([tmp_path / "report"], tmp_path / "r2")
+
+
+def test_analysis_imports_neither_torch_nor_sumo():
+    code = ("import sys, analysis, analysis.report, analysis.attention; "
+            "bad = [m for m in ('torch', 'libsumo', 'traci') if m in sys.modules]; "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).resolve().parents[1])
