@@ -31,9 +31,23 @@ Mapping SUMO positions to grid cells (front of the car)::
                                      # n_cells once the car has left the grid
     lane, pos = track.lane_at(track.cell_start[k])   # and back
 
-Route lengths equal cells * L for straight routes and are a little shorter on
-turning routes (the turn curve cuts its cell's corner); ``cell_start`` already
-accounts for it, so always map through the track, never through ``k * L``.
+SUMO's ``vehicle.getDistance`` is the odometer since insertion, so the route
+distance is also ``departPos + getDistance`` (measured: equal to the lane-based
+distance above, internal lanes included); insert with a numeric ``departPos``
+(e.g. ``"0"``: front on the grid edge, the car still entering cell 0) rather than
+SUMO's default ``"base"`` (front at 5.1 m).
+
+Route lengths equal cells * L for straight routes; on a turning route the turn
+cell is 1.2 m shorter along the route (8.8 m at L = 10: the curve cuts the
+cell's corner), every other cell is L. ``cell_start`` accounts for it, so map
+through the track (and size a "one cell per step" speed from it), never ``k * L``.
+
+Collisions: two cars crossing in a junction cell at the same time give a SUMO
+``junction`` collision (``--collision.check-junctions true``, tested for every
+level); on ``unregulated`` nodes SUMO would not detect them, hence ``priority``.
+
+The API lives in :mod:`networks.files`, :mod:`networks.generate` and
+:mod:`networks.tracks`; this module only re-exports it.
 """
 
 from __future__ import annotations

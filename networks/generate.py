@@ -179,12 +179,12 @@ def _crossing(cell: tuple[int, int]) -> str:
     return f"J{cell[0]}_{cell[1]}"
 
 
-def _num(value: float) -> str:
+def fmt(value: float) -> str:
     """A coordinate or length as written to the XML files (fixed precision)."""
     return f"{value:.2f}"
 
 
-def _write_xml(root: ET.Element, path: Path) -> None:
+def write_xml(root: ET.Element, path: Path) -> None:
     """Write ``root`` to ``path`` atomically, indented, with an XML declaration."""
     ET.indent(root)
     tree = ET.ElementTree(root)
@@ -216,26 +216,26 @@ def write_plain(p: Plan, out_dir: Path) -> dict[str, Path]:
     files = {k: out_dir / f"{p.level}.{ext}.xml" for k, ext in (("nodes", "nod"), ("edges", "edg"), ("connections", "con"))}
     nodes = ET.Element("nodes")
     for node_id, x, y, node_type in p.nodes:
-        attrs = {"id": node_id, "x": _num(x), "y": _num(y)}
+        attrs = {"id": node_id, "x": fmt(x), "y": fmt(y)}
         if node_type:
             attrs["type"] = node_type
         ET.SubElement(nodes, "node", attrs)
-    _write_xml(nodes, files["nodes"])
+    write_xml(nodes, files["nodes"])
 
     edges = ET.Element("edges")
     for edge_id, a, b in p.edges:
         ET.SubElement(edges, "edge", {
             "id": edge_id, "from": a, "to": b, "numLanes": "1", "priority": "1",
-            "speed": _num(LANE_SPEED), "width": _num(LANE_WIDTH), "spreadType": "center",
+            "speed": fmt(LANE_SPEED), "width": fmt(LANE_WIDTH), "spreadType": "center",
         })
-    _write_xml(edges, files["edges"])
+    write_xml(edges, files["edges"])
 
     # Listing connections for an edge stops netconvert from guessing others for it,
     # so these are the only moves in the network (the tests check that).
     cons = ET.Element("connections")
     for a, b in p.connections:
         ET.SubElement(cons, "connection", {"from": a, "to": b, "fromLane": "0", "toLane": "0"})
-    _write_xml(cons, files["connections"])
+    write_xml(cons, files["connections"])
     return files
 
 
@@ -246,14 +246,14 @@ def write_routes(p: Plan, path: Path) -> None:
     # No dawdling and no speed spread (same seed, same run); accel/decel far
     # above what reaching or losing the cell speed within a decision step needs.
     ET.SubElement(root, "vType", {
-        "id": "car", "length": _num(CAR_LENGTH), "width": _num(CAR_WIDTH), "minGap": _num(0.0),
-        "accel": _num(100.0), "decel": _num(100.0), "emergencyDecel": _num(100.0),
-        "apparentDecel": _num(100.0), "maxSpeed": _num(LANE_SPEED), "sigma": _num(0.0),
-        "speedFactor": _num(1.0), "speedDev": _num(0.0),
+        "id": "car", "length": fmt(CAR_LENGTH), "width": fmt(CAR_WIDTH), "minGap": fmt(0.0),
+        "accel": fmt(100.0), "decel": fmt(100.0), "emergencyDecel": fmt(100.0),
+        "apparentDecel": fmt(100.0), "maxSpeed": fmt(LANE_SPEED), "sigma": fmt(0.0),
+        "speedFactor": fmt(1.0), "speedDev": fmt(0.0),
     })
     for route, edges in zip(layout.routes, p.route_edges):
         ET.SubElement(root, "route", {"id": route.name, "edges": " ".join(edges)})
-    _write_xml(root, path)
+    write_xml(root, path)
 
 
 def netconvert_binary() -> str:

@@ -202,24 +202,24 @@ def compute_tracks(level: str, route_edges, net_file: Path, cell_length: float) 
 
 def write_tracks(plan, net_file: Path, out_file: Path) -> None:
     """Compute the tracks of ``plan`` (a :class:`networks.generate.Plan`) and write them."""
-    from networks.generate import _num, _write_xml
+    from networks.generate import fmt, write_xml
 
     tracks = compute_tracks(plan.level, plan.route_edges, net_file, plan.cell_length)
     root = ET.Element("tracks", {
-        "level": plan.level, "cellLength": _num(plan.cell_length),
+        "level": plan.level, "cellLength": fmt(plan.cell_length),
         "gridSize": str(build_layout(plan.level).grid_size), "net": Path(net_file).name,
     })
     for t in tracks:
         ET.SubElement(root, "track", {
             "route": t.route,
-            "length": _num(t.length),
+            "length": fmt(t.length),
             "edges": " ".join(t.edges),
             "lanes": " ".join(t.lanes),
-            "laneStarts": " ".join(map(_num, t.lane_start)),
-            "laneLengths": " ".join(map(_num, t.lane_length)),
-            "cellStarts": " ".join(map(_num, t.cell_start)),
+            "laneStarts": " ".join(map(fmt, t.lane_start)),
+            "laneLengths": " ".join(map(fmt, t.lane_length)),
+            "cellStarts": " ".join(map(fmt, t.cell_start)),
         })
-    _write_xml(root, Path(out_file))
+    write_xml(root, Path(out_file))
 
 
 def _floats(text: str) -> np.ndarray:
