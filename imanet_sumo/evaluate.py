@@ -131,6 +131,39 @@ def collect_attention(
             "seed": np.arange(seed, seed + episodes, dtype=np.int64)}
 
 
+def _columns(rows: list[dict]) -> list[str]:
+    columns: list[str] = []
+    for row in rows:
+        columns.extend(k for k in row if k not in columns)
+    return columns
+
+
+def write_episode_tables(out_dir: str | Path, rows: list[dict], extras: list[dict]) -> list[Path]:
+    """Write ``episodes.csv`` and one CSV per list-valued extra (``collisions.csv`` for collision events).
+
+    Args:
+        out_dir: ``RUN_DIR/eval/<env_id>``.
+        rows: one dict per episode (``episode``, ``seed``, metrics).
+        extras: per episode, the other keys of its final env info; a key whose
+            value is a list of dicts becomes a table with one row per item and
+            an ``episode`` column. Empty tables are not written.
+
+    Returns:
+        The paths written.
+    """
+    out_dir = Path(out_dir)
+    runs.atomic_write_csv(out_dir / "episodes.csv", rows, _columns(rows))
+    written = [out_dir / "episodes.csv"]
+    for key in sorted({k for e in extras for k, v in e.items() if isinstance(v, list)}):
+        events = [{"episode": rows[i]["episode"], **ev} for i, e in enumerate(extras)
+                  for ev in e.get(key, []) if isinstance(ev, dict)]
+        if events:
+            path = out_dir / ("collisions.csv" if key == COLLISION_EVENTS else f"{key}.csv")
+            runs.atomic_write_csv(path, events, _columns(events))
+            written.append(path)
+    return written
+
+
 def _stats(rows: list[dict]) -> dict[str, dict[str, float]]:
     keys = [k for k in rows[0] if k not in ("episode", "seed")]
     out = {}
@@ -175,20 +208,8 @@ def evaluate(
     finally:
         env.close()
     rows = [{"episode": i, "seed": seed + i, **m} for i, m in enumerate(played["metrics"])]
-    columns: list[str] = []
-    for row in rows:
-        columns.extend(k for k in row if k not in columns)
     out_dir = Path(run_dir) / "eval" / env_id
-    runs.atomic_write_csv(out_dir / "episodes.csv", rows, columns)
-    for key in sorted({k for e in played["extras"] for k, v in e.items() if isinstance(v, list)}):
-        events = [{"episode": i, **ev} for i, e in enumerate(played["extras"]) for ev in e.get(key, [])
-                  if isinstance(ev, dict)]
-        if events:
-            ev_columns: list[str] = []
-            for ev in events:
-                ev_columns.extend(k for k in ev if k not in ev_columns)
-            name = "collisions.csv" if key == COLLISION_EVENTS else f"{key}.csv"
-            runs.atomic_write_csv(out_dir / name, events, ev_columns)
+    write_episode_tables(out_dir, rows, played["extras"])
     if save_attention and run_config["agent"] == "imanet":
         buf = io.BytesIO()
         np.savez_compressed(buf, attention=played["attention"], alive=played["alive"], length=played["length"],

@@ -1,0 +1,265 @@
+"""Training, run folders, resume, evaluation and the train/evaluate CLI."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from imanet_sumo import ENV_IDS, runs
+from imanet_sumo.agents import AGENTS
+from imanet_sumo.cli import main
+from imanet_sumo.evaluate import collect_attention, evaluate, write_episode_tables
+from imanet_sumo.rollout import make_policy, run_episodes
+from imanet_sumo.train import TrainConfig, derive_seed, field_docs, resume, train
+from imanet_sumo.registry import make_batch_env
+
+GRID_ENVS = [e for e in ENV_IDS if not e.startswith("sumo-")]
+TINY = TrainConfig(epochs=1, updates_per_epoch=1, batch_size=1, num_envs=2)
+
+
+def _progress(run_dir):
+    rows = runs.read_progress(run_dir)
+    return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
+
+
+def _weights(run_dir, which="last"):
+    return runs.load_checkpoint(run_dir, which)["model"]
+
+
+def _same_weights(a, b):
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.parametrize("env_id", GRID_ENVS)
+@pytest.mark.parametrize("agent", list(AGENTS))
+def test_smoke_every_agent_on_every_grid_env(tmp_path, env_id, agent):
+    run_dir = train(env_id, agent, out=tmp_path / "run", config=TINY, progress=False)
+    config = runs.load_config(run_dir)
+    assert config["env_id"] == env_id and config["agent"] == agent
+    assert config["train"]["reward_mode"] == ("team" if agent == "commnet" else "individual")
+    rows = runs.read_progress(run_dir)
+    assert len(rows) == 1 and list(rows[0]) == list(runs.PROGRESS_COLUMNS)
+    assert rows[0]["epoch"] == "1" and int(rows[0]["episodes"]) == 2
+    assert (rows[0]["collisions"] != "") == env_id.startswith("grid-junction")
+    assert 0.0 <= float(rows[0]["success"]) <= 1.0 and np.isfinite(float(rows[0]["policy_loss"]))
+    assert runs.checkpoint_path(run_dir, "last").is_file() and runs.checkpoint_path(run_dir, "best").is_file()
+
+
+SMALL = TrainConfig(epochs=4, updates_per_epoch=2, batch_size=40)
+
+
+@pytest.mark.parametrize("agent", ["imanet", "commnet"])
+def test_same_seed_same_run_other_seed_other_run(tmp_path, agent):
+    a = train("grid-junction-easy", agent, seed=3, out=tmp_path / "a", config=SMALL, progress=False)
+    b = train("grid-junction-easy", agent, seed=3, out=tmp_path / "b", config=SMALL, progress=False)
+    c = train("grid-junction-easy", agent, seed=4, out=tmp_path / "c", config=SMALL, progress=False)
+    assert _progress(a) == _progress(b)
+    assert _same_weights(_weights(a), _weights(b))
+    assert _progress(a) != _progress(c)
+
+
+class _Stop(KeyboardInterrupt):
+    pass
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    full = train("predator-prey-small", "imanet", seed=1, out=tmp_path / "full", config=SMALL, progress=False)
+
+    def stop_after_two(epoch, row):
+        if epoch == 2:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        train("predator-prey-small", "imanet", seed=1, out=tmp_path / "cut", config=SMALL, progress=False,
+              on_epoch=stop_after_two)
+    cut = tmp_path / "cut"
+    assert len(runs.read_progress(cut)) == 2
+    # A row appended after the last checkpoint (killed between the two writes) is redone.
+    with open(cut / runs.PROGRESS_FILE, "a") as fh:
+        fh.write("3,0,0,0.5,1,1,,0,0,0,0.0\n")
+    resume(cut, progress=False)
+    assert _progress(cut) == _progress(full)
+    assert _same_weights(_weights(cut), _weights(full))
+    assert _same_weights(_weights(cut, "best"), _weights(full, "best"))
+    full_opt = runs.load_checkpoint(full)["optimizer"]["state"]
+    cut_opt = runs.load_checkpoint(cut)["optimizer"]["state"]
+    assert all(torch.equal(full_opt[k]["square_avg"], cut_opt[k]["square_avg"]) for k in full_opt)
+
+
+def test_resume_can_extend_a_finished_run(tmp_path):
+    cfg = TrainConfig(epochs=2, updates_per_epoch=1, batch_size=20)
+    run = train("predator-prey-small", "nc", out=tmp_path / "r", config=cfg, progress=False)
+    resume(run, epochs=3, progress=False)
+    assert [r["epoch"] for r in runs.read_progress(run)] == ["1", "2", "3"]
+    assert runs.load_config(run)["train"]["epochs"] == 3
+
+
+def test_existing_run_folder_is_never_overwritten(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep me")
+    with pytest.raises(FileExistsError, match="--resume"):
+        train("predator-prey-small", "nc", out=out, config=TINY, progress=False)
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
+def test_bad_input_raises_clear_errors(tmp_path):
+    with pytest.raises(ValueError, match="'sac'.*known agents"):
+        train("predator-prey-small", "sac", out=tmp_path / "a", config=TINY, progress=False)
+    with pytest.raises(ValueError, match="'grid-junction-mega'.*known ids"):
+        train("grid-junction-mega", "nc", out=tmp_path / "b", config=TINY, progress=False)
+    with pytest.raises(ValueError, match="batch_size=0"):
+        TrainConfig(batch_size=0)
+    with pytest.raises(ValueError, match="reward_mode='shared'"):
+        TrainConfig(reward_mode="shared")
+    with pytest.raises(FileNotFoundError, match="not a run folder"):
+        resume(tmp_path, progress=False)
+    with pytest.raises(FileNotFoundError, match="not a run folder"):
+        evaluate(tmp_path)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_team_reward_mode_is_used_when_asked(tmp_path):
+    cfg = TrainConfig(epochs=1, updates_per_epoch=1, batch_size=20, reward_mode="team")
+    run = train("grid-junction-easy", "imanet", out=tmp_path / "r", config=cfg, progress=False)
+    assert runs.load_config(run)["train"]["reward_mode"] == "team"
+    ind = train("grid-junction-easy", "imanet", out=tmp_path / "i", config=TrainConfig(
+        epochs=1, updates_per_epoch=1, batch_size=20, reward_mode="individual"), progress=False)
+    # Same episodes (same seed), different returns: the value loss differs.
+    assert _progress(run)[0]["value_loss"] != _progress(ind)[0]["value_loss"]
+
+
+def test_derive_seed_is_stable_and_spread():
+    assert derive_seed(0, 1, 2) == derive_seed(0, 1, 2)
+    seeds = {derive_seed(0, e, u) for e in range(50) for u in range(10)}
+    assert len(seeds) == 500 and all(0 <= s < 2**62 for s in seeds)
+
+
+def test_every_train_config_field_has_help():
+    from dataclasses import fields
+
+    docs = field_docs(TrainConfig)
+    assert set(docs) == {f.name for f in fields(TrainConfig)} and all(docs.values())
+
+
+# ------------------------------------------------------------------- evaluation
+
+
+@pytest.fixture(scope="module")
+def trained_imanet(tmp_path_factory):
+    out = tmp_path_factory.mktemp("eval") / "run"
+    return train("predator-prey-normal", "imanet", out=out, config=TrainConfig(
+        epochs=1, updates_per_epoch=1, batch_size=40), progress=False)
+
+
+def test_evaluate_writes_episodes_and_summary(trained_imanet):
+    summary = evaluate(trained_imanet, episodes=7, seed=5, num_envs=3)
+    out = trained_imanet / "eval" / "predator-prey-normal"
+    with open(out / "episodes.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(r["episode"]) for r in rows] == list(range(7))
+    assert [int(r["seed"]) for r in rows] == list(range(5, 12))
+    mean_steps = np.mean([float(r["steps"]) for r in rows])
+    assert summary["metrics"]["steps"]["mean"] == pytest.approx(mean_steps)
+    assert json.loads((out / "summary.json").read_text())["metrics"] == summary["metrics"]
+    first = (out / "episodes.csv").read_text()
+    evaluate(trained_imanet, episodes=7, seed=5, num_envs=3)
+    assert (out / "episodes.csv").read_text() == first
+    with np.load(out / "attention.npz") as data:
+        assert data["attention"].shape == (7, 40, 8, 8)
+
+
+def test_greedy_episodes_do_not_depend_on_batch_size(trained_imanet):
+    a = evaluate(trained_imanet, episodes=6, seed=2, greedy=True, num_envs=2)
+    b = evaluate(trained_imanet, episodes=6, seed=2, greedy=True, num_envs=6)
+    assert a["metrics"] == b["metrics"]
+
+
+def test_evaluate_on_other_env_with_same_observation_size(trained_imanet):
+    summary = evaluate(trained_imanet, env_id="predator-prey-large", episodes=2, num_envs=2)
+    assert summary["env_id"] == "predator-prey-large" and summary["trained_on"] == "predator-prey-normal"
+    assert (trained_imanet / "eval" / "predator-prey-large" / "episodes.csv").is_file()
+
+
+def test_evaluate_refuses_other_observation_size(trained_imanet):
+    with pytest.raises(ValueError, match=r"observation size 34.*observation size 37"):
+        evaluate(trained_imanet, env_id="predator-prey-medium", episodes=2)
+    assert not (trained_imanet / "eval" / "predator-prey-medium").exists()
+
+
+def test_collect_attention_weights_are_masked_distributions(trained_imanet):
+    data = collect_attention(trained_imanet, episodes=3, seed=0)
+    att, alive = data["attention"], data["alive"]
+    assert att.shape == (3, 40, 8, 8) and alive.shape == (3, 40, 8)
+    sums = att.sum(-1)
+    live_pairs = alive.sum(-1, keepdims=True) >= 2
+    listening = alive & live_pairs
+    assert np.allclose(sums[listening], 1.0, atol=1e-5)
+    assert np.all(sums[~listening] == 0)
+    assert np.all(np.diagonal(att, axis1=2, axis2=3) == 0)
+    assert list(data["seed"]) == [0, 1, 2]
+
+
+def test_extra_episode_tables_are_written(tmp_path):
+    rows = [{"episode": 0, "seed": 0, "success": 1.0}, {"episode": 1, "seed": 1, "success": 0.0}]
+    extras = [{"collision_events": []},
+              {"collision_events": [{"step": 3, "car_a": "car_1", "car_b": "car_2"},
+                                    {"step": 9, "car_a": "car_0", "car_b": "car_3"}]}]
+    written = write_episode_tables(tmp_path, rows, extras)
+    assert sorted(p.name for p in written) == ["collisions.csv", "episodes.csv"]
+    with open(tmp_path / "collisions.csv") as fh:
+        events = list(csv.DictReader(fh))
+    assert [(e["episode"], e["step"], e["car_b"]) for e in events] == [("1", "3", "car_2"), ("1", "9", "car_3")]
+    assert write_episode_tables(tmp_path / "none", rows, [{"collision_events": []}] * 2)[1:] == []
+
+
+# -------------------------------------------------------------------------- CLI
+
+
+def test_cli_train_evaluate_and_refusals(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["train", "--env", "predator-prey-small", "--agent", "nc", "--epochs", "1", "--updates-per-epoch", "1",
+            "--batch-size", "20", "--out", str(out), "--no-progress"]
+    assert main(args) == 0
+    before = (out / "progress.csv").read_text()
+    assert main(args) == 2
+    assert "already exists" in capsys.readouterr().err
+    assert (out / "progress.csv").read_text() == before
+    assert main(["train", "--resume", str(out), "--agent", "imanet"]) == 2
+    assert main(["evaluate", str(out), "--episodes", "4", "--greedy"]) == 0
+    printed = capsys.readouterr().out
+    assert "success" in printed and "steps_per_agent" in printed
+    assert main(["evaluate", str(tmp_path), "--episodes", "4"]) == 2
+    assert "not a run folder" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ learnability
+
+
+def _random_success(env_id, episodes=300):
+    core = make_batch_env(env_id, num_envs=50)
+    metrics = run_episodes(core, make_policy("random", core, 0), episodes, seed=10_000)
+    return float(np.mean([m["success"] for m in metrics]))
+
+
+@pytest.mark.slow
+def test_learns_predator_prey_small(tmp_path):
+    # Random play: about 10% success in 19.4 steps (500 episodes).
+    run = train("predator-prey-small", "imanet", out=tmp_path / "r", config=TrainConfig(epochs=8), progress=False)
+    summary = evaluate(run, episodes=200, seed=10_000, checkpoint="last")
+    random_success = _random_success("predator-prey-small")
+    assert summary["metrics"]["success"]["mean"] >= random_success + 0.5
+    assert summary["metrics"]["steps"]["mean"] <= 12.0
+
+
+@pytest.mark.slow
+def test_learns_grid_junction_easy(tmp_path):
+    # Random play: about 5% success (500 episodes).
+    run = train("grid-junction-easy", "imanet", out=tmp_path / "r", config=TrainConfig(epochs=20), progress=False)
+    summary = evaluate(run, episodes=200, seed=10_000, checkpoint="last")
+    random_success = _random_success("grid-junction-easy")
+    assert summary["metrics"]["success"]["mean"] >= random_success + 0.3
