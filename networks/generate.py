@@ -24,6 +24,7 @@ nodes ``<lane>_in`` / ``<lane>_out``.
 
 from __future__ import annotations
 
+import numbers
 import os
 import re
 import subprocess
@@ -96,7 +97,7 @@ def check_level(level: str) -> str:
 
 def check_cell_length(cell_length: float) -> float:
     """Return ``cell_length`` as float if a car fits in a cell, else raise ValueError."""
-    if isinstance(cell_length, bool) or not isinstance(cell_length, (int, float)):
+    if isinstance(cell_length, bool) or not isinstance(cell_length, numbers.Real):
         raise ValueError(f"cell_length={cell_length!r}: must be a number of metres")
     value = float(cell_length)
     # A car must fit in one cell (SUMO counts touching cars on a junction as a

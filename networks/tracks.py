@@ -24,10 +24,14 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from gridworld.junction_layout import build_layout
+
+if TYPE_CHECKING:
+    from networks.generate import Plan
 
 
 @dataclass(frozen=True)
@@ -200,7 +204,7 @@ def compute_tracks(level: str, route_edges, net_file: Path, cell_length: float) 
     return tracks
 
 
-def write_tracks(plan, net_file: Path, out_file: Path) -> None:
+def write_tracks(plan: Plan, net_file: Path, out_file: Path) -> None:
     """Compute the tracks of ``plan`` (a :class:`networks.generate.Plan`) and write them."""
     from networks.generate import fmt, write_xml
 
@@ -227,9 +231,9 @@ def _floats(text: str) -> np.ndarray:
 
 
 @lru_cache(maxsize=None)
-def _load(path: str, mtime_ns: int) -> tuple[float, tuple[RouteTrack, ...]]:
+def _load(path: str, mtime_ns: int) -> tuple[RouteTrack, ...]:
     root = ET.parse(path).getroot()
-    tracks = tuple(
+    return tuple(
         RouteTrack(
             route=el.get("route"),
             edges=tuple(el.get("edges").split()),
@@ -241,10 +245,9 @@ def _load(path: str, mtime_ns: int) -> tuple[float, tuple[RouteTrack, ...]]:
         )
         for el in root.iter("track")
     )
-    return float(root.get("cellLength")), tracks
 
 
 def load_tracks(cells_file: str | os.PathLike) -> tuple[RouteTrack, ...]:
     """The tracks stored in a ``.cells.xml`` file, in route-table order (cached)."""
     path = os.fspath(cells_file)
-    return _load(path, os.stat(path).st_mtime_ns)[1]
+    return _load(path, os.stat(path).st_mtime_ns)
