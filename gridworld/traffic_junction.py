@@ -186,7 +186,6 @@ class TrafficJunctionCore(BatchCore):
         self.cars_completed = np.zeros(b, dtype=np.int64)
         self.travel_sum = np.zeros(b, dtype=np.int64)
         self.return_sum = np.zeros(b, dtype=np.float64)
-        self._last_d = np.zeros((b, n), dtype=np.int64)  # for rendering collisions
 
     # ------------------------------------------------------------------ hooks
 
@@ -195,7 +194,10 @@ class TrafficJunctionCore(BatchCore):
 
         Advances ``self.progress`` by one for the cars where ``forward`` is True;
         a car whose progress reaches its route length has left (the caller turns
-        its slot dead). ``self.alive`` still holds the cars that acted.
+        its slot dead). ``self.alive`` still holds the cars that acted. A
+        simulator overrides this to drive its cars and write back into
+        ``self.progress`` the cell each car is in (its route length once it has
+        left the network); d then counts the collisions it detected.
 
         Args:
             forward: [B, N] bool, live cars of running envs that chose forward.
@@ -227,7 +229,7 @@ class TrafficJunctionCore(BatchCore):
         if seed is not None:
             self.rng.seed(seed)
         for arr in (self.route, self.progress, self.tau, self.t, self.collisions, self.cars_entered,
-                    self.cars_completed, self.travel_sum, self._last_d):
+                    self.cars_completed, self.travel_sum):
             arr.fill(0)
         self.alive.fill(False)
         self.last_action.fill(-1)
@@ -249,7 +251,6 @@ class TrafficJunctionCore(BatchCore):
 
         d, extra = self._move_and_collide(acted & (actions == FORWARD))
         d = np.where(acted, d, 0)
-        self._last_d = d
         left = acted & (self.progress >= self._route_length[self.route])
         if left.any():
             self.alive &= ~left
@@ -294,9 +295,8 @@ class TrafficJunctionCore(BatchCore):
         env, point = np.nonzero(accept)
         if env.size == 0:
             return
-        rows, row_of = np.unique(env, return_inverse=True)
-        free_first = np.argsort(~free[rows], axis=1, kind="stable")  # free slots, ascending, first
-        slot = free_first[row_of, rank[env, point]]
+        # The (r+1)-th free slot is the first whose running count of free slots exceeds r.
+        slot = (np.cumsum(free[env], axis=1) <= rank[env, point][:, None]).sum(axis=1)
         n_routes = self._entry_n_routes[point]
         pick = np.minimum((u[env, 1, point] * n_routes).astype(np.int64), n_routes - 1)
         route = self._entry_routes[point, pick]
