@@ -22,7 +22,7 @@ def add_parser(subparsers) -> None:
     b.add_argument("--out", metavar="DIR", default=None,
                    help="output folder; each level goes into DIR/<level>/ (default: the package data folder)")
     b.add_argument("--cell-length", metavar="L", type=float, default=10.0,
-                   help="metres of lane per grid cell (default 10; must leave room for the 5 m car)")
+                   help="metres of lane per grid cell (default 10; must exceed 6.2 m so that the 5 m car and a junction fit in a cell)")
     b.add_argument("--levels", metavar="LIST", default="easy,medium,hard",
                    help="comma-separated levels to build (default easy,medium,hard)")
     b.set_defaults(func=run_build)
