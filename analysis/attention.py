@@ -22,6 +22,12 @@ cells         [T, N, 2] int  optional grid cell (row, col) of each car
 episode       [T] int        optional episode of each step (default all 0)
 ============  =============  ===============================================
 
+The evaluator (``imanet_sumo.evaluate``) stores the same arrays per episode:
+``attention`` (an alias of ``weights``) [E, T, N, N], ``alive`` [E, T, N],
+``length`` [E] and, where recorded, ``positions`` / ``cells`` [E, T, N, 2] and
+``junction`` [E, T, N]; :func:`flatten_attention` turns that into the layout
+above (steps past an episode's length dropped, ``episode`` = index e).
+
 A pair (i, j) at step t *crosses the same junction next step* when both cars are
 alive at t + 1 of the same episode and in the same junction then. Between two cars
 in one slot there is always a dead step (docs/CONTRACTS.md), so alive at t and
@@ -77,6 +83,45 @@ def load_attention(path: str | os.PathLike) -> dict[str, np.ndarray]:
         raise ValueError(f"attention file {str(path)!r} is not a readable npz ({err})") from None
 
 
+def flatten_attention(data: dict[str, np.ndarray]) -> dict[str, np.ndarray | None]:
+    """The arrays of an attention file in the [T, ...] layout of :func:`attention_pairs`.
+
+    Accepts the per-step layout (``weights`` [T, N, N]) or the evaluator's
+    per-episode one (``attention`` or ``weights`` [E, T, N, N], with ``length``
+    [E]). Missing optional arrays are None.
+
+    Raises:
+        ValueError: no weights, or arrays whose shapes disagree.
+    """
+    weights = data.get("weights", data.get("attention"))
+    if weights is None:
+        raise ValueError(f"attention data has no 'weights' or 'attention' array; keys: {', '.join(sorted(data))}")
+    weights = np.asarray(weights)
+    keys = ("alive", "positions", "cells", "junction")
+    if "alive" not in data:
+        raise ValueError(f"attention data has no 'alive' array; keys: {', '.join(sorted(data))}")
+    if weights.ndim == 3:
+        return {"weights": weights, "episode": data.get("episode"), **{k: data.get(k) for k in keys}}
+    if weights.ndim != 4:
+        raise ValueError(f"attention weights shape {weights.shape}: must be [T, N, N] or [E, T, N, N]")
+    e, t_max = weights.shape[:2]
+    length = np.asarray(data.get("length", np.full(e, t_max)), dtype=np.int64)
+    if length.shape != (e,) or (length < 0).any() or (length > t_max).any():
+        raise ValueError(f"length {length.tolist()!r}: must be [E] = {(e,)} values in 0..{t_max}")
+    # step t of episode e is kept when t < length[e]
+    keep = np.arange(t_max)[None, :] < length[:, None]
+    out: dict[str, np.ndarray | None] = {"weights": weights[keep], "episode": np.nonzero(keep)[0]}
+    for k in keys:
+        arr = data.get(k)
+        if arr is not None:
+            arr = np.asarray(arr)
+            if arr.shape[:2] != (e, t_max):
+                raise ValueError(f"{k} shape {arr.shape}: must start with [E, T] = {(e, t_max)}")
+            arr = arr[keep]
+        out[k] = arr
+    return out
+
+
 def attention_pairs(
     weights: np.ndarray,
     alive: np.ndarray,
@@ -97,7 +142,7 @@ def attention_pairs(
             a single other car its weight is 1 whatever it attends to.
 
     Returns:
-        Columns :data:`PAIR_COLUMNS`: ``distance`` between the two cars,
+        Columns :data:`PAIR_COLUMNS`: ``t`` indexes the [T] arrays, ``distance`` between the two cars,
         ``same_junction_next`` (bool; False where no junction data), ``n_others``
         (live cars i hears) and ``uniform`` = 1 / n_others, the weight of an agent
         that listens to all alike.

@@ -23,6 +23,9 @@ victim_speed    m/s at the collision
 sumo_type       SUMO's collision type (``collision``, ``frontal``, ``junction``...)
 ==============  ==========================================================
 
+Columns named as in ``imanet_sumo.sumo_sim.Collision`` are accepted too
+(:data:`ALIASES`: ``kind`` -> ``sumo_type``, ``time`` -> ``sumo_time``).
+
 Added here: ``location`` (the junction id, or ``lane <id>`` off junctions),
 ``location_kind`` (``junction`` / ``lane``) and ``route_pair`` (the two routes,
 sorted, joined by `` + ``).
@@ -46,6 +49,8 @@ EVENT_COLUMNS = (
     "collider_route", "victim_route", "collider_speed", "victim_speed", "sumo_type",
 )
 REQUIRED_EVENTS = ("episode", "step")
+#: other names of event columns, renamed to ours when ours is absent.
+ALIASES = {"kind": "sumo_type", "type": "sumo_type", "time": "sumo_time", "collision_type": "sumo_type"}
 _NUMERIC = ("episode", "step", "sumo_time", "x", "y", "collider_speed", "victim_speed")
 
 
@@ -63,6 +68,11 @@ def normalise_events(events: pd.DataFrame) -> pd.DataFrame:
     Raises:
         ValueError: ``episode`` or ``step`` is missing.
     """
+    renames: dict[str, str] = {}
+    for alias, name in ALIASES.items():  # of two aliases of one column, the first wins
+        if alias in events.columns and name not in events.columns and name not in renames.values():
+            renames[alias] = name
+    events = events.rename(columns=renames)
     missing = [c for c in REQUIRED_EVENTS if c not in events.columns]
     if missing:
         raise ValueError(f"collision events lack column(s) {', '.join(missing)}; required: {', '.join(REQUIRED_EVENTS)}")

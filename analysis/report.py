@@ -180,12 +180,18 @@ def build_report(
 def _collision_section(episodes, labels, out: Path, net_files) -> list[str]:
     md: list[str] = []
     for run, label in labels.items():
-        for path in sorted((Path(run) / EVAL_DIR).glob(f"*/{col.COLLISIONS_FILE}")):
-            eval_env = path.parent.name
-            try:
-                ev = col.read_events(path)
-            except ValueError:
-                continue  # load_collisions has already warned about it
+        for folder in sorted(p for p in (Path(run) / EVAL_DIR).glob("*") if p.is_dir()):
+            eval_env, path = folder.name, folder / col.COLLISIONS_FILE
+            if path.is_file():
+                try:
+                    ev = col.read_events(path)
+                except ValueError:
+                    continue  # load_collisions has already warned about it
+            elif split_env_id(eval_env)[0] == "sumo-junction" and (folder / "episodes.csv").is_file():
+                # the evaluator writes no collisions.csv for an evaluation without collision events
+                ev = col.normalise_events(pd.DataFrame(columns=list(col.REQUIRED_EVENTS)))
+            else:
+                continue
             if not md:
                 md += ["## Collisions", ""]
             eps = episodes[(episodes["run"] == run) & (episodes["eval_env"] == eval_env)] if not episodes.empty else None
@@ -216,14 +222,16 @@ def _attention_section(labels, out: Path) -> list[str]:
         for path in sorted((Path(run) / EVAL_DIR).glob(f"*/{att.ATTENTION_FILE}")):
             eval_env = path.parent.name
             try:
-                data = att.load_attention(path)
+                data = att.flatten_attention(att.load_attention(path))
                 level = split_env_id(eval_env)[1]
                 pairs = att.attention_pairs(
-                    data["weights"], data["alive"], data.get("positions"), data.get("junction"),
-                    data.get("episode"), data.get("cells"), level=level,
+                    data["weights"], data["alive"], data["positions"], data["junction"],
+                    data["episode"], data["cells"], level=level,
                 )
-            except (KeyError, ValueError) as err:
+            except ValueError as err:
                 warnings.warn(f"skipping {str(path)!r}: {err}", BrokenRunWarning, stacklevel=2)
+                md += [] if md else ["## Attention", ""]
+                md += [f"- attention of {label} on {eval_env} not drawn: {err}", ""]
                 continue
             if not md:
                 md += ["## Attention", ""]

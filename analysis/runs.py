@@ -24,6 +24,7 @@ CONFIG_FILE = "config.json"
 PROGRESS_FILE = "progress.csv"
 EVAL_DIR = "eval"
 EPISODES_FILE = "episodes.csv"
+FAILED_FILE = "failed.json"  # left by imanet_sumo.sweep when a run's training raised
 
 #: progress.csv columns a run must have to be usable (the rest are optional).
 REQUIRED_PROGRESS = ("epoch", "success", "steps", "reward")
@@ -199,9 +200,12 @@ def _prepend(frame: pd.DataFrame, cols: dict[str, Any]) -> pd.DataFrame:
 
 
 def read_runs(paths) -> list[RunInfo]:
-    """The readable runs at or below ``paths`` (broken configs warned and skipped)."""
+    """The readable runs at or below ``paths``; broken configs and failed runs are warned and skipped."""
     infos = []
     for folder in discover_runs(paths):
+        if (folder / FAILED_FILE).exists():
+            _warn(folder, f"the run failed ({FAILED_FILE} is there)")
+            continue
         try:
             infos.append(read_config(folder))
         except ValueError as err:

@@ -159,6 +159,14 @@ def test_half_written_run_is_skipped_with_a_warning(tmp_path, damage, reason):
     assert frame["run_name"].unique().tolist() == ["good"]
 
 
+def test_failed_run_is_skipped(tmp_path):
+    make_run(tmp_path, "good", "predator-prey-small", "nc", 0, [(0.5, 10, 1.0)])
+    failed = make_run(tmp_path, "failed", "predator-prey-small", "nc", 1, [(0.5, 10, 1.0)])
+    (failed / "failed.json").write_text('{"error": "boom"}')
+    with pytest.warns(BrokenRunWarning, match="'.*failed'.*the run failed"):
+        assert load_runs(tmp_path)["run_name"].unique().tolist() == ["good"]
+
+
 def test_missing_path_raises(tmp_path):
     with pytest.raises(ValueError, match="does not exist"):
         load_runs(tmp_path / "nope")
@@ -342,6 +350,13 @@ def test_collision_aggregates_known_answers(tmp_path):
         col.normalise_events(pd.DataFrame({"episode": [0]}))
 
 
+def test_sumo_sim_column_names_are_accepted():
+    raw = pd.DataFrame({"episode": [0], "step": [4], "kind": ["frontal"], "time": [2.5], "lane": ["E3_0_0"]})
+    ev = col.normalise_events(raw)
+    assert (ev["sumo_type"].item(), ev["sumo_time"].item()) == ("frontal", 2.5)
+    assert (ev["location"].item(), ev["location_kind"].item()) == ("lane E3_0_0", "lane")
+
+
 def test_collision_export_csv_and_parquet(tmp_path):
     run = make_run(tmp_path / "runs", "r", "sumo-junction-easy", "imanet", 0, [(0.5, 20, -1.0)])
     write_eval(run, "sumo-junction-easy", [(0, 20, -3.0, 2), (1, 20, -1.0, 0)], EVENTS[:2])
@@ -418,6 +433,27 @@ def test_attention_pairs_and_tables_known_answers():
     assert len(att.attention_pairs(w, alive, pos, junction, min_others=1)) == 14
 
 
+def test_flatten_the_evaluators_per_episode_layout():
+    w, alive, pos, junction = _attention_case()  # T = 3 steps of one episode
+    per_ep = {
+        "attention": np.stack([w, w]), "alive": np.stack([alive, alive]),
+        "positions": np.stack([pos, pos]), "junction": np.stack([junction, junction]),
+        "length": np.array([3, 2]),  # episode 1 ended after 2 steps
+    }
+    flat = att.flatten_attention(per_ep)
+    assert flat["weights"].shape == (5, 3, 3) and flat["episode"].tolist() == [0, 0, 0, 1, 1]
+    assert flat["cells"] is None
+    pairs = att.attention_pairs(flat["weights"], flat["alive"], flat["positions"], flat["junction"], flat["episode"])
+    assert len(pairs) == 24  # 6 pairs at each of t = 0, 1 in both episodes
+    # episode 0: cars 0 and 1 share junction 0 at its steps 1 and 2 (2 ordered pairs each); episode 1
+    # ends after step 1, so only its step 0 has a next step, and episode 0's last step is not "next" to it
+    assert pairs.groupby("episode")["same_junction_next"].sum().tolist() == [4, 2]
+    with pytest.raises(ValueError, match="length"):
+        att.flatten_attention({**per_ep, "length": np.array([4, 2])})
+    with pytest.raises(ValueError, match="no 'weights' or 'attention'"):
+        att.flatten_attention({"alive": alive})
+
+
 def test_attention_from_grid_cells_and_bad_shapes(tmp_path):
     # easy: the junction is cell (3, 3); cars 0 and 1 both reach it at t=1 (a collision, but fine here)
     cells = np.array([[[3, 2], [2, 3], [6, 3]], [[3, 3], [3, 3], [6, 3]]])
@@ -447,6 +483,7 @@ def test_build_report_index_links_existing_files(pp_runs, tmp_path):
     w, alive, pos, junction = _attention_case()
     np.savez(pp_runs / "s0" / "eval" / "sumo-junction-easy" / "attention.npz",
              weights=w, alive=alive, positions=pos, junction=junction)
+    write_eval(pp_runs / "s1", "sumo-junction-easy", [(1, 20, -1.0, 0)])  # no collisions.csv: no events
     broken = make_run(pp_runs, "zz_broken", "predator-prey-small", "nc", 3, [(0.5, 10, 1.0)])
     _cut_mid_row(broken)
     out = tmp_path / "report"
@@ -466,7 +503,7 @@ def test_build_report_index_links_existing_files(pp_runs, tmp_path):
         assert_sensible_png(out / png)
     assert "| IMANet | 70.0 ± 20.0 |" in text  # Table 3 shown with our cell
     assert "## Skipped" in text and "zz_broken" in text
-    assert "3 collisions in 3 episodes" in text
+    assert "3 collisions in 3 episodes" in text and "0 collisions in 1 episodes" in text
     for ext in ("csv", "parquet"):
         assert (out / "collisions" / "s0" / "sumo-junction-easy" / f"collisions_per_location.{ext}").is_file()
     assert (out / "tables" / "table5.tex").is_file()
