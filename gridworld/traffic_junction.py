@@ -142,6 +142,8 @@ class TrafficJunctionCore(BatchCore):
       on this step (called after ``_move_and_collide``; their slots are already
       dead). Cars still on the road when an episode ends are simply dropped from
       the state; a simulator clears them in its next ``_on_reset``.
+    - ``_metrics(b)``: the metrics dict of env b at its episode end; extend it
+      with ``super()._metrics(b)`` to report more (e.g. SUMO's grid collisions).
 
     Args:
         config: the task parameters.
@@ -267,9 +269,8 @@ class TrafficJunctionCore(BatchCore):
         self._arrive(running & ~finishing, left)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)] if extra is None else extra
         if finishing.any():
-            envs = np.flatnonzero(finishing)
-            for b, metrics in zip(envs.tolist(), self._metrics(envs)):
-                infos[b]["metrics"] = metrics
+            for b in np.flatnonzero(finishing):
+                infos[b]["metrics"] = self._metrics(b)
                 infos[b]["terminated"] = False
             self.alive[finishing] = False
             self.done |= finishing
@@ -314,22 +315,20 @@ class TrafficJunctionCore(BatchCore):
         return encode_observations(self.layout, self.obs_layout, self.alive, self.route, self.progress,
                                    self.last_action)
 
-    def _metrics(self, envs: np.ndarray) -> list[dict[str, float]]:
-        """Episode metrics of ``envs``, one flat dict of floats each."""
-        entered, completed = self.cars_entered[envs], self.cars_completed[envs]
-        steps = self.t[envs].astype(np.float64)
-        columns = {
-            "success": (self.collisions[envs] == 0).astype(np.float64),
-            "steps": steps,
+    def _metrics(self, b: int) -> dict[str, float]:
+        """Episode metrics of env ``b`` (a flat dict of floats, CONTRACTS.md)."""
+        entered, completed = int(self.cars_entered[b]), int(self.cars_completed[b])
+        steps = int(self.t[b])
+        return {
+            "success": float(self.collisions[b] == 0),
+            "steps": float(steps),
             "steps_per_agent": steps / self.n_agents,
-            "avg_reward": np.where(entered > 0, self.return_sum[envs] / np.maximum(entered, 1), 0.0),
-            "collisions": self.collisions[envs].astype(np.float64),
-            "cars_entered": entered.astype(np.float64),
-            "cars_completed": completed.astype(np.float64),
-            "travel_steps": np.where(completed > 0, self.travel_sum[envs] / np.maximum(completed, 1), np.nan),
+            "avg_reward": float(self.return_sum[b] / entered) if entered else 0.0,
+            "collisions": float(self.collisions[b]),
+            "cars_entered": float(entered),
+            "cars_completed": float(completed),
+            "travel_steps": float(self.travel_sum[b] / completed) if completed else float("nan"),
         }
-        names = list(columns)
-        return [dict(zip(names, row)) for row in zip(*(columns[k].tolist() for k in names))]
 
     # -------------------------------------------------------------- rendering
 
