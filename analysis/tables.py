@@ -242,7 +242,7 @@ class PaperTable:
         def esc(text: str) -> str:
             for a, b in (("\\", r"\textbackslash{}"), ("&", r"\&"), ("%", r"\%"), ("_", r"\_"), ("#", r"\#")):
                 text = text.replace(a, b)
-            return text.replace("×", r"$\times$").replace("±", r"$\pm$").replace("—", "---")
+            return text.replace("×", r"$\times$").replace("±", r"$\pm$").replace("—", "---").replace("–", "--")
 
         def spans(level: int) -> list[tuple[str, int]]:
             out: list[tuple[str, int]] = []
@@ -342,10 +342,12 @@ def paper_table(final: pd.DataFrame, key: str, k: int = 10, ddof: int = 1) -> Pa
     else:
         how = f"final = mean of the last {k} training epochs"
     ours = cells[(cells.source == "ours") & (cells.n_seeds > 0)]
-    caption = (
-        f"Ours: {how}; mean ± std (ddof {ddof}) over {_range(ours['n_seeds'])} seeds per cell, "
-        f"{_range(used['epochs'])} epochs per run. Paper: its Table {key[-1]}. {MISSING} = no runs / no number."
-    )
+    if len(ours):
+        mine_text = (f"Ours: {how}; mean ± std (ddof {ddof}) over {_range(ours['n_seeds'])} seeds per cell, "
+                     f"{_range(used['epochs'])} epochs per run.")
+    else:
+        mine_text = "Ours: no runs yet."
+    caption = f"{mine_text} Paper: its Table {key[-1]}. {MISSING} = no runs / no number."
     if left_out:
         caption += f" {left_out} run(s) with env overrides left out."
     return PaperTable(spec, cells, caption)
