@@ -351,8 +351,11 @@ class TrafficJunctionCore(BatchCore):
         check_int("env_index", b, 0, self.num_envs - 1)
 
     def render_text(self, env_index: int = 0) -> str:
-        """A text frame: ``#`` off-road, ``.`` road, slot digit/letter per car,
-        ``X`` a cell shared by two or more cars (a collision)."""
+        """A text frame of env ``env_index`` under a header line (t, cars, collisions).
+
+        Symbols: ``#`` off-road, ``.`` road, the slot's digit/letter (0-9, a-z,
+        A-Z, then ``+``) for a car, ``X`` for a cell two or more cars share.
+        """
         codes = self._codes(env_index)
         slot_chars = "".join(_SLOT_CHARS[i] if i < len(_SLOT_CHARS) else "+" for i in range(self.n_agents))
         b = env_index
@@ -361,7 +364,8 @@ class TrafficJunctionCore(BatchCore):
         return text_frame(codes, "#.X" + slot_chars, header)
 
     def render_rgb(self, env_index: int = 0) -> np.ndarray:
-        """An RGB frame: grey road, one colour per slot, red collisions."""
+        """An RGB frame [16G, 16G, 3] uint8: green off-road, grey road, one colour
+        per slot, red where cars share a cell."""
         codes = self._codes(env_index)
         hues = 0.12 + 0.76 * np.arange(self.n_agents) / self.n_agents  # keep clear of red
         # A simple hue wheel (HSV with s = v = 0.9) keeps slots apart in a GIF.
