@@ -364,8 +364,10 @@ class TrafficJunctionCore(BatchCore):
         return text_frame(codes, "#.X" + slot_chars, header)
 
     def render_rgb(self, env_index: int = 0) -> np.ndarray:
-        """An RGB frame [16G, 16G, 3] uint8: green off-road, grey road, one colour
-        per slot, red where cars share a cell."""
+        """An RGB frame [16G, 16G, 3] uint8 of env ``env_index``.
+
+        Green off-road, grey road, one colour per slot, red where cars share a cell.
+        """
         codes = self._codes(env_index)
         hues = 0.12 + 0.76 * np.arange(self.n_agents) / self.n_agents  # keep clear of red
         # A simple hue wheel (HSV with s = v = 0.9) keeps slots apart in a GIF.
