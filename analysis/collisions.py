@@ -286,7 +286,8 @@ def plot_collision_map(
         hb = ax.hexbin(pts["x"], pts["y"], gridsize=gridsize, extent=(xmin, xmax, ymin, ymax), mincnt=1,
                        cmap="inferno_r", alpha=0.85, zorder=3)
         fig.colorbar(hb, ax=ax, label="collisions per hexagon", shrink=0.8)
-        ax.scatter(pts["x"], pts["y"], s=8, marker="x", color="k", lw=0.8, zorder=4)
+        if len(pts) <= 100:  # a few events: mark each; many would hide the heatmap
+            ax.scatter(pts["x"], pts["y"], s=8, marker="x", color="k", lw=0.8, zorder=4)
     ax.set_aspect("equal")
     ax.set_xlim(xmin, xmax)
     ax.set_ylim(ymin, ymax)

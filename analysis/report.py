@@ -5,6 +5,7 @@
     index.md                       everything below, linked relatively
     final.csv                      per-run final values (analysis.tables.final_metrics)
     evaluation.csv                 evaluation summary per run and eval env
+    evaluation_matrix.csv          success, train env x eval env (when several eval envs)
     tables/table{1,3,4,5}.{md,tex,csv}
     figures/curves_<env_id>.png    learning curves per training env
     figures/collisions_<run>_<env>.png, figures/attention_<run>_<env>.png
@@ -88,6 +89,25 @@ def evaluation_summary(episodes: pd.DataFrame) -> pd.DataFrame:
     return out.reset_index()
 
 
+def evaluation_matrix(episodes: pd.DataFrame, metric: str = "success") -> pd.DataFrame:
+    """Train env x eval env: mean over runs of each run's mean ``metric``, one block per agent.
+
+    Returns:
+        Rows ``(agent, train_env)``, columns the eval envs, NaN where a run trained
+        there was not evaluated there; plus a ``runs`` column (runs per row).
+
+    Raises:
+        ValueError: ``metric`` is not an episodes.csv column.
+    """
+    if metric not in episodes.columns:
+        raise ValueError(f"metric {metric!r} is not an episodes column; columns: {', '.join(map(str, episodes.columns))}")
+    per_run = episodes.groupby(["agent", "train_env", "eval_env", "run"], sort=True)[metric].mean().reset_index()
+    matrix = per_run.pivot_table(index=["agent", "train_env"], columns="eval_env", values=metric, aggfunc="mean")
+    matrix.columns.name = None
+    matrix["runs"] = per_run.groupby(["agent", "train_env"])["run"].nunique()
+    return matrix
+
+
 def build_report(
     run_paths,
     out_dir: str | os.PathLike,
@@ -167,6 +187,12 @@ def build_report(
         write_table(summary, out / "evaluation.csv")
         md += ["## Evaluation", "", "Mean per evaluation episode, by run and evaluation env.", "",
                markdown_table(summary), "File: [evaluation.csv](evaluation.csv).", ""]
+        if episodes["eval_env"].nunique() > 1:
+            matrix = evaluation_matrix(episodes, "success").reset_index()
+            matrix["agent"] = matrix["agent"].map(lambda a: AGENT_NAMES.get(str(a).lower(), a))
+            write_table(matrix, out / "evaluation_matrix.csv")
+            md += ["Success rate, training env (rows) x evaluation env (columns), mean over runs:", "",
+                   markdown_table(matrix), "File: [evaluation_matrix.csv](evaluation_matrix.csv).", ""]
 
     md += _collision_section(episodes, labels, out, net_files)
 

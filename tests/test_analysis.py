@@ -17,7 +17,7 @@ import pytest
 from analysis import attention as att
 from analysis import collisions as col
 from analysis.curves import curve_table, plot_learning_curves
-from analysis.report import build_report
+from analysis.report import build_report, evaluation_matrix
 from analysis.runs import BrokenRunWarning, discover_runs, load_episodes, load_runs, split_env_id
 from analysis.tables import TABLES, final_metrics, paper_table, paper_tables
 
@@ -184,6 +184,21 @@ def test_load_episodes_names_train_and_eval_env(pp_runs):
     assert set(sumo["train_env"]) == {"predator-prey-small"}
     assert set(sumo["eval_family"]) == {"sumo-junction"} and set(sumo["eval_level"]) == {"easy"}
     assert sumo["collisions"].tolist() == [2, 0]
+
+
+def test_evaluation_matrix_train_by_eval_env(pp_runs):
+    write_eval(pp_runs / "s0", "sumo-junction-easy", [(0, 20, -3.0, 2), (1, 20, -1.0, 0)])  # run mean 0.5
+    write_eval(pp_runs / "s1", "sumo-junction-easy", [(1, 20, -1.0, 0)])  # run mean 1.0
+    write_eval(pp_runs / "s1", "predator-prey-small", [(1, 4, 1.0, 0), (0, 20, -1.0, 0)])
+    write_eval(pp_runs / "tj", "grid-junction-easy", [(1, 20, -1.0, 0)])
+    m = evaluation_matrix(load_episodes(pp_runs))
+    assert list(m.columns) == ["grid-junction-easy", "predator-prey-small", "sumo-junction-easy", "runs"]
+    assert m.loc[("imanet", "predator-prey-small"), "sumo-junction-easy"] == pytest.approx(0.75)  # (0.5 + 1) / 2
+    assert m.loc[("imanet", "predator-prey-small"), "predator-prey-small"] == pytest.approx(0.5)
+    assert m.loc[("imanet", "predator-prey-small"), "runs"] == 2
+    assert np.isnan(m.loc[("nc", "grid-junction-easy"), "sumo-junction-easy"])
+    with pytest.raises(ValueError, match="metric 'speed'"):
+        evaluation_matrix(load_episodes(pp_runs), "speed")
 
 
 # ---------------------------------------------------------------------- tables
@@ -484,6 +499,7 @@ def test_build_report_index_links_existing_files(pp_runs, tmp_path):
     np.savez(pp_runs / "s0" / "eval" / "sumo-junction-easy" / "attention.npz",
              weights=w, alive=alive, positions=pos, junction=junction)
     write_eval(pp_runs / "s1", "sumo-junction-easy", [(1, 20, -1.0, 0)])  # no collisions.csv: no events
+    write_eval(pp_runs / "nc0", "predator-prey-small", [(1, 4, 1.0, 0), (0, 20, -1.0, 0)])
     broken = make_run(pp_runs, "zz_broken", "predator-prey-small", "nc", 3, [(0.5, 10, 1.0)])
     _cut_mid_row(broken)
     out = tmp_path / "report"
@@ -504,6 +520,8 @@ def test_build_report_index_links_existing_files(pp_runs, tmp_path):
     assert "| IMANet | 70.0 ± 20.0 |" in text  # Table 3 shown with our cell
     assert "## Skipped" in text and "zz_broken" in text
     assert "3 collisions in 3 episodes" in text and "0 collisions in 1 episodes" in text
+    assert "training env (rows) x evaluation env" in text
+    assert "| NC | 50.0 | 98.0 ± 0.6 |" in text  # nc0's final value now comes from its evaluation
     for ext in ("csv", "parquet"):
         assert (out / "collisions" / "s0" / "sumo-junction-easy" / f"collisions_per_location.{ext}").is_file()
     assert (out / "tables" / "table5.tex").is_file()
