@@ -357,7 +357,9 @@ def encode_observations(
     counts = np.bincount(env_bin + cell, minlength=b * bins)
     window = counts[env_bin[:, None] + window_cells[cell]]  # [K, (2v+1)^2]
     window[:, window.shape[1] // 2] -= 1  # the car itself
-    car, square = np.nonzero(window)  # few windows hold a car: write only the ones
+    # Few windows hold a car: write only the ones. (A 1-d flatnonzero is several
+    # times faster than a 2-d nonzero.)
+    car, square = np.divmod(np.flatnonzero(window > 0), window.shape[1])
 
     last = last_action.reshape(-1)[flat]
     acted = last >= 0

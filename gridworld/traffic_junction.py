@@ -258,7 +258,7 @@ class TrafficJunctionCore(BatchCore):
             self.alive &= ~left
             self.cars_completed += left.sum(axis=1)
             self.travel_sum += np.where(left, self.tau, 0).sum(axis=1)
-            self._on_leave(*np.nonzero(left))
+            self._on_leave(*np.divmod(np.flatnonzero(left), self.n_agents))
 
         rewards = np.where(acted, -COLLISION_PENALTY * d - TIME_PENALTY * self.tau, 0.0)
         self.car_return += rewards
@@ -294,7 +294,7 @@ class TrafficJunctionCore(BatchCore):
         free = ~(self.alive | freed)
         rank = np.cumsum(want, axis=1) - 1  # k-th wanting point of its env takes its k-th free slot
         accept = want & (rank < free.sum(axis=1)[:, None])
-        env, point = np.nonzero(accept)
+        env, point = np.divmod(np.flatnonzero(accept), n_entries)  # faster than a 2-d nonzero
         if env.size == 0:
             return
         # The (r+1)-th free slot is the first whose running count of free slots exceeds r.
