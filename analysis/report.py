@@ -28,9 +28,9 @@ import pandas as pd
 from analysis import attention as att
 from analysis import collisions as col
 from analysis._io import write_table, write_text
-from analysis.curves import plot_learning_curves
+from analysis.curves import _check_smooth, plot_learning_curves
 from analysis.runs import EVAL_DIR, BrokenRunWarning, load_episodes, load_runs, split_env_id
-from analysis.tables import AGENT_NAMES, final_metrics, paper_tables
+from analysis.tables import AGENT_NAMES, _check_k, final_metrics, paper_tables
 
 #: episodes.csv columns summarised in the evaluation table, when present.
 EVAL_METRICS = ("success", "steps", "avg_reward", "collisions", "grid_collisions", "cars_completed", "travel_steps")
@@ -129,6 +129,7 @@ def build_report(
     Raises:
         ValueError: no readable run at ``run_paths``, or bad ``k`` / ``smooth``.
     """
+    k, smooth = _check_k(k), _check_smooth(smooth)  # before reading anything
     out = Path(out_dir)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", BrokenRunWarning)

@@ -525,6 +525,8 @@ def test_build_report_index_links_existing_files(pp_runs, tmp_path):
     for ext in ("csv", "parquet"):
         assert (out / "collisions" / "s0" / "sumo-junction-easy" / f"collisions_per_location.{ext}").is_file()
     assert (out / "tables" / "table5.tex").is_file()
+    with pytest.raises(ValueError, match="smooth=0"):
+        build_report([pp_runs], tmp_path / "r3", smooth=0)
     with pytest.raises(ValueError, match="no readable run"):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
