@@ -373,3 +373,42 @@ def test_arrivals_follow_p_arrive_and_cover_every_route():
     assert seen == set(range(core.layout.n_routes))
     # 64 envs x 8 points x 0.3 = 153.6 expected arrivals on the first step (sd ~ 11.6).
     assert 100 < first < 210
+
+
+class _Recorder(TrafficJunctionCore):
+    """Records the simulator hooks, as the SUMO core would receive them."""
+
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)
+        self.calls: list[tuple] = []
+
+    def _on_reset(self, seed):
+        assert not self.alive.any()
+        self.calls.append(("reset", seed))
+
+    def _on_enter(self, env_idx, slot_idx, route_idx):
+        assert len(env_idx) == len(slot_idx) == len(route_idx) > 0
+        assert self.alive[env_idx, slot_idx].all() and not self.progress[env_idx, slot_idx].any()
+        np.testing.assert_array_equal(self.route[env_idx, slot_idx], route_idx)
+        self.calls.append(("enter", env_idx.tolist(), slot_idx.tolist()))
+
+    def _on_leave(self, env_idx, slot_idx):
+        assert len(env_idx) == len(slot_idx) > 0 and not self.alive[env_idx, slot_idx].any()
+        lengths = self.layout.route_length[self.route[env_idx, slot_idx]]
+        np.testing.assert_array_equal(self.progress[env_idx, slot_idx], lengths)
+        self.calls.append(("leave", env_idx.tolist(), slot_idx.tolist()))
+
+
+def test_simulator_hooks_see_every_car_enter_and_leave_once():
+    cfg = TrafficJunctionConfig(level="medium", grid_size=14, n_max=6, p_arrive=0.4, max_steps=40)
+    core = _Recorder(cfg, num_envs=3)
+    core.reset(seed=2)
+    assert core.calls[0] == ("reset", 2)
+    forward = np.zeros((3, 6), dtype=np.int64)
+    for _ in range(40):
+        core.step(forward)
+    entered = sum(len(c[1]) for c in core.calls if c[0] == "enter")
+    left = sum(len(c[1]) for c in core.calls if c[0] == "leave")
+    assert entered == core.cars_entered.sum() > 0 and left == core.cars_completed.sum() > 0
+    core.reset()
+    assert [c for c in core.calls if c[0] == "reset"] == [("reset", 2), ("reset", None)]
