@@ -556,7 +556,7 @@ def _run_process(argv: list[str], log_base: Path, env: dict, stop: threading.Eve
     """
     log_base.parent.mkdir(parents=True, exist_ok=True)
     err_path = log_base.with_name(log_base.name + ".stderr")
-    header = f"=== {time.strftime('%Y-%m-%dT%H:%M:%S')} {subprocess.list2cmdline(argv)}\n"
+    header = f"=== {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())} {subprocess.list2cmdline(argv)}\n"
     full = argv
     if sys.platform.startswith("linux") and os.path.isabs(argv[0]):
         full = [sys.executable, "-c", _LAUNCHER, str(os.getpid()), *argv]
@@ -703,13 +703,13 @@ def threads_per_run(workers: int, cpus: int | None = None) -> int:
 Callback = Callable[[RunOutcome], None]
 
 
-def run_local(plans: Sequence[RunPlan], workers: int, on_done: Callback, stop: threading.Event) -> list[RunOutcome]:
+def run_local(plans: Sequence[RunPlan], workers: int, on_done: Callback, stop: threading.Event) -> None:
     """Run ``plans`` on a local pool of ``workers`` slots, one process per run.
 
     Each slot is a thread that starts its run's process and waits on it, so a
     stop (``stop`` set, e.g. by a signal) reaches every running process at once.
+    ``on_done`` gets each outcome, also those of runs a stop interrupted.
     """
-    outcomes: list[RunOutcome] = []
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="sweep-run")
 
     def job(plan: RunPlan) -> RunOutcome:
@@ -717,19 +717,19 @@ def run_local(plans: Sequence[RunPlan], workers: int, on_done: Callback, stop: t
             return RunOutcome(plan.run.name, "interrupted")
         return execute_run(plan, stop)
 
-    futures = {pool.submit(job, plan) for plan in plans}
+    pending = {pool.submit(job, plan) for plan in plans}
     try:
-        pending = futures
         while pending:
             finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
             for fut in finished:
-                outcomes.append(fut.result())
-                on_done(outcomes[-1])
+                on_done(fut.result())
     finally:
         # on the way out by an exception (a signal): running runs kill their processes
         stop.set()
         pool.shutdown(wait=True, cancel_futures=True)
-    return outcomes
+        for fut in pending:
+            if fut.done() and not fut.cancelled():
+                on_done(fut.result())
 
 
 def _import_ray():
@@ -751,7 +751,7 @@ def run_ray(
     on_done: Callback,
     stop: threading.Event,
     address: str | None = None,
-) -> list[RunOutcome]:
+) -> None:
     """Run ``plans`` as Ray tasks, each declaring ``num_cpus=threads``.
 
     Without ``address`` a local Ray instance with ``workers * threads`` CPUs is
@@ -767,7 +767,6 @@ def run_ray(
     else:
         ray.init(address=address, log_to_driver=False, configure_logging=False)
     remote = ray.remote(num_cpus=threads, max_retries=0)(_ray_execute)
-    outcomes: list[RunOutcome] = []
     queue = list(plans)
     limit = len(queue) if own else max(1, workers)
     in_flight: dict = {}
@@ -779,12 +778,7 @@ def run_ray(
             ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=0.5)
             for ref in ready:
                 plan = in_flight.pop(ref)
-                try:
-                    outcome = ray.get(ref)
-                except ray.exceptions.RayError as err:
-                    outcome = RunOutcome(plan.run.name, "failed", error=f"ray task failed: {err}")
-                outcomes.append(outcome)
-                on_done(outcome)
+                on_done(_ray_outcome(ray, ref, plan))
             if stop.is_set():
                 raise KeyboardInterrupt
     except BaseException:
@@ -796,11 +790,19 @@ def run_ray(
         while in_flight and time.monotonic() < deadline:
             ready, _ = ray.wait(list(in_flight), num_returns=len(in_flight), timeout=0.5)
             for ref in ready:
-                in_flight.pop(ref)
+                on_done(_ray_outcome(ray, ref, in_flight.pop(ref)))
         raise
     finally:
         ray.shutdown()
-    return outcomes
+
+
+def _ray_outcome(ray, ref, plan: RunPlan) -> RunOutcome:
+    try:
+        return ray.get(ref)
+    except ray.exceptions.TaskCancelledError:
+        return RunOutcome(plan.run.name, "interrupted")
+    except ray.exceptions.RayError as err:
+        return RunOutcome(plan.run.name, "failed", error=f"ray task failed: {err}")
 
 
 # ------------------------------------------------------------------- the whole sweep
@@ -944,8 +946,10 @@ def run_sweep(
 
     bar = tqdm(total=len(plans), desc=sweep.name, unit="run", disable=not progress, dynamic_ncols=True)
     counts: dict[str, int] = {}
+    outcomes: list[RunOutcome] = []
 
     def on_done(outcome: RunOutcome) -> None:
+        outcomes.append(outcome)
         counts[outcome.status] = counts.get(outcome.status, 0) + 1
         if outcome.status == "failed":
             bar.write(f"failed: {outcome.name}: {outcome.error}")
@@ -953,12 +957,11 @@ def run_sweep(
         bar.set_postfix(done=counts.get("done", 0), skipped=counts.get("skipped", 0),
                         failed=counts.get("failed", 0) + counts.get("skipped-failed", 0))
 
-    outcomes: list[RunOutcome] = []
     try:
         if backend == "local":
-            outcomes = run_local(plans, min(workers, max(1, len(plans))), on_done, stop)
+            run_local(plans, min(workers, max(1, len(plans))), on_done, stop)
         else:
-            outcomes = run_ray(plans, workers, threads, on_done, stop, address)
+            run_ray(plans, workers, threads, on_done, stop, address)
     finally:
         bar.close()
         write_index(sweep, outcomes)
@@ -1001,28 +1004,20 @@ def final_frame(run_dirs: Sequence[Path]):
 
 
 def aggregate(sweep: Sweep, run_dirs: Sequence[Path]) -> str:
-    """The paper tables over the sweep's finished runs, written to ``OUT/report/``.
+    """The paper tables over the sweep's finished runs; the full report into ``OUT/report/``.
 
-    Prints (returns) every paper table that has at least one of this sweep's runs
-    in it. When :mod:`analysis` offers ``build_report`` it writes the whole report
-    (tables and figures); until then the tables alone go to ``OUT/report/``.
+    Returns the markdown of every paper table that has at least one of this
+    sweep's runs in it (what ``imanet-sumo sweep`` prints at the end).
     """
-    import analysis
+    from analysis import build_report
     from analysis.tables import paper_tables
 
     if not run_dirs:
         return "(no finished runs: no tables)"
-    report = sweep.out / "report"
-    build_report = getattr(analysis, "build_report", None)  # the hook to the full report
-    if build_report is not None:
-        build_report([str(p) for p in run_dirs], str(report))
-    final = final_frame(run_dirs)
+    build_report([str(p) for p in run_dirs], sweep.out / "report")
     texts = []
-    for table in paper_tables(final).values():
+    for table in paper_tables(final_frame(run_dirs)).values():
         ours = table.cells[(table.cells["source"] == "ours") & (table.cells["n_seeds"] > 0)]
-        if ours.empty:
-            continue
-        if build_report is None:
-            table.write(report)
-        texts.append(table.to_markdown())
+        if not ours.empty:
+            texts.append(table.to_markdown())
     return "\n".join(texts) if texts else "(none of the paper tables covers this sweep's envs)"

@@ -1,0 +1,339 @@
+"""Sweeps: file validation, run naming, and tiny real sweeps on the local pool and on Ray.
+
+The tiny sweeps run the real ``imanet-sumo train`` and ``evaluate`` (2 agents x 2
+seeds x a few epochs of 2 updates on ``predator-prey-small``), so they check the
+whole chain: processes, run folders, resume after a real signal, failures.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from imanet_sumo import sweep as sw
+
+EPOCHS = 4
+TINY = textwrap.dedent(
+    f"""
+    name = "tiny"
+    out = "OUT"
+    agents = ["nc", "imanet"]
+    envs = ["predator-prey-small"]
+    seeds = [0, 1]
+
+    [train]
+    epochs = {EPOCHS}
+    updates_per_epoch = 2
+    batch_size = 40
+    hidden_size = 16
+    threads = 1
+
+    [evaluate]
+    episodes = 6
+    """
+)
+NAMES = [f"predator-prey-small/{a}/seed-{s}" for a in ("nc", "imanet") for s in (0, 1)]
+REPO = Path(__file__).resolve().parent.parent
+
+
+def write_sweep(tmp_path: Path, text: str = TINY, name: str = "tiny.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text.replace('"OUT"', json.dumps(str(tmp_path / "out"))))
+    return path
+
+
+def results(out: Path, name: str) -> dict[str, list[dict]]:
+    """progress.csv without wall_time, and episodes.csv, of one run."""
+    run = out / name
+    with open(run / "progress.csv", newline="") as fh:
+        progress = [{k: v for k, v in row.items() if k != "wall_time"} for row in csv.DictReader(fh)]
+    with open(run / "eval" / "predator-prey-small" / "episodes.csv", newline="") as fh:
+        episodes = list(csv.DictReader(fh))
+    return {"progress": progress, "episodes": episodes}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The tiny sweep, uninterrupted, on the local pool with 2 workers."""
+    tmp = tmp_path_factory.mktemp("reference")
+    spec = sw.load_sweep(write_sweep(tmp))
+    result = sw.run_sweep(spec, workers=2, progress=False)
+    return spec, result
+
+
+# ------------------------------------------------------------------ real sweeps
+
+
+def test_local_sweep_finishes_every_run_and_aggregates(reference):
+    spec, result = reference
+    assert [o.name for o in result.outcomes] == NAMES
+    assert result.counts == {"done": 4}, [o.error for o in result.outcomes]
+    assert "4 done" in result.summary()
+    for name in NAMES:
+        got = results(spec.out, name)
+        assert [int(r["epoch"]) for r in got["progress"]] == list(range(1, EPOCHS + 1))
+        assert len(got["episodes"]) == 6
+        assert json.loads((spec.out / name / "config.json").read_text())["train"]["threads"] == 1
+
+    final = sw.final_frame(result.run_dirs)
+    assert len(final) == 4
+    assert sorted(zip(final["agent"], final["seed"])) == [("imanet", 0), ("imanet", 1), ("nc", 0), ("nc", 1)]
+    assert set(final["epochs"]) == {EPOCHS} and set(final["basis"]) == {"eval"}
+
+    with open(spec.out / "runs.csv", newline="") as fh:
+        index = list(csv.DictReader(fh))
+    assert [r["run"] for r in index] == NAMES and {r["status"] for r in index} == {"done"}
+    tables = sw.aggregate(spec, result.run_dirs)
+    assert "Table 3" in tables and "Table 4" in tables and "Table 1" not in tables
+    assert (spec.out / "report" / "index.md").is_file()
+    assert (spec.out / "report" / "tables" / "table3.md").is_file()
+
+    again = sw.run_sweep(spec, workers=2, progress=False)
+    assert again.counts == {"skipped": 4}
+
+
+def _sweep_processes(marker: str) -> list[int]:
+    """Pids of live processes whose command line mentions ``marker``."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            state = next(line for line in (entry / "status").read_text().splitlines() if line.startswith("State:"))
+        except (OSError, StopIteration):
+            continue
+        if marker in cmdline and "zombie" not in state:
+            pids.append(int(entry.name))
+    return pids
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc to look for orphans")
+def test_killed_sweep_resumes_to_the_uninterrupted_results(reference, tmp_path):
+    ref_spec, _ = reference
+    path = write_sweep(tmp_path)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "imanet_sumo.cli", "sweep", str(path), "--workers", "2"]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if any(sw.progress_epochs(out / n) >= 1 for n in NAMES):
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err.decode()
+    time.sleep(0.5)
+    assert _sweep_processes(str(out)) == [], "a run's process outlived the sweep"
+    assert min(sw.progress_epochs(out / n) for n in NAMES) < EPOCHS  # stopped half-way
+
+    rerun = sw.run_sweep(sw.load_sweep(path), workers=2, progress=False)
+    assert rerun.counts.get("done", 0) + rerun.counts.get("skipped", 0) == 4, rerun.summary()
+    assert rerun.counts.get("done", 0) >= 1
+    for name in NAMES:
+        assert results(out, name) == results(ref_spec.out, name), name
+
+
+FAILING_WRAPPER = textwrap.dedent(
+    """
+    import os, sys
+    from imanet_sumo.cli import main
+
+    argv = sys.argv[1:]
+    if argv[0] == "train" and os.environ.get("SWEEP_TEST_FAIL") == argv[argv.index("--seed") + 1]:
+        raise RuntimeError("planted failure of this run")
+    sys.exit(main(argv))
+    """
+)
+
+
+def test_failed_run_is_recorded_and_the_others_go_on(tmp_path, monkeypatch):
+    wrapper = tmp_path / "wrapper.py"
+    wrapper.write_text(FAILING_WRAPPER)
+    text = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').replace("seeds = [0, 1]", "seeds = [0, 1, 2]")
+    text = text.replace(f"epochs = {EPOCHS}", "epochs = 2").split("[evaluate]")[0]
+    spec = sw.load_sweep(write_sweep(tmp_path, text))
+    command = [sys.executable, str(wrapper)]
+    monkeypatch.setenv("SWEEP_TEST_FAIL", "1")
+
+    result = sw.run_sweep(spec, workers=1, command=command, progress=False)
+    assert result.counts == {"done": 2, "failed": 1}
+    failed_dir = spec.out / "predator-prey-small/nc/seed-1"
+    record = json.loads((failed_dir / "failed.json").read_text())
+    assert record["exit_code"] == 1
+    assert "train" in record["command"] and "--seed" in record["command"]
+    assert "planted failure of this run" in record["stderr_tail"]
+    assert record["time"].endswith("Z")
+    assert sw.progress_epochs(spec.out / "predator-prey-small/nc/seed-2") == 2  # ran after the failure
+
+    skipped = sw.run_sweep(spec, workers=1, command=command, progress=False)
+    assert skipped.counts == {"skipped": 2, "skipped-failed": 1}
+    assert "not retried" in skipped.summary()
+    assert json.loads((failed_dir / "failed.json").read_text()) == record
+
+    monkeypatch.delenv("SWEEP_TEST_FAIL")
+    retried = sw.run_sweep(spec, workers=1, command=command, retry_failed=True, progress=False)
+    assert retried.counts == {"skipped": 2, "done": 1}
+    assert not (failed_dir / "failed.json").exists()
+    assert sw.progress_epochs(failed_dir) == 2
+
+
+def test_ray_backend_gives_the_local_results(reference, tmp_path):
+    pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'imanet-sumo[ray]')")
+    ref_spec, _ = reference
+    spec = sw.load_sweep(write_sweep(tmp_path))
+    result = sw.run_sweep(spec, backend="ray", workers=2, progress=False)
+    assert result.counts == {"done": 4}, [o.error for o in result.outcomes]
+    for name in NAMES:
+        assert results(spec.out, name) == results(ref_spec.out, name), name
+
+
+# ------------------------------------------------------- files, names, states
+
+
+def test_expansion_names_and_quick(tmp_path):
+    text = TINY + textwrap.dedent(
+        """
+        [overrides]
+        vision = [1, 2]
+        max_steps = 10
+
+        [quick]
+        seeds = [3]
+        train = { epochs = 1 }
+        evaluate = { episodes = 2 }
+        """
+    )
+    spec = sw.load_sweep(write_sweep(tmp_path, text))
+    runs = spec.runs()
+    assert len(runs) == 2 * 2 * 2
+    names = [r.name for r in runs]
+    assert len(set(names)) == len(names)
+    assert "predator-prey-small+max_steps=10+vision=2/imanet/seed-1" in names
+    assert all(r.overrides["max_steps"] == 10 for r in runs)
+
+    quick = sw.load_sweep(write_sweep(tmp_path, text), quick=True)
+    assert quick.seeds == (3,) and quick.epochs == 1 and quick.evaluate == {"episodes": 2}
+    assert quick.train["batch_size"] == 40  # the rest of [train] is kept
+    assert quick.out == Path(str(spec.out) + "-quick")
+    assert sw.load_sweep(write_sweep(tmp_path, text), out=tmp_path / "x").out == tmp_path / "x"
+
+
+def test_override_tag_is_safe_and_unique():
+    assert sw.override_tag({}) == ""
+    assert sw.run_name("grid-junction-easy", "nc", 0, {"p_arrive": 0.3}) == "grid-junction-easy+p_arrive=0.3/nc/seed-0"
+    a, b = sw.override_tag({"name": "a/b"}), sw.override_tag({"name": "a b"})
+    assert "/" not in a and " " not in b and a != b
+
+
+def test_options_are_spelled_as_the_trainer_declares_them():
+    parser = sw.subcommand_parser("train")
+    argv = sw.options_to_argv({"batch_size": 64, "normalize_advantages": False, "scale_scores": True,
+                               "reward_mode": "team"}, parser)
+    assert argv == ["--batch-size", "64", "--no-normalize-advantages", "--scale-scores", "--reward-mode", "team"]
+    args = parser.parse_args(argv)
+    assert args.batch_size == 64 and args.normalize_advantages is False and args.scale_scores
+
+
+BAD = [  # (text replaced in TINY, replacement, what the error must say)
+    ("name = ", "colour = 1\nname = ", "unknown key 'colour' in the sweep file; allowed: name, out, agents"),
+    ('"imanet"]', '"bigbrain"]', "agents: unknown agent 'bigbrain'; allowed: nc, commnet, imanet"),
+    ('"predator-prey-small"]', '"predator-prey-tiny"]', "envs: unknown env 'predator-prey-tiny'; allowed: predator-prey-small"),
+    ("seeds = [0, 1]", "seeds = [0, -1]", "seeds = [0, -1]: must be a non-empty list of integers >= 0"),
+    ("seeds = [0, 1]", "seeds = [1, 1]", "seeds = [1, 1]: has duplicates"),
+    (f"epochs = {EPOCHS}\n", "", "train.epochs = None: required, an integer >= 1"),
+    ("hidden_size = 16", "hiden_size = 16", "[train] unknown option 'hiden_size'; `imanet-sumo train` takes: "),
+    ("threads = 1", "threads = 1\nseed = 3", "[train] seed: set by the sweep for each run"),
+    ("batch_size = 40", "batch_size = 40\nscale_scores = 1", "[train] scale_scores = 1: a switch, must be true or false"),
+    ("episodes = 6", "episods = 6", "[evaluate] unknown option 'episods'"),
+    ('out = "OUT"', "", "missing key 'out'"),
+]
+
+
+@pytest.mark.parametrize("old,new,message", BAD, ids=[m[:28] for _, _, m in BAD])
+def test_bad_sweep_files_name_the_problem(tmp_path, old, new, message):
+    text = TINY.replace(old, new, 1)
+    assert text != TINY
+    with pytest.raises(ValueError) as err:
+        sw.load_sweep(write_sweep(tmp_path, text))
+    assert message in str(err.value)
+    assert "tiny.toml" in str(err.value)
+
+
+def test_bad_overrides_quick_and_toml(tmp_path):
+    with pytest.raises(ValueError, match="overrides .*p_arrive.* on predator-prey-small"):
+        sw.load_sweep(write_sweep(tmp_path, TINY + "\n[overrides]\np_arrive = 0.3\n"))
+    with pytest.raises(ValueError, match=r"--quick needs a \[quick\] table"):
+        sw.load_sweep(write_sweep(tmp_path), quick=True)
+    with pytest.raises(ValueError, match="not valid TOML"):
+        sw.load_sweep(write_sweep(tmp_path, TINY + "\n[train\n"))
+    with pytest.raises(ValueError, match="backend 'slurm': must be one of local, ray"):
+        sw.run_sweep(sw.load_sweep(write_sweep(tmp_path)), backend="slurm")
+    with pytest.raises(ValueError, match="workers=0"):
+        sw.run_sweep(sw.load_sweep(write_sweep(tmp_path)), workers=0)
+
+
+def test_run_state_follows_the_checkpoint(tmp_path):
+    from imanet_sumo import runs
+
+    run_dir = tmp_path / "run"
+    assert sw.run_state(run_dir, 3, ()) == "new"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    assert sw.run_state(run_dir, 3, ()) == "restart"
+    sw._remove_empty_dirs(run_dir)
+    assert not any(run_dir.iterdir())
+    (run_dir / "config.json").write_text("{}")
+    assert sw.run_state(run_dir, 3, ()) == "resume"
+    for epoch in (1, 2, 3):
+        runs.append_progress(run_dir, {"epoch": epoch, "success": 0.0, "steps": 1.0, "reward": 0.0})
+    runs.save_checkpoint(run_dir, "last", {"epoch": 2})
+    assert sw.run_state(run_dir, 3, ()) == "resume"  # killed between the last row and last.pt
+    runs.save_checkpoint(run_dir, "last", {"epoch": 3})
+    assert sw.run_state(run_dir, 3, ()) == "done"
+    assert sw.run_state(run_dir, 3, ("grid-junction-easy",)) == "evaluate"
+    (run_dir / "failed.json").write_text("{}")
+    assert sw.run_state(run_dir, 3, ()) == "failed"
+
+
+def test_a_folder_of_another_run_is_never_touched(tmp_path):
+    spec = sw.load_sweep(write_sweep(tmp_path))
+    run = spec.runs()[0]
+    run_dir = spec.out / run.name
+    run_dir.mkdir(parents=True)
+    foreign = {"env_id": run.env_id, "agent": run.agent, "seed": 99, "overrides": {}}
+    (run_dir / "config.json").write_text(json.dumps(foreign))
+    plan = sw.plan_runs(spec, threads=1)[0]
+    outcome = sw.execute_run(plan)
+    assert outcome.status == "failed" and "holds another run" in outcome.error
+    assert json.loads((run_dir / "config.json").read_text()) == foreign
+    assert sorted(p.name for p in run_dir.iterdir()) == ["config.json"]
+
+
+@pytest.mark.parametrize("name", ["paper-predator-prey", "paper-density", "paper-traffic-junction"])
+def test_shipped_paper_sweeps(name):
+    path = REPO / "sweeps" / f"{name}.toml"
+    full = sw.load_sweep(path)
+    assert full.epochs == 1000 and full.seeds == (0, 1, 2, 3, 4)
+    agents = ("nc", "imanet") if name == "paper-density" else ("nc", "commnet", "imanet")
+    assert full.agents == agents
+    envs = {
+        "paper-predator-prey": ("predator-prey-small", "predator-prey-medium", "predator-prey-large"),
+        "paper-density": ("predator-prey-sparse", "predator-prey-normal", "predator-prey-crowded"),
+        "paper-traffic-junction": ("grid-junction-easy", "grid-junction-hard", "sumo-junction-easy",
+                                   "sumo-junction-hard"),
+    }[name]
+    assert full.envs == envs
+    assert len(full.runs()) == len(envs) * len(agents) * 5
+    quick = sw.load_sweep(path, quick=True)
+    assert quick.epochs <= 2 and len(quick.seeds) <= 2 and quick.out != full.out
+    assert sw.plan_runs(quick, threads=1)  # every option spelled as the trainer takes it
