@@ -18,6 +18,7 @@ index. Every file is written atomically; index.md last.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import warnings
 from pathlib import Path
@@ -236,7 +237,9 @@ def _collision_section(episodes, labels, out: Path, net_files) -> list[str]:
                 f"[{name}]({(rel / f'collisions_{name}.csv').as_posix()})" for name in stats) + ".")
             md.append("")
             net = _net_file(split_env_id(eval_env)[1], net_files)
-            if net is not None and net.is_file() and len(ev):
+            if net is not None and len(ev) and importlib.util.find_spec("sumolib") is None:
+                md += ["No collision map: sumolib (the `sumo` extra) is not installed.", ""]
+            elif net is not None and net.is_file() and len(ev):
                 png = col.plot_collision_map(net, ev, out / "figures" / f"collisions_{label}_{eval_env}.png",
                                              title=f"{label} on {eval_env}: {len(ev)} collisions")
                 md += [f"![collision map of {label} on {eval_env}](figures/{png.name})", ""]

@@ -403,6 +403,7 @@ def test_load_collisions_empty_and_truncated_files(tmp_path):
 
 
 def test_collision_map_on_the_shipped_network(tmp_path):
+    pytest.importorskip("sumolib")
     networks = pytest.importorskip("networks")
     net = networks.network_files("easy")["net"]
     events = col.normalise_events(pd.read_csv(pd.io.common.StringIO("\n".join([EVENT_HEADER, *EVENTS]) + "\n")))
@@ -525,6 +526,14 @@ def test_build_report_index_links_existing_files(pp_runs, tmp_path):
     for ext in ("csv", "parquet"):
         assert (out / "collisions" / "s0" / "sumo-junction-easy" / f"collisions_per_location.{ext}").is_file()
     assert (out / "tables" / "table5.tex").is_file()
+    # Same files, same report, byte for byte (figures and Parquet included).
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        build_report([pp_runs], tmp_path / "again", k=2)
+    files = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(tmp_path / "again") for p in (tmp_path / "again").rglob("*") if p.is_file())
+    for rel in files:
+        assert (out / rel).read_bytes() == (tmp_path / "again" / rel).read_bytes(), rel
     with pytest.raises(ValueError, match="smooth=0"):
         build_report([pp_runs], tmp_path / "r3", smooth=0)
     with pytest.raises(ValueError, match="no readable run"):
