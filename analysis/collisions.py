@@ -23,8 +23,9 @@ victim_speed    m/s at the collision
 sumo_type       SUMO's collision type (``collision``, ``frontal``, ``junction``...)
 ==============  ==========================================================
 
-Columns named as in ``imanet_sumo.sumo_sim.Collision`` are accepted too
-(:data:`ALIASES`: ``kind`` -> ``sumo_type``, ``time`` -> ``sumo_time``).
+The names of the SUMO env's event dicts (``car_a/car_b``, ``route_a/route_b``,
+``speed_a/speed_b``, ``type``) and of ``imanet_sumo.sumo_sim.Collision``
+(``kind``, ``time``) are accepted too and renamed (:data:`ALIASES`).
 
 Added here: ``location`` (the junction id, or ``lane <id>`` off junctions),
 ``location_kind`` (``junction`` / ``lane``) and ``route_pair`` (the two routes,
@@ -50,7 +51,13 @@ EVENT_COLUMNS = (
 )
 REQUIRED_EVENTS = ("episode", "step")
 #: other names of event columns, renamed to ours when ours is absent.
-ALIASES = {"kind": "sumo_type", "type": "sumo_type", "time": "sumo_time", "collision_type": "sumo_type"}
+ALIASES = {
+    # imanet_sumo.sumo_junction event dicts (car_a is the collider's slot)
+    "car_a": "collider", "car_b": "victim", "route_a": "collider_route", "route_b": "victim_route",
+    "speed_a": "collider_speed", "speed_b": "victim_speed", "type": "sumo_type",
+    # imanet_sumo.sumo_sim.Collision fields
+    "kind": "sumo_type", "time": "sumo_time",
+}
 _NUMERIC = ("episode", "step", "sumo_time", "x", "y", "collider_speed", "victim_speed")
 
 

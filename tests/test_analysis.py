@@ -370,6 +370,13 @@ def test_sumo_sim_column_names_are_accepted():
     ev = col.normalise_events(raw)
     assert (ev["sumo_type"].item(), ev["sumo_time"].item()) == ("frontal", 2.5)
     assert (ev["location"].item(), ev["location_kind"].item()) == ("lane E3_0_0", "lane")
+    # the keys of imanet_sumo.sumo_junction's collision_events
+    raw = pd.DataFrame({"episode": [1], "step": [7], "sumo_time": [1.75], "junction": ["J3_3"], "lane": [":J3_3_0_0"],
+                        "x": [35.0], "y": [36.0], "car_a": [2], "car_b": [0], "route_a": ["S3-straight"],
+                        "route_b": ["E3-straight"], "speed_a": [10.0], "speed_b": [0.0], "type": ["junction"]})
+    ev = col.normalise_events(raw).iloc[0]
+    assert (ev["collider"], ev["victim"], ev["collider_speed"], ev["sumo_type"]) == (2, 0, 10.0, "junction")
+    assert ev["route_pair"] == "E3-straight + S3-straight" and ev["location"] == "J3_3"
 
 
 def test_collision_export_csv_and_parquet(tmp_path):
