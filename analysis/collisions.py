@@ -149,19 +149,23 @@ def read_events(path: str | os.PathLike) -> pd.DataFrame:
 
 
 def collisions_per_episode(events: pd.DataFrame, episodes: pd.DataFrame | None = None) -> pd.DataFrame:
-    """Collisions of each episode: columns ``episode, collisions``.
+    """Collision events of each episode: columns ``episode, collisions``.
 
     Args:
         events: the events of one evaluation (one run on one env).
         episodes: that evaluation's episodes.csv (any frame with ``episode``), so
             that episodes without collisions count 0; without it only episodes with
-            collisions appear.
+            collisions appear. When it has the env's ``collisions`` metric, that is
+            added as ``metric_collisions``, so missing events show up.
     """
     counts = events.groupby("episode").size()
     if episodes is not None:
         counts = counts.reindex(sorted(set(pd.to_numeric(episodes["episode"])) | set(counts.index)), fill_value=0)
     out = counts.rename("collisions").rename_axis("episode").reset_index()
     out["collisions"] = out["collisions"].astype(int)
+    if episodes is not None and "collisions" in episodes.columns:
+        metric = pd.to_numeric(episodes["collisions"], errors="coerce").groupby(pd.to_numeric(episodes["episode"])).sum()
+        out["metric_collisions"] = out["episode"].map(metric)
     return out
 
 

@@ -226,10 +226,14 @@ def _collision_section(episodes, labels, out: Path, net_files) -> list[str]:
             stats = col.collision_stats(ev, eps if eps is not None and len(eps) else None)
             rel = Path("collisions") / label / eval_env
             col.export_collision_stats(stats, out / rel)
-            n_ep = len(stats["per_episode"])
+            per_ep = stats["per_episode"]
+            n_ep = len(per_ep)
             md += [f"### {label} on {eval_env}", "",
                    f"{len(ev)} collisions in {n_ep} episodes"
                    + (f" ({len(ev) / n_ep:.3g} per episode)." if n_ep else "."), ""]
+            if "metric_collisions" in per_ep and per_ep["metric_collisions"].sum() != len(ev):
+                md += [f"**Warning:** episodes.csv counts {per_ep['metric_collisions'].sum():g} collisions, "
+                       f"but {len(ev)} events are in {col.COLLISIONS_FILE}: the event table is incomplete.", ""]
             if len(ev):
                 md += ["Per junction / lane:", "", markdown_table(stats["per_location"]),
                        "Per route pair (top 10):", "", markdown_table(stats["per_route_pair"].head(10))]

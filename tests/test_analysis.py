@@ -351,6 +351,9 @@ def test_collision_aggregates_known_answers(tmp_path):
     episodes = pd.DataFrame({"episode": [0, 1, 2, 3, 4]})
     stats = col.collision_stats(events, episodes)
     assert stats["per_episode"]["collisions"].tolist() == [2, 0, 1, 1, 0]
+    assert "metric_collisions" not in stats["per_episode"]
+    metric = col.collisions_per_episode(events, episodes.assign(collisions=[2, 0, 1, 3, 0]))
+    assert metric["metric_collisions"].tolist() == [2, 0, 1, 3, 0]
     loc = stats["per_location"].set_index("location")
     assert loc.loc["J3_3", "collisions"] == 3 and loc.loc["J3_3", "episodes"] == 2
     assert loc.loc["J3_3", "share"] == pytest.approx(0.75) and loc.loc["lane E3_1_0", "location_kind"] == "lane"
@@ -528,6 +531,7 @@ def test_build_report_index_links_existing_files(pp_runs, tmp_path):
     assert "| IMANet | 70.0 ± 20.0 |" in text  # Table 3 shown with our cell
     assert "## Skipped" in text and "zz_broken" in text
     assert "3 collisions in 3 episodes" in text and "0 collisions in 1 episodes" in text
+    assert "counts 3 collisions, but 3 events" not in text  # s0: the events agree with episodes.csv
     assert "training env (rows) x evaluation env" in text
     assert "| NC | 50.0 | 98.0 ± 0.6 |" in text  # nc0's final value now comes from its evaluation
     for ext in ("csv", "parquet"):
