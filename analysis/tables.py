@@ -96,7 +96,7 @@ TABLES: dict[str, TableSpec] = {
     ),
     "table5": TableSpec(
         "table5",
-        "Table 5: success rate (%) of Traffic Junction, grid and SUMO (the paper's numbers are grid)",
+        "Table 5: success rate (%) of Traffic Junction by training env, grid and SUMO (the paper's numbers are grid)",
         "success",
         (("grid", "grid-junction"), ("SUMO", "sumo-junction")),
         (("easy", "easy"), ("medium", "medium"), ("hard", "difficult (hard)")),
