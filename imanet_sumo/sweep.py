@@ -12,7 +12,7 @@ A sweep file names what to cross and how to train::
     vision = [1, 2]
 
     [train]            # flags of `imanet-sumo train` (dashes or underscores)
-    epochs = 1000      # required: a run is finished when progress.csv has them all
+    epochs = 1000      # required: a run is finished when it has trained them all
     threads = 1        # torch threads per run; default: cores // workers
 
     [evaluate]         # optional: `imanet-sumo evaluate RUN_DIR` after training
@@ -445,8 +445,13 @@ def _remove_empty_dirs(run_dir: Path) -> None:
             sub.rmdir()
 
 
-def check_run_folder(run_dir: Path, run: RunSpec) -> None:
-    """Refuse a folder whose ``config.json`` belongs to another run (never overwrite it)."""
+def check_run_folder(run_dir: Path, run: RunSpec, train: dict[str, Any] | None = None) -> None:
+    """Refuse a folder whose ``config.json`` belongs to another run (never overwrite it).
+
+    Besides env, agent, seed and overrides, every ``train`` option the sweep file
+    sets (but ``epochs``, which a resume may raise) must match the saved training
+    and model settings, so that a rerun never mixes runs of two settings.
+    """
     try:
         config = json.loads((run_dir / "config.json").read_text())
     except FileNotFoundError:
@@ -462,6 +467,15 @@ def check_run_folder(run_dir: Path, run: RunSpec) -> None:
             f"{run_dir} holds another run ({found}), not {expected}; "
             "move it away or give the sweep another output folder"
         )
+    saved = {**config.get("model", {}), **config.get("train", {})}
+    for key, value in (train or {}).items():
+        if key == "epochs" or key not in saved or (key, value) in (("reward_mode", "auto"), ("num_envs", 0)):
+            continue
+        if saved[key] != value:
+            raise ValueError(
+                f"{run_dir} was trained with {key}={saved[key]!r}, the sweep file now says {value!r}; "
+                "give the sweep another output folder (or move the run away)"
+            )
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
@@ -488,6 +502,8 @@ class RunPlan:
         eval_argv: ``imanet-sumo evaluate`` options, None for no evaluation.
         eval_envs: env ids to evaluate on.
         threads: CPU threads the run may use (OMP/MKL/torch).
+        train_options: the sweep file's ``[train]`` table (checked against a
+            folder's saved config before it is resumed or skipped).
         retry_failed: run it again if it has a ``failed.json``.
         command: the command prefix (``[python, -m, imanet_sumo.cli]`` if None,
             resolved where the run executes, so a Ray node uses its own Python).
@@ -502,6 +518,7 @@ class RunPlan:
     eval_argv: tuple[str, ...] | None
     eval_envs: tuple[str, ...]
     threads: int
+    train_options: dict[str, Any] = field(default_factory=dict)
     retry_failed: bool = False
     command: tuple[str, ...] | None = None
 
@@ -629,7 +646,7 @@ def execute_run(plan: RunPlan, stop: threading.Event | None = None) -> RunOutcom
     env = child_env(plan.threads)
     log_base = plan.log_dir / name
     try:
-        check_run_folder(run_dir, plan.run)
+        check_run_folder(run_dir, plan.run, plan.train_options)
         state = run_state(run_dir, plan.epochs, plan.eval_envs)
         if state == "failed":
             if not plan.retry_failed:
@@ -746,7 +763,7 @@ def _ray_execute(plan: RunPlan) -> RunOutcome:
 
 def run_ray(
     plans: Sequence[RunPlan],
-    workers: int,
+    workers: int | None,
     threads: int,
     on_done: Callback,
     stop: threading.Event,
@@ -755,20 +772,21 @@ def run_ray(
     """Run ``plans`` as Ray tasks, each declaring ``num_cpus=threads``.
 
     Without ``address`` a local Ray instance with ``workers * threads`` CPUs is
-    started (and shut down at the end); with it, the sweep joins that cluster and
-    keeps at most ``workers`` runs in flight. The run folders must then be on a
-    filesystem every node sees, under the same path.
+    started (and shut down at the end); with it, the sweep joins that cluster,
+    whose scheduler places the runs by their ``num_cpus`` (at most ``workers``
+    in flight if given). On a cluster the run folders must be on a filesystem
+    every node sees, under the same path, and every node needs imanet-sumo.
     """
     ray = _import_ray()
     own = address is None
     if own:
-        ray.init(num_cpus=workers * threads, include_dashboard=False, log_to_driver=False,
+        ray.init(num_cpus=(workers or default_workers()) * threads, include_dashboard=False, log_to_driver=False,
                  configure_logging=False)
     else:
         ray.init(address=address, log_to_driver=False, configure_logging=False)
     remote = ray.remote(num_cpus=threads, max_retries=0)(_ray_execute)
     queue = list(plans)
-    limit = len(queue) if own else max(1, workers)
+    limit = workers if workers and not own else len(queue)
     in_flight: dict = {}
     try:
         while queue or in_flight:
@@ -862,7 +880,7 @@ def plan_runs(
             run=run, run_dir=out / run.name, log_dir=out / "logs", epochs=sweep.epochs,
             train_argv=train_argv, resume_argv=resume_argv, eval_argv=eval_argv,
             eval_envs=sweep.eval_envs_of(run),
-            threads=threads, retry_failed=retry_failed,
+            threads=threads, train_options=dict(sweep.train), retry_failed=retry_failed,
             command=None if command is None else tuple(command),
         )
         for run in sweep.runs()
@@ -916,7 +934,8 @@ def run_sweep(
     Args:
         sweep: from :func:`load_sweep`.
         backend: ``local`` (a process pool on this machine) or ``ray``.
-        workers: runs side by side (default: one per core).
+        workers: runs side by side (default: one per core; on a Ray cluster, as
+            many as its CPUs take).
         address: a Ray cluster to join (``ray`` only).
         retry_failed: rerun runs that left a ``failed.json``.
         command: the ``imanet-sumo`` command prefix; None is this Python's
@@ -936,8 +955,8 @@ def run_sweep(
         raise ValueError(f"workers={workers!r}: must be an integer >= 1")
     if backend == "ray":
         _import_ray()
-    workers = workers or default_workers()
-    threads = run_threads(sweep, workers)
+    pool = workers or default_workers()
+    threads = run_threads(sweep, pool)
     plans = plan_runs(sweep, threads, retry_failed, command)
     sweep.out.mkdir(parents=True, exist_ok=True)
     stop = stop or threading.Event()
@@ -953,15 +972,16 @@ def run_sweep(
         counts[outcome.status] = counts.get(outcome.status, 0) + 1
         if outcome.status == "failed":
             bar.write(f"failed: {outcome.name}: {outcome.error}")
-        bar.update(1)
+        if outcome.status != "interrupted":  # it stays to do on the next run
+            bar.update(1)
         bar.set_postfix(done=counts.get("done", 0), skipped=counts.get("skipped", 0),
                         failed=counts.get("failed", 0) + counts.get("skipped-failed", 0))
 
     try:
         if backend == "local":
-            run_local(plans, min(workers, max(1, len(plans))), on_done, stop)
+            run_local(plans, min(pool, max(1, len(plans))), on_done, stop)
         else:
-            run_ray(plans, workers, threads, on_done, stop, address)
+            run_ray(plans, pool if address is None else workers, threads, on_done, stop, address)
     finally:
         bar.close()
         write_index(sweep, outcomes)

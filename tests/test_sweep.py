@@ -318,6 +318,12 @@ def test_a_folder_of_another_run_is_never_touched(tmp_path):
     assert json.loads((run_dir / "config.json").read_text()) == foreign
     assert sorted(p.name for p in run_dir.iterdir()) == ["config.json"]
 
+    other_settings = {**foreign, "seed": run.seed, "train": {"batch_size": 500, "epochs": 1}, "model": {}}
+    (run_dir / "config.json").write_text(json.dumps(other_settings))
+    outcome = sw.execute_run(plan)
+    assert outcome.status == "failed" and "trained with batch_size=500, the sweep file now says 40" in outcome.error
+    assert sorted(p.name for p in run_dir.iterdir()) == ["config.json"]
+
 
 @pytest.mark.parametrize("name", ["paper-predator-prey", "paper-density", "paper-traffic-junction"])
 def test_shipped_paper_sweeps(name):
@@ -337,3 +343,26 @@ def test_shipped_paper_sweeps(name):
     quick = sw.load_sweep(path, quick=True)
     assert quick.epochs <= 2 and len(quick.seeds) <= 2 and quick.out != full.out
     assert sw.plan_runs(quick, threads=1)  # every option spelled as the trainer takes it
+
+
+def test_cli_dry_run_and_errors(tmp_path, capsys):
+    from imanet_sumo.cli import main
+
+    path = write_sweep(tmp_path)
+    assert main(["sweep", str(path), "--dry-run", "--workers", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert "tiny: 4 runs into" in printed and "2 workers, 1 threads each, 4 epochs" in printed
+    assert all(f"new      {n}" in printed for n in NAMES)
+    assert not (tmp_path / "out").exists()  # a dry run writes nothing
+
+    bad = write_sweep(tmp_path, TINY.replace('"imanet"]', '"imanat"]'), name="bad.toml")
+    assert main(["sweep", str(bad)]) == 2
+    assert "unknown agent 'imanat'" in capsys.readouterr().err
+    assert main(["sweep", str(path), "--address", "auto"]) == 2
+    assert "use it with --backend ray" in capsys.readouterr().err
+
+
+def test_ray_missing_names_the_extra(monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray now raises ImportError
+    with pytest.raises(ValueError, match=r"pip install 'imanet-sumo\[ray\]'"):
+        sw.run_sweep(sw.load_sweep(write_sweep(tmp_path)), backend="ray")

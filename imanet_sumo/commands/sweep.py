@@ -19,7 +19,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--backend", choices=("local", "ray"), default="local",
                    help="local: a process pool on this machine; ray: one Ray task per run (default: local)")
     p.add_argument("--workers", type=int, default=None,
-                   help="runs side by side (default: one per CPU core); each run gets cores/workers threads")
+                   help="runs side by side (default: one per CPU core; on a Ray cluster, as many as it takes); "
+                   "each run gets cores/workers threads unless the file sets train.threads")
     p.add_argument("--address", default=None,
                    help="join this Ray cluster (e.g. 'auto' or 'ray://head:10001'); default: a local Ray instance")
     p.add_argument("--out", default=None, help="output folder (default: the file's 'out')")
@@ -58,7 +59,7 @@ def _dry_run(spec, args) -> int:
     workers = args.workers or sw.default_workers()
     runs = spec.runs()
     print(f"{spec.name}: {len(runs)} runs into {spec.out} ({args.backend}, {workers} workers, "
-          f"{sw.threads_per_run(workers)} threads each, {spec.epochs} epochs)")
+          f"{sw.run_threads(spec, workers)} threads each, {spec.epochs} epochs)")
     for run in runs:
         run_dir = spec.out / run.name
         state = sw.run_state(run_dir, spec.epochs, spec.eval_envs_of(run))
