@@ -36,12 +36,17 @@ How a decision step runs in SUMO (one env; :class:`JunctionPhysics`):
   (``substeps`` SUMO steps of ``step_length`` s: 4 x 0.25 s by default, because
   at 1 s steps SUMO misses most junction crossings); a braking car is given 0.
 - A car's place in a cell is its centre at the middle of the cell along the
-  route (``CAR_PLACE``); its cell is read back from SUMO's odometer through the
-  route's cell boundaries (:mod:`networks.tracks`), centre of the car.
+  route (``CAR_PLACE``); its cell is read back from SUMO's odometer through
+  the route's cell boundaries (:mod:`networks.tracks`), centre of the car. With
+  the middle, two cars that share a grid cell overlap in SUMO too, so SUMO sees
+  every grid-rule collision.
 - Collisions are the pairs that ``simulation.getCollisions()`` reports on any of
   the step's SUMO steps, one per pair per decision step (junction checks on,
-  ``--collision.action warn``: nothing happens to the cars). A crossing whose
-  overlap spans the end of a decision step is reported in both steps.
+  ``--collision.action warn``: nothing happens to the cars). Bodies overlap for
+  a while around the moment they meet, so a contact that spans the end of a
+  decision step counts in both steps: two cars crossing the junction side by
+  side and driving on are 2 SUMO collisions (1 on the grid). ``grid_collisions``
+  is reported next to it for comparison.
 - A car that drives past its route's end arrives in SUMO and leaves the grid.
 - An arriving car is inserted at once at its place in the first cell
   (``vehicle.add`` + ``moveTo``, even onto another car, as in the grid). If SUMO
@@ -80,7 +85,9 @@ from gridworld.traffic_junction import TrafficJunctionConfig, TrafficJunctionCor
 from imanet_sumo.sumo_sim import BACKENDS, SumoCrashError, SumoSim, parse_options
 
 # Where a car sits in its cell at the end of a decision step: its centre at this
-# fraction of the cell's length along the route.
+# fraction of the cell's length along the route. The middle, so that two cars in
+# one grid cell overlap in SUMO too (and a 5 m car stays inside its cell, front
+# before the route's end in the last one).
 CAR_PLACE = 0.5
 _DEFAULT_GRID = {"easy": 7, "medium": 14, "hard": 15}
 
@@ -266,7 +273,10 @@ class JunctionPhysics:
         self._lane_starts = [list(map(float, t.lane_start)) for t in self.tracks]
         self._route_names = [r.name for r in self.layout.routes]
         self.episode = 0
-        self.reseats = 0  # cars re-seated to mend SUMO's lane order (a diagnostic)
+        # Diagnostics: cars re-seated to mend SUMO's lane order, and cars taken off
+        # the road because SUMO had not arrived them past the grid's end.
+        self.reseats = 0
+        self.removed_stale = 0
         self._clear_state()
 
     def _clear_state(self) -> None:
@@ -347,6 +357,7 @@ class JunctionPhysics:
             stale = [i for i in on_road if cell[i] >= self._n_cells[route[i]]]
             if stale:  # past the grid's end but not arrived in SUMO: take it off the road
                 self.sim.remove([veh[i] for i in stale])
+                self.removed_stale += len(stale)
                 gone += stale
         for i in gone:
             cell[i] = self._n_cells[route[i]]

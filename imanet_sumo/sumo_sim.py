@@ -343,6 +343,10 @@ class SumoSim:
 
     # -------------------------------------------------------------- vehicles
 
+    def vehicle_ids(self) -> tuple[str, ...]:
+        """Ids of the vehicles on the road now."""
+        return self._call("getIDList", lambda api: tuple(api.vehicle.getIDList()))
+
     def time(self) -> float:
         """The current SUMO time in seconds."""
         return self._call("getTime", lambda api: api.simulation.getTime())

@@ -162,11 +162,18 @@ class WorkerBatch:
 
     def _all(self, cmd: str, per_worker_args: list[tuple]) -> list[Any]:
         """Send ``cmd`` to the workers with args, then gather every answer in order."""
-        targets = [(w, args) for w, args in zip(self.workers, per_worker_args) if args is not None]
-        for w, args in targets:
-            w.send(cmd, *args)
-        results, first_error = {}, None
-        for w, _ in targets:  # collect every answer, even after an error, to keep pipes in step
+        first_error = None
+        sent = []
+        for w, args in zip(self.workers, per_worker_args):
+            if args is None:
+                continue
+            try:
+                w.send(cmd, *args)
+                sent.append(w)
+            except SumoCrashError as err:
+                first_error = first_error or err
+        results = {}
+        for w in sent:  # collect every answer, even after an error, to keep the pipes in step
             try:
                 results[w.index] = w.recv(cmd)
             except Exception as err:  # noqa: BLE001 - re-raised below
