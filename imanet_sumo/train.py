@@ -59,12 +59,12 @@ class TrainConfig:
     """individual (each slot's own reward), team (mean over live agents) or auto (team for commnet, individual otherwise)"""
     value_coef: float = 0.01
     """weight of the value (baseline) loss"""
-    entropy_coef: float = 0.0
-    """weight of the entropy bonus"""
+    entropy_coef: float = 0.1
+    """weight of the entropy bonus (0.1 measured on grid-junction-easy: 0.03 and 0 collapse to always-forward)"""
     grad_clip: float = 0.0
     """clip the global gradient norm to this value; 0 turns clipping off"""
-    normalize_advantages: bool = False
-    """normalise advantages over the live entries of each batch (mean 0, std 1)"""
+    normalize_advantages: bool = True
+    """normalise advantages over the live entries of each batch (mean 0, std 1), so the entropy weight means the same on every task"""
     threads: int = 1
     """torch CPU threads (1 keeps runs bit-for-bit repeatable)"""
 
