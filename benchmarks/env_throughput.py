@@ -3,7 +3,8 @@
 An agent-step is one slot of one running env for one step (dead Traffic Junction
 slots count: the trainer processes them too); steps of envs that already finished
 and wait for the batch's reset do not count. Single process, one thread. Actions
-come from a pre-drawn pool so the policy costs nothing.
+come from a pre-drawn pool so the policy costs nothing. Each figure is the best of
+5 windows of ``--seconds / 5`` (see :func:`measure`).
 
     .venv/bin/python benchmarks/env_throughput.py --seconds 2 --envs grid-junction-hard
     .venv/bin/python benchmarks/env_throughput.py --profile grid-junction-hard
@@ -31,25 +32,35 @@ GRID_FAMILIES = ("predator-prey-", "grid-junction-")
 BATCH_SIZES = (1, 256)
 
 
-def measure(env_id: str, num_envs: int, seconds: float, seed: int = 0) -> float:
-    """Agent-steps per second of ``env_id`` with ``num_envs`` envs, for about ``seconds``."""
+def measure(env_id: str, num_envs: int, seconds: float, seed: int = 0, windows: int = 5) -> float:
+    """Agent-steps per second of ``env_id`` with ``num_envs`` envs, over about ``seconds``.
+
+    The time is cut into ``windows`` equal windows and the best window's rate is
+    returned: on a shared machine the other processes only ever slow a window
+    down, so the best one is the closest to the env's own speed.
+    """
     core = make_batch_env(env_id, num_envs)
     pool = np.random.default_rng(seed).integers(0, core.n_actions, (64, num_envs, core.n_agents))
     core.reset(seed=seed)
     done = np.zeros(num_envs, dtype=bool)
-    agent_steps, k = 0, 0
-    start = time.perf_counter()
-    while True:
-        for _ in range(16):  # check the clock rarely
-            if done.all():
-                core.reset()
-                done = np.zeros(num_envs, dtype=bool)
-            agent_steps += int((~done).sum()) * core.n_agents
-            done = core.step(pool[k % len(pool)]).done
-            k += 1
-        elapsed = time.perf_counter() - start
-        if elapsed >= seconds:
-            return agent_steps / elapsed
+    k, best = 0, 0.0
+    for _ in range(windows):
+        agent_steps = 0
+        start = time.perf_counter()
+        while True:
+            for _ in range(16):  # check the clock rarely
+                if done.all():
+                    core.reset()
+                    done = np.zeros(num_envs, dtype=bool)
+                agent_steps += int((~done).sum()) * core.n_agents
+                done = core.step(pool[k % len(pool)]).done
+                k += 1
+            elapsed = time.perf_counter() - start
+            if elapsed >= seconds / windows:
+                break
+        best = max(best, agent_steps / elapsed)
+    core.close()
+    return best
 
 
 def profile(env_id: str, num_envs: int, seconds: float) -> None:
