@@ -996,12 +996,14 @@ def install_stop_handlers(stop: threading.Event) -> Callable[[], None]:
     """Make SIGINT and SIGTERM stop the sweep (main thread only); returns the undo.
 
     The handler sets ``stop`` and raises KeyboardInterrupt in the main thread, so
-    the backend kills its runs' processes on the way out.
+    the backend kills its runs' processes on the way out; later signals only wait.
     """
     if threading.current_thread() is not threading.main_thread():
         return lambda: None
 
     def handler(signum, frame):
+        if stop.is_set():  # a second signal must not break off the cleanup of the first
+            return
         stop.set()
         raise KeyboardInterrupt(f"signal {signum}")
 
