@@ -20,6 +20,7 @@ SUBCOMMANDS = [
     "imanet_sumo.commands.demo",
     "imanet_sumo.commands.sweep",
     "imanet_sumo.commands.networks",
+    "imanet_sumo.commands.watch",
 ]
 
 

@@ -32,6 +32,7 @@ import itertools
 import os
 import shlex
 import subprocess
+import warnings
 import weakref
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -47,6 +48,7 @@ SPEED_MODE = 32
 LANE_CHANGE_MODE = 0
 
 PREFLIGHT_TIMEOUT_S = 60
+TRACI_RETRIES = 5
 
 
 class SumoError(RuntimeError):
@@ -254,7 +256,8 @@ class SumoSim:
             else:
                 self._start_traci(opts)
         else:
-            self._call("reload", lambda api: api.simulation.load(opts))
+            # Both libsumo (the module) and a TraCI Connection offer load(args).
+            self._call("reload", lambda api: api.load(opts))
         self.seed = seed
         self._serial = 0
 
@@ -287,10 +290,16 @@ class SumoSim:
             import traci
         except ImportError as err:
             raise SumoStartError("the traci package is not installed (pip install 'imanet-sumo[sumo]')") from err
+        if self.gui and os.name == "posix" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise SumoStartError("sumo-gui needs a screen: neither DISPLAY nor WAYLAND_DISPLAY is set")
         self._label = f"imanet-sumo-{os.getpid()}-{next(_TRACI_LABELS)}"
         try:
-            traci.start([sumo_binary(self.gui), *opts], label=self._label, doSwitch=False,
-                        stdout=subprocess.DEVNULL)
+            # Few retries: a server that dies at once (no display, bad input) is not
+            # worth a minute of new attempts; our networks load in well under a second.
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # traci warns on each retry; the error says it all
+                traci.start([sumo_binary(self.gui), *opts], label=self._label, doSwitch=False,
+                            stdout=subprocess.DEVNULL, numRetries=TRACI_RETRIES)
         except Exception as err:  # noqa: BLE001 - traci raises FatalTraCIError / TraCIException
             raise SumoStartError(f"TraCI failed to start SUMO: {err}") from err
         self._api = traci.getConnection(self._label)

@@ -216,12 +216,13 @@ def test_traci_backend_runs_the_same_episode_as_libsumo(envs):
     for backend in ("libsumo", "traci"):
         core = envs(backend=backend, max_steps=12)
         try:
-            obs, _ = core.reset(seed=11)
-            out = [obs]
-            for a in actions:
-                res = core.step(a)
-                out.append((res.obs, res.rewards, [e["type"] for e in res.infos[0]["collision_events"]]))
-            out.append(res.infos[0]["metrics"])
+            for seed in (11, 12):  # the second seeded reset reloads the running SUMO
+                obs, _ = core.reset(seed=seed)
+                out = [obs]
+                for a in actions:
+                    res = core.step(a)
+                    out.append((res.obs, res.rewards, [e["type"] for e in res.infos[0]["collision_events"]]))
+                out.append(res.infos[0]["metrics"])
             runs.append(out)
         finally:
             core.close()
@@ -377,3 +378,30 @@ def test_killed_worker_is_restarted_on_reset(envs):
     for _ in range(8):
         res = core.step(np.zeros((2, 4), dtype=np.int64))
     assert res.done.all()
+
+
+# ------------------------------------------------------------ train and watch
+
+
+def test_train_then_watch_on_sumo(tmp_path, capsys):
+    from imanet_sumo import cli
+
+    run = tmp_path / "run"
+    assert cli.main(["train", "--env", EASY, "--agent", "imanet", "--epochs", "1", "--updates-per-epoch", "1",
+                     "--batch-size", "40", "--num-envs", "2", "--hidden-size", "16", "--out", str(run),
+                     "--no-progress"]) == 0
+    assert (run / "checkpoints" / "last.pt").is_file()
+    capsys.readouterr()
+    assert cli.main(["watch", str(run), "--env", EASY, "--checkpoint", "last", "--episodes", "2"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("\nt=") + out.startswith("t=") == 40  # one frame per step of 2 x 20 steps
+    assert "episode 2/2 (seed 1)" in out and "grid_collisions" in out
+    assert cli.main(["watch", "--policy", "forward", "--env", EASY, "--quiet", "--set", "backend=traci"]) == 0
+    assert "episode 1/1" in capsys.readouterr().out
+    # No screen here: --gui fails with its cause, not a traceback or a hang.
+    env = {k: os.environ.pop(k) for k in ("DISPLAY", "WAYLAND_DISPLAY") if k in os.environ}
+    try:
+        assert cli.main(["watch", "--policy", "random", "--env", EASY, "--gui"]) == 2
+    finally:
+        os.environ.update(env)
+    assert "sumo-gui needs a screen" in capsys.readouterr().err

@@ -1,0 +1,274 @@
+"""Decision steps and agent-steps per second of the SUMO Traffic Junction envs.
+
+For each ``sumo-junction-*`` level, with a random policy (pre-drawn actions):
+
+1. the env, B = 1 (libsumo in this process), for ``--steps`` decision steps;
+2. the *bare loop*: the very same SUMO work, replayed straight into libsumo with
+   no env around it (the floor). The env's SUMO calls are recorded on a first,
+   untimed run with the same seed and actions (inserts, speed commands, SUMO
+   steps with their collision and arrival queries, odometer reads, lane-order
+   checks and re-seats, removals, reloads); the bare loop issues exactly those;
+3. the ratio env / bare, in the same run.
+
+Then the batched env (one SUMO per worker process) at ``--batch`` sizes, and, for
+the choice between worker processes and several copies of the network in one
+simulation, the bare SUMO work of B envs in one simulation of a network with B
+copies (``--copies``).
+
+An agent-step is one slot of one running env for one decision step (dead slots
+count, as in ``benchmarks/env_throughput.py``).
+
+    .venv/bin/python benchmarks/sumo_throughput.py
+    .venv/bin/python benchmarks/sumo_throughput.py --levels easy --steps 1000 --batch 2 4
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from imanet_sumo import make_batch_env  # noqa: E402
+
+RECORDED = ("start", "insert", "set_speeds", "advance", "distances", "remove", "lane_order",
+            "reseat_out", "reseat_in")
+
+
+def _actions(core, steps: int, seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, core.n_actions, (steps, core.num_envs, core.n_agents))
+
+
+def run_env(core, actions: np.ndarray, seed: int) -> tuple[float, int]:
+    """Step ``core`` through ``actions`` (reset unseeded at episode ends); (seconds, agent-steps)."""
+    core.reset(seed=seed)
+    done = np.zeros(core.num_envs, dtype=bool)
+    agent_steps = 0
+    start = time.perf_counter()
+    for a in actions:
+        if done.all():
+            core.reset()
+            done[:] = False
+        agent_steps += int((~done).sum()) * core.n_agents
+        done = core.step(a).done
+    return time.perf_counter() - start, agent_steps
+
+
+def record(env_id: str, actions: np.ndarray, seed: int) -> tuple[list, list[str]]:
+    """The SUMO calls the env makes for ``actions``, and the SUMO options it started with."""
+    core = make_batch_env(env_id, 1)
+    sim = core._physics.envs[0].sim
+    ops: list = []
+    for name in RECORDED:
+        method = getattr(sim, name)
+
+        def wrapper(*args, _name=name, _method=method):
+            ops.append((_name, args))
+            return _method(*args)
+
+        setattr(sim, name, wrapper)
+    try:
+        run_env(core, actions, seed)
+        return ops, sim.options(0)
+    finally:
+        core.close()
+
+
+def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None) -> float:
+    """Replay recorded SUMO calls straight into libsumo; return the seconds taken.
+
+    With ``prefixes``, ``ops`` holds several envs' calls as ``(name, args, b)``
+    and env b's vehicle, route and lane ids are prefixed with ``prefixes[b]``
+    (its copy of the network in one simulation).
+    """
+    import libsumo as ls
+
+    from imanet_sumo.sumo_sim import LANE_CHANGE_MODE, SPEED_MODE, sumo_binary
+
+    veh, sim, lane_api = ls.vehicle, ls.simulation, ls.lane
+    seed_at = options.index("--seed") + 1
+    started = False
+    p = ""
+
+    def rn(s: str) -> str:
+        return s if not p else (":" + p + s[1:] if s.startswith(":") else p + s)
+
+    start = time.perf_counter()
+    for op in ops:
+        name, args = op[0], op[1]
+        if prefixes is not None:
+            p = prefixes[op[2]]
+        if name == "start":
+            opts = list(options)
+            opts[seed_at] = str(args[0])
+            if started:
+                sim.load(opts)
+            else:
+                ls.start([sumo_binary(), *opts])
+                started = True
+        elif name == "insert":
+            vid, route, lane, pos = rn(args[0]), rn(args[1]), rn(args[2]), args[3]
+            veh.add(vid, route, typeID="car", depart="now", departSpeed="0")
+            veh.moveTo(vid, lane, pos)
+            veh.setSpeedMode(vid, SPEED_MODE)
+            veh.setLaneChangeMode(vid, LANE_CHANGE_MODE)
+            veh.setSpeed(vid, 0.0)
+        elif name == "set_speeds":
+            for v, speed in zip(*args):
+                veh.setSpeed(rn(v), speed)
+        elif name == "advance":
+            for _ in range(args[0]):
+                ls.simulationStep()
+                sim.getCollisions()
+                sim.getArrivedIDList()
+        elif name == "distances":
+            for v in args[0]:
+                veh.getDistance(rn(v))
+        elif name == "remove":
+            present = set(veh.getIDList())
+            for v in args[0]:
+                if rn(v) in present:
+                    veh.remove(rn(v))
+        elif name == "lane_order":
+            lane_api.getLastStepVehicleIDs(rn(args[0]))
+        elif name == "reseat_out":
+            veh.moveTo(rn(args[0]), rn(args[1]), 0.0)
+        elif name == "reseat_in":
+            veh.moveTo(rn(args[0]), rn(args[1]), args[2])
+    elapsed = time.perf_counter() - start
+    ls.close()
+    return elapsed
+
+
+def single(env_id: str, steps: int, seed: int) -> dict:
+    probe = make_batch_env(env_id, 1)
+    actions = _actions(probe, steps, seed)
+    n_agents = probe.n_agents
+    probe.close()
+    ops, options = record(env_id, actions, seed)
+    core = make_batch_env(env_id, 1)
+    try:
+        env_s, agent_steps = run_env(core, actions, seed)
+    finally:
+        core.close()
+    bare_s = bare_loop(ops, options)
+    return {"env": env_id, "n_agents": n_agents, "env_steps_s": steps / env_s, "env_agent_steps_s": agent_steps / env_s,
+            "bare_steps_s": steps / bare_s, "ratio": bare_s / env_s}
+
+
+def batched(env_id: str, num_envs: int, steps: int, seed: int) -> dict:
+    t0 = time.perf_counter()
+    core = make_batch_env(env_id, num_envs)
+    try:
+        actions = _actions(core, steps, seed)
+        core.reset(seed=seed)  # start the workers' SUMOs outside the timing
+        startup = time.perf_counter() - t0
+        secs, agent_steps = run_env(core, actions, seed)
+    finally:
+        core.close()
+    return {"env": env_id, "B": num_envs, "batch_steps_s": steps / secs, "env_steps_s": steps * num_envs / secs,
+            "agent_steps_s": agent_steps / secs, "startup_s": startup}
+
+
+def copies(env_id: str, num_envs: int, steps: int, seed: int) -> dict:
+    """Bare SUMO work of ``num_envs`` envs in ONE simulation of a network with that many copies.
+
+    Each env's calls are recorded as for the bare loop (seeds ``seed + b``); per
+    decision step the envs' calls are issued one env after the other, then the
+    one simulation takes its SUMO steps once for all of them.
+    """
+    import xml.etree.ElementTree as ET
+
+    from imanet_sumo.registry import env_spec
+    from imanet_sumo.sumo_junction import SumoJunctionConfig, network_files
+    from networks.generate import Plan, plan, run_netconvert, write_plain
+
+    config = SumoJunctionConfig(**env_spec(env_id).defaults)
+    base = plan(config.level, config.cell_length)
+    span = max(x for _, x, _, _ in base.nodes) + 50.0  # copies side by side, 50 m apart
+    prefixes = [f"c{b}_" for b in range(num_envs)]
+    combined = Plan(
+        level=config.level, cell_length=base.cell_length,
+        nodes=tuple((p + i, x + k * span, y, t) for k, p in enumerate(prefixes) for i, x, y, t in base.nodes),
+        edges=tuple((p + e, p + a, p + z) for p in prefixes for e, a, z in base.edges),
+        connections=tuple((p + a, p + z) for p in prefixes for a, z in base.connections),
+        route_edges=(),
+    )
+    tmp = Path(tempfile.mkdtemp(prefix="sumo-copies-"))
+    net = tmp / "copies.net.xml"
+    run_netconvert(write_plain(combined, tmp), net)
+    source = ET.parse(network_files(config)["routes"]).getroot()
+    root = ET.Element("routes")
+    root.append(next(source.iter("vType")))
+    for p in prefixes:
+        for r in source.iter("route"):
+            ET.SubElement(root, "route", {"id": p + r.get("id"), "edges": " ".join(p + e for e in r.get("edges").split())})
+    rou = tmp / "copies.rou.xml"
+    ET.ElementTree(root).write(rou)
+
+    per_step = []  # per env: its calls, cut into decision steps (each ends with "advance")
+    for b in range(num_envs):
+        probe = make_batch_env(env_id, 1)
+        actions = _actions(probe, steps, seed + b)
+        probe.close()
+        ops, options = record(env_id, actions, seed + b)
+        chunks, chunk = [], []
+        for op in ops:
+            chunk.append(op)
+            if op[0] == "advance":
+                chunks.append(chunk)
+                chunk = []
+        per_step.append(chunks)
+    options[options.index("--net-file") + 1] = str(net)
+    options[options.index("--route-files") + 1] = str(rou)
+    merged = [("start", (seed,), 0)]
+    n_steps = min(len(c) for c in per_step)
+    for t in range(n_steps):
+        for b, chunks in enumerate(per_step):
+            merged += [(name, args, b) for name, args in chunks[t] if name not in ("start", "advance")]
+        merged.append(("advance", chunks[t][-1][1], 0))
+    secs = bare_loop(merged, options, prefixes)
+    return {"env": env_id, "B": num_envs, "copies_bare_batch_steps_s": n_steps / secs}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--levels", nargs="+", default=["easy", "medium", "hard"], help="levels to measure")
+    parser.add_argument("--steps", type=int, default=2000, help="decision steps per measurement")
+    parser.add_argument("--batch", type=int, nargs="*", default=[2, 4], help="batch sizes (worker processes)")
+    parser.add_argument("--copies", type=int, nargs="*", default=[2, 4],
+                        help="B for the one-simulation-with-B-network-copies floor (easy only)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+
+    print(f"{'env':<22} {'env steps/s':>12} {'agent-steps/s':>14} {'bare steps/s':>13} {'env/bare':>9}")
+    for level in args.levels:
+        r = single(f"sumo-junction-{level}", args.steps, args.seed)
+        print(f"{r['env']:<22} {r['env_steps_s']:>12.0f} {r['env_agent_steps_s']:>14.0f} "
+              f"{r['bare_steps_s']:>13.0f} {r['ratio']:>9.2f}")
+    if args.batch:
+        print(f"\n{'env':<22} {'B':>3} {'batch steps/s':>14} {'env-steps/s':>12} {'agent-steps/s':>14} {'startup s':>10}")
+        for level in args.levels:
+            for b in args.batch:
+                r = batched(f"sumo-junction-{level}", b, max(args.steps // b, 50), args.seed)
+                print(f"{r['env']:<22} {b:>3} {r['batch_steps_s']:>14.0f} {r['env_steps_s']:>12.0f} "
+                      f"{r['agent_steps_s']:>14.0f} {r['startup_s']:>10.1f}")
+    if args.copies:
+        print(f"\n{'one simulation, B network copies (bare SUMO work only)':<58}")
+        print(f"{'env':<22} {'B':>3} {'batch steps/s':>14} {'env-steps/s':>12}")
+        for b in args.copies:
+            r = copies("sumo-junction-easy", b, max(args.steps // b, 50), args.seed)
+            print(f"{r['env']:<22} {b:>3} {r['copies_bare_batch_steps_s']:>14.0f} "
+                  f"{r['copies_bare_batch_steps_s'] * b:>12.0f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

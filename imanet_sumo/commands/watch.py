@@ -1,0 +1,161 @@
+"""``imanet-sumo watch``: show a trained policy (or a fixed one) driving the cars.
+
+With ``--gui`` the SUMO Traffic Junction runs through TraCI in ``sumo-gui`` (on a
+machine with a screen); without it, each step is printed as a text frame. Each
+episode ends with its metrics and its collision events.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from imanet_sumo.commands.common import add_override_argument, parse_overrides
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "watch",
+        help="watch a trained policy (or a random/forward one) drive, in sumo-gui or as text",
+        description="Play episodes of ENV with the policy of RUN_DIR (its checkpoint) or with a "
+        "fixed policy, showing every step: in sumo-gui with --gui (SUMO envs, through TraCI), "
+        "else as text frames in the terminal.",
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR", nargs="?",
+                   help="a run folder written by 'imanet-sumo train' (omit with --policy random/forward)")
+    p.add_argument("--env", dest="env_id", metavar="ENV_ID",
+                   help="env id to play on (default: the run's own env); e.g. sumo-junction-easy")
+    p.add_argument("--policy", choices=("model", "random", "forward"), default="model",
+                   help="model: the run's checkpoint (needs RUN_DIR); random / forward: a fixed policy "
+                   "(default: model)")
+    p.add_argument("--checkpoint", choices=("best", "last"), default="best",
+                   help="which checkpoint of RUN_DIR to load (default: best)")
+    p.add_argument("--sample", action="store_true",
+                   help="sample actions from the policy instead of taking the most likely one")
+    p.add_argument("--episodes", type=int, default=1, help="episodes to play (default: 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default: 0)")
+    p.add_argument("--gui", action="store_true",
+                   help="show the simulation in sumo-gui (SUMO envs; uses the TraCI backend)")
+    p.add_argument("--delay", type=int, default=100,
+                   help="sumo-gui delay between SUMO steps in ms (default: 100)")
+    p.add_argument("--quiet", action="store_true", help="print episode metrics only, no frames")
+    add_override_argument(p)
+    p.set_defaults(func=run)
+
+
+def _env_overrides(args: argparse.Namespace, env_id: str, run_overrides: dict) -> dict:
+    from imanet_sumo.cli import UsageError
+    from imanet_sumo.registry import env_spec
+
+    overrides = {**run_overrides, **parse_overrides(args.overrides)}
+    if args.gui:
+        if env_spec(env_id).family != "sumo-junction":
+            raise UsageError(f"--gui: {env_id} is not a SUMO env (sumo-junction-*)")
+        overrides["backend"] = "traci"
+        overrides["gui"] = True
+        extra = overrides.get("sumo_options", "")
+        overrides["sumo_options"] = f"{extra} --delay {int(args.delay)}".strip()
+    return overrides
+
+
+def run(args: argparse.Namespace) -> int:
+    from imanet_sumo.cli import UsageError
+    from imanet_sumo.sumo_sim import SumoError
+
+    try:
+        return _watch(args)
+    except SumoError as err:  # SUMO that fails to start or crashes: its cause, without a traceback
+        raise UsageError(str(err)) from err
+
+
+def _watch(args: argparse.Namespace) -> int:
+    from gridworld.core import check_int
+    from imanet_sumo.cli import UsageError
+    from imanet_sumo.registry import make_batch_env
+
+    episodes = check_int("--episodes", args.episodes, 1)
+    seed = check_int("--seed", args.seed, 0)
+    check_int("--delay", args.delay, 0)
+    model, run_config = None, {}
+    if args.policy == "model":
+        if not args.run_dir:
+            raise UsageError("RUN_DIR is needed with --policy model (or use --policy random/forward)")
+        import torch
+
+        from imanet_sumo.train import load_model
+
+        model, run_config = load_model(args.run_dir, args.checkpoint)
+        torch.set_grad_enabled(False)
+    env_id = args.env_id or run_config.get("env_id")
+    if not env_id:
+        raise UsageError("--env is needed when no RUN_DIR is given")
+    # A policy trained on one version of a task runs on the other: keep the run's
+    # task parameters, drop the ones only its own env family knows.
+    run_overrides = dict(run_config.get("overrides", {}))
+    core = make_batch_env(env_id, 1, **_env_overrides(args, env_id, _known(env_id, run_overrides)))
+    try:
+        if model is not None and (core.obs_dim, core.n_agents) != (run_config["obs_dim"], run_config["n_agents"]):
+            raise ValueError(
+                f"{env_id}: observations of {core.obs_dim} values for {core.n_agents} cars, but the run "
+                f"{args.run_dir} was trained on {run_config['obs_dim']} for {run_config['n_agents']}"
+            )
+        policy = _policy(args, core, model, seed)
+        for k in range(episodes):
+            metrics, events = _episode(core, policy, seed + k, quiet=args.quiet)
+            print(f"episode {k + 1}/{episodes} (seed {seed + k}): "
+                  + ", ".join(f"{name} {value:.3g}" for name, value in metrics.items()))
+            for e in events:
+                print(f"  collision step {e['step']} t={e['sumo_time']:.2f}s {e['type']} at "
+                      f"{e['junction'] or e['lane']} ({e['x']:.1f}, {e['y']:.1f}): car {e['car_a']} "
+                      f"({e['route_a']}) and car {e['car_b']} ({e['route_b']})")
+    finally:
+        core.close()
+    return 0
+
+
+def _known(env_id: str, overrides: dict) -> dict:
+    from imanet_sumo.registry import env_spec
+
+    known = env_spec(env_id).parameters()
+    return {k: v for k, v in overrides.items() if k in known}
+
+
+def _policy(args, core, model, seed: int):
+    """``policy(obs, alive) -> actions`` for the chosen policy."""
+    import numpy as np
+
+    if model is None:
+        from imanet_sumo.rollout import make_policy
+
+        return make_policy(args.policy, core, seed)
+    import torch
+
+    from imanet_sumo.train import select_actions
+
+    generator = torch.Generator().manual_seed(seed)
+    state = {"h": None}
+
+    def policy(obs, alive):
+        if state["h"] is None:
+            state["h"] = model.initial_state(*alive.shape)
+        logits, _, state["h"], _ = model(torch.from_numpy(np.asarray(obs, dtype=np.float32)), state["h"],
+                                         torch.from_numpy(np.asarray(alive, dtype=bool)))
+        return select_actions(logits, not args.sample, generator).numpy().astype(np.int64)
+
+    policy.reset = lambda: state.update(h=None)  # type: ignore[attr-defined]
+    return policy
+
+
+def _episode(core, policy, seed: int, quiet: bool) -> tuple[dict, list[dict]]:
+    """Play one episode; return its metrics and collision events."""
+    if hasattr(policy, "reset"):
+        policy.reset()
+    obs, alive = core.reset(seed=seed)
+    events: list[dict] = []
+    while True:
+        if not quiet:
+            print(core.render_text(0))
+        res = core.step(policy(obs, alive))
+        events += res.infos[0].get("collision_events", [])
+        obs, alive = res.obs, res.alive
+        if res.done[0]:
+            return res.infos[0]["metrics"], events
