@@ -93,6 +93,7 @@ def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None) 
     from imanet_sumo.sumo_sim import LANE_CHANGE_MODE, SPEED_MODE, sumo_binary
 
     veh, sim, lane_api = ls.vehicle, ls.simulation, ls.lane
+    raw_step = getattr(ls, "_libsumo_step", ls.simulationStep)  # as the env: no step listeners
     seed_at = options.index("--seed") + 1
     started = False
     p = ""
@@ -125,7 +126,7 @@ def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None) 
                 veh.setSpeed(rn(v), speed)
         elif name == "advance":
             for _ in range(args[0]):
-                ls.simulationStep()
+                raw_step()
                 sim.getCollisions()
                 sim.getArrivedIDList()
         elif name == "distances":

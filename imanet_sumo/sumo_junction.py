@@ -80,7 +80,7 @@ import numpy as np
 
 import networks
 from gridworld.core import check_float, check_int
-from gridworld.junction_layout import build_layout, car_cells, same_cell_collisions
+from gridworld.junction_layout import build_layout, same_cell_collisions
 from gridworld.traffic_junction import TrafficJunctionConfig, TrafficJunctionCore
 from imanet_sumo.sumo_sim import BACKENDS, SumoCrashError, SumoSim, parse_options
 
@@ -268,6 +268,7 @@ class JunctionPhysics:
             ends = np.append(t.cell_start[1:], t.length)
             front = t.cell_start + CAR_PLACE * (ends - t.cell_start) + self.half
             self._place.append(list(map(float, np.append(front, front[-1] + (ends[-1] - t.cell_start[-1])))))
+        self._entry = [t.lane_at(place[0]) for t, place in zip(self.tracks, self._place)]
         self._n_cells = [t.n_cells for t in self.tracks]
         self._lanes = [t.lanes for t in self.tracks]
         self._lane_starts = [list(map(float, t.lane_start)) for t in self.tracks]
@@ -307,7 +308,7 @@ class JunctionPhysics:
         failures = []
         for slot, route in zip(map(int, slots), map(int, routes)):
             vid = self.sim.new_vehicle_id(f"s{slot}")
-            lane, pos = self.tracks[route].lane_at(self._place[route][0])
+            lane, pos = self._entry[route]
             reason = self.sim.insert(vid, self._route_names[route], lane, pos)
             if reason is not None:
                 failures.append({"episode": self.episode, "step": step, "slot": slot,
@@ -425,6 +426,11 @@ class LocalBatch:
         return {b: self.envs[b].enter(slots, routes, int(step[b])) for b, (slots, routes) in per_env.items()}
 
     def move(self, forward: np.ndarray, running: np.ndarray, step: np.ndarray):
+        if len(self.envs) == 1:  # the common case, without the batch bookkeeping
+            if not running[0]:
+                return np.zeros(forward.shape, dtype=np.int64), np.zeros(forward.shape, dtype=np.int64), [[]]
+            progress, d, events = self.envs[0].move(forward[0], int(step[0]))
+            return progress[None], d[None], [events]
         progress = np.zeros(forward.shape, dtype=np.int64)
         d = np.zeros(forward.shape, dtype=np.int64)
         events: list[list[dict]] = [[] for _ in self.envs]
@@ -457,6 +463,7 @@ class SumoJunctionCore(TrafficJunctionCore):
         else:
             self._physics = LocalBatch(self.spec, self.num_envs)
         b = self.num_envs
+        self._last_index = self.layout.route_cells.shape[1] - 1
         self.episode = np.zeros(b, dtype=np.int64)
         self.grid_collisions = np.zeros(b, dtype=np.int64)
         self.insert_failures = np.zeros(b, dtype=np.int64)
@@ -500,7 +507,7 @@ class SumoJunctionCore(TrafficJunctionCore):
         progress, d, events = self._physics.move(forward, ~self.done, self.t)
         self.progress = np.where(acted, progress, self.progress)
         on_grid = acted & (self.progress < self._route_length[self.route])
-        cells = car_cells(self.layout, self.route, self.progress)
+        cells = self.layout.route_cells[self.route, np.minimum(self.progress, self._last_index)]  # car_cells, cheaper
         grid_pairs = same_cell_collisions(cells, on_grid, self.layout.grid_size).sum(axis=1) // 2
         self.grid_collisions += grid_pairs
         infos = []

@@ -283,6 +283,8 @@ class SumoSim:
         except Exception as err:  # noqa: BLE001 - libsumo raises its own TraCIException
             raise SumoStartError(f"libsumo failed to start SUMO: {err}") from err
         self._api = libsumo
+        # The raw step: libsumo.simulationStep also runs TraCI step listeners, which we never add.
+        self._step = getattr(libsumo, "_libsumo_step", libsumo.simulationStep)
         _LIBSUMO_OWNER = weakref.ref(self)
 
     def _start_traci(self, opts: list[str]) -> None:
@@ -303,6 +305,7 @@ class SumoSim:
         except Exception as err:  # noqa: BLE001 - traci raises FatalTraCIError / TraCIException
             raise SumoStartError(f"TraCI failed to start SUMO: {err}") from err
         self._api = traci.getConnection(self._label)
+        self._step = self._api.simulationStep
 
     @property
     def pid(self) -> int | None:
@@ -429,7 +432,7 @@ class SumoSim:
             collisions: dict[frozenset, Collision] = {}
             arrived: set[str] = set()
             sim = api.simulation
-            step, get_collisions, get_arrived = api.simulationStep, sim.getCollisions, sim.getArrivedIDList
+            step, get_collisions, get_arrived = self._step, sim.getCollisions, sim.getArrivedIDList
             for _ in range(substeps):
                 step()
                 for c in get_collisions():
