@@ -40,6 +40,7 @@ from __future__ import annotations
 import argparse
 import csv
 import hashlib
+import io
 import itertools
 import json
 import os
@@ -909,8 +910,6 @@ def write_index(sweep: Sweep, outcomes: Sequence[RunOutcome]) -> Path:
             pass
         rows.append(row)
     path = sweep.out / "runs.csv"
-    import io
-
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(rows[0]) if rows else ["run"])
     writer.writeheader()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import threading
 
 
 def add_parser(subparsers) -> None:
@@ -36,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     spec = sw.load_sweep(args.sweep_file, quick=args.quick, out=args.out)
     if args.dry_run:
         return _dry_run(spec, args)
-    stop = sw.threading.Event()
+    stop = threading.Event()
     undo = sw.install_stop_handlers(stop)
     try:
         result = sw.run_sweep(spec, backend=args.backend, workers=args.workers, address=args.address,
