@@ -33,6 +33,16 @@ skips runs that left a ``failed.json`` unless asked to retry them.
 Two backends run the same :func:`execute_run`: a local pool (one thread per slot,
 each waiting on its run's process) and Ray (one task per run, ``num_cpus``
 declared), so both give the same results for the same sweep.
+
+The output folder holds the run folders (a failed one also ``failed.json``:
+command, exit code, stderr tail, time), ``logs/<run>.train.stdout|stderr`` (and
+``.evaluate-<env>.*``; appended to, one header line per attempt), ``runs.csv``
+(every run's status and last epoch) and ``report/`` (:func:`analysis.build_report`).
+
+A run's processes get their own session: a stop signals the whole group (SUMO's
+worker processes too), and on Linux the kernel ends a run whose sweep died even
+by SIGKILL. ``threads`` bounds torch/OpenMP; a SUMO run with B > 1 envs also has
+B SUMO worker processes, which it does not bound.
 """
 
 from __future__ import annotations
