@@ -13,7 +13,7 @@ from gridworld.junction_layout import LEVELS, car_cells
 from gridworld.traffic_junction import BRAKE, FORWARD, TrafficJunctionConfig, TrafficJunctionCore
 from imanet_sumo import make_batch_env, make_env
 
-F, B_ = FORWARD, BRAKE
+F, S = FORWARD, BRAKE  # forward, stay (brake)
 
 
 def make_core(num_envs: int = 1, **kw) -> TrafficJunctionCore:
@@ -68,7 +68,7 @@ def test_two_cars_entering_the_junction_collide_and_keep_going():
     np.testing.assert_allclose(res.rewards[0, :2], [-0.02, -0.02], rtol=0, atol=1e-6)
     assert core.collisions[0] == 1
     for _ in range(8):
-        res = core.step(act(core, B_, B_))
+        res = core.step(act(core, S, S))
     assert res.done[0]
     m = res.infos[0]["metrics"]
     assert m["success"] == 0.0 and m["collisions"] == 1.0 and m["cars_entered"] == 2.0
@@ -79,7 +79,7 @@ def test_a_braking_car_stays_and_a_forward_car_advances():
     core.reset(seed=0)
     place(core, 0, 0, route=0, progress=1)
     place(core, 0, 2, route=1, progress=4)
-    core.step(act(core, B_, 0, F))
+    core.step(act(core, S, 0, F))
     assert core.progress[0, 0] == 1 and core.progress[0, 2] == 5
     assert core.last_action[0, 0] == BRAKE and core.last_action[0, 2] == FORWARD
     assert core.tau[0, 0] == 1 == core.tau[0, 2]  # braking still counts time
@@ -103,7 +103,7 @@ def test_car_leaves_after_its_last_cell_and_slot_is_reused_only_next_step():
     assert res.alive[0, 0] and core.cars_entered[0] == 2 and core.progress[0, 0] == 0
     assert core.tau[0, 0] == 0 and core.last_action[0, 0] == -1
     for _ in range(20 - 8):
-        res = core.step(act(core, B_))
+        res = core.step(act(core, S))
     m = res.infos[0]["metrics"]
     assert m["cars_completed"] == 1.0 and m["travel_steps"] == 7.0
 
@@ -113,7 +113,7 @@ def test_eq27_rewards_on_a_scripted_episode():
     core.reset(seed=0)
     place(core, 0, 0, route=0, progress=0)  # reaches (3, 3) after 3 forwards
     place(core, 0, 2, route=1, progress=1)  # reaches (3, 3) after 2 forwards
-    script = [(F, 0, F), (F, 0, B_), (F, 0, F), (F, 0, B_), (B_, 0, F), (F, 0, F)]
+    script = [(F, 0, F), (F, 0, S), (F, 0, F), (F, 0, S), (S, 0, F), (F, 0, F)]
     # slot 0 cells: (3,1) (3,2) (3,3) (3,4) (3,4) (3,5); slot 2: (2,3) (2,3) (3,3) (3,3)
     # (4,3) (5,3): they share (3,3) on step 3 only.
     expected = [
@@ -144,7 +144,7 @@ def test_three_cars_in_one_cell_count_three_pairs():
     place(core, 0, 0, route=0, progress=3)
     place(core, 0, 1, route=1, progress=3)
     place(core, 0, 3, route=0, progress=2)
-    res = core.step(act(core, B_, B_, 0, F))  # all three on (3, 3)
+    res = core.step(act(core, S, S, 0, F))  # all three on (3, 3)
     np.testing.assert_allclose(res.rewards[0], [-20.01, -20.01, 0.0, -20.01], rtol=0, atol=1e-6)
     assert core.collisions[0] == 3
 
