@@ -10,10 +10,10 @@ For each ``sumo-junction-*`` level, with a random policy (pre-drawn actions):
    checks and re-seats, removals, reloads); the bare loop issues exactly those;
 3. the ratio env / bare, in the same run.
 
-Then the batched env (one SUMO per worker process) at ``--batch`` sizes, and, for
-the choice between worker processes and several copies of the network in one
-simulation, the bare SUMO work of B envs in one simulation of a network with B
-copies (``--copies``).
+Then the batched env at ``--batch`` sizes, both ways (``batching="copies"``: one
+simulation of B network copies; ``"workers"``: one SUMO per worker process),
+and the bare SUMO work of B envs in one simulation of B copies (``--copies``),
+the floor of the copies way.
 
 An agent-step is one slot of one running env for one decision step (dead slots
 count, as in ``benchmarks/env_throughput.py``).
@@ -164,9 +164,9 @@ def single(env_id: str, steps: int, seed: int) -> dict:
             "bare_steps_s": steps / bare_s, "ratio": bare_s / env_s}
 
 
-def batched(env_id: str, num_envs: int, steps: int, seed: int) -> dict:
+def batched(env_id: str, num_envs: int, steps: int, seed: int, batching: str) -> dict:
     t0 = time.perf_counter()
-    core = make_batch_env(env_id, num_envs)
+    core = make_batch_env(env_id, num_envs, batching=batching)
     try:
         actions = _actions(core, steps, seed)
         core.reset(seed=seed)  # start the workers' SUMOs outside the timing
@@ -174,8 +174,8 @@ def batched(env_id: str, num_envs: int, steps: int, seed: int) -> dict:
         secs, agent_steps = run_env(core, actions, seed)
     finally:
         core.close()
-    return {"env": env_id, "B": num_envs, "batch_steps_s": steps / secs, "env_steps_s": steps * num_envs / secs,
-            "agent_steps_s": agent_steps / secs, "startup_s": startup}
+    return {"env": env_id, "B": num_envs, "batching": batching, "batch_steps_s": steps / secs,
+            "env_steps_s": steps * num_envs / secs, "agent_steps_s": agent_steps / secs, "startup_s": startup}
 
 
 def copies(env_id: str, num_envs: int, steps: int, seed: int) -> dict:
@@ -255,12 +255,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['env']:<22} {r['env_steps_s']:>12.0f} {r['env_agent_steps_s']:>14.0f} "
               f"{r['bare_steps_s']:>13.0f} {r['ratio']:>9.2f}")
     if args.batch:
-        print(f"\n{'env':<22} {'B':>3} {'batch steps/s':>14} {'env-steps/s':>12} {'agent-steps/s':>14} {'startup s':>10}")
+        print(f"\n{'env':<22} {'B':>3} {'batching':>9} {'batch steps/s':>14} {'env-steps/s':>12} "
+              f"{'agent-steps/s':>14} {'startup s':>10}")
         for level in args.levels:
             for b in args.batch:
-                r = batched(f"sumo-junction-{level}", b, max(args.steps // b, 50), args.seed)
-                print(f"{r['env']:<22} {b:>3} {r['batch_steps_s']:>14.0f} {r['env_steps_s']:>12.0f} "
-                      f"{r['agent_steps_s']:>14.0f} {r['startup_s']:>10.1f}")
+                for batching in ("copies", "workers"):
+                    r = batched(f"sumo-junction-{level}", b, max(args.steps // b, 50), args.seed, batching)
+                    print(f"{r['env']:<22} {b:>3} {batching:>9} {r['batch_steps_s']:>14.0f} "
+                          f"{r['env_steps_s']:>12.0f} {r['agent_steps_s']:>14.0f} {r['startup_s']:>10.1f}")
     if args.copies:
         print(f"\n{'one simulation, B network copies (bare SUMO work only)':<58}")
         print(f"{'env':<22} {'B':>3} {'batch steps/s':>14} {'env-steps/s':>12}")

@@ -90,6 +90,7 @@ from imanet_sumo.sumo_sim import BACKENDS, SumoCrashError, SumoSim, parse_option
 # before the route's end in the last one).
 CAR_PLACE = 0.5
 _DEFAULT_GRID = {"easy": 7, "medium": 14, "hard": 15}
+BATCHINGS = ("copies", "workers")
 
 
 @dataclass(frozen=True)
@@ -107,6 +108,9 @@ class SumoJunctionConfig(TrafficJunctionConfig):
         sumo_options: extra SUMO command-line options, as one string.
         net_dir: folder holding ``<level>/<level>.{net,rou,cells}.xml``; empty
             for the shipped networks (or ones generated for ``cell_length``).
+        batching: how B > 1 envs run (:mod:`imanet_sumo.sumo_workers`):
+            ``"copies"`` (one simulation of B network copies; not with
+            ``net_dir``, which uses workers) or ``"workers"`` (one SUMO process each).
     """
 
     cell_length: float = 10.0
@@ -116,6 +120,7 @@ class SumoJunctionConfig(TrafficJunctionConfig):
     gui: bool = False
     sumo_options: str = ""
     net_dir: str = ""
+    batching: str = "copies"
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -136,6 +141,8 @@ class SumoJunctionConfig(TrafficJunctionConfig):
         if not isinstance(self.sumo_options, str):
             raise ValueError(f"sumo_options={self.sumo_options!r}: must be a string of SUMO options")
         parse_options(self.sumo_options)
+        if self.batching not in BATCHINGS:
+            raise ValueError(f"batching={self.batching!r}: must be one of {', '.join(BATCHINGS)}")
         if not isinstance(self.net_dir, str):
             raise ValueError(f"net_dir={self.net_dir!r}: must be a folder path (or '' for the shipped networks)")
 
@@ -245,19 +252,42 @@ def sumo_seed(seed: int) -> int:
     return int(seed) % 2**31
 
 
+def start_sim(sim: SumoSim, seed: int | None) -> None:
+    """(Re)start ``sim`` with the SUMO seed of ``seed``; None keeps its last seed (or draws one)."""
+    if seed is None:
+        seed = sim.seed if sim.seed is not None else int(np.random.SeedSequence().entropy % 2**31)
+    sim.start(sumo_seed(seed))
+
+
+def _prefixed(name: str, prefix: str) -> str:
+    """SUMO id of ``name`` in the network copy ``prefix`` (internal ids keep their ``:``)."""
+    if not prefix:
+        return name
+    return ":" + prefix + name[1:] if name.startswith(":") else prefix + name
+
+
 class JunctionPhysics:
     """One env's cars in one SUMO simulation, addressed by slot.
 
     Args:
         spec: the env's files and SUMO settings.
+        sim: a simulation shared with other envs (each on its own copy of the
+            network, see :mod:`imanet_sumo.sumo_workers`); None to run its own.
+        prefix: the id prefix of this env's network copy in ``sim``.
+        x_offset: how far east of the original this copy lies (m), taken off
+            collision positions so they read as in a single env.
     """
 
-    def __init__(self, spec: PhysicsSpec):
+    def __init__(self, spec: PhysicsSpec, sim: SumoSim | None = None, prefix: str = "", x_offset: float = 0.0):
         self.spec = spec
         self.layout = build_layout(spec.level)
         self.tracks = networks.load_tracks(spec.cells_file) if os.path.isfile(spec.cells_file) else ()
-        self.sim = SumoSim(spec.net_file, spec.route_file, step_length=spec.step_length, backend=spec.backend,
-                           gui=spec.gui, extra_options=parse_options(spec.sumo_options))
+        if sim is None:
+            sim = SumoSim(spec.net_file, spec.route_file, step_length=spec.step_length, backend=spec.backend,
+                          gui=spec.gui, extra_options=parse_options(spec.sumo_options))
+        self.sim = sim
+        self.prefix = prefix
+        self.x_offset = x_offset
         self.half = spec.car_length / 2
         self.seconds = spec.step_length * spec.substeps
         # Per route: lists (fast scalar bisect) of cell starts, and the front
@@ -268,11 +298,15 @@ class JunctionPhysics:
             ends = np.append(t.cell_start[1:], t.length)
             front = t.cell_start + CAR_PLACE * (ends - t.cell_start) + self.half
             self._place.append(list(map(float, np.append(front, front[-1] + (ends[-1] - t.cell_start[-1])))))
-        self._entry = [t.lane_at(place[0]) for t, place in zip(self.tracks, self._place)]
+        self._entry = []
+        for t, place in zip(self.tracks, self._place):
+            lane, pos = t.lane_at(place[0])
+            self._entry.append((_prefixed(lane, prefix), pos))
         self._n_cells = [t.n_cells for t in self.tracks]
-        self._lanes = [t.lanes for t in self.tracks]
+        self._lanes = [tuple(_prefixed(lane, prefix) for lane in t.lanes) for t in self.tracks]
         self._lane_starts = [list(map(float, t.lane_start)) for t in self.tracks]
         self._route_names = [r.name for r in self.layout.routes]
+        self._sumo_routes = [_prefixed(r, prefix) for r in self._route_names]
         self.episode = 0
         # Diagnostics: cars re-seated to mend SUMO's lane order, and cars taken off
         # the road because SUMO had not arrived them past the grid's end.
@@ -291,25 +325,31 @@ class JunctionPhysics:
 
     def reset(self, seed: int | None, episode: int) -> None:
         """Start an episode: (re)load SUMO with ``seed``, or clear the cars if None."""
+        if seed is not None or not self.sim.live:
+            start_sim(self.sim, seed)
+        else:
+            self.sim.remove(self.vehicles())
+        self.begin(episode)
+
+    def vehicles(self) -> list[str]:
+        """SUMO ids of this env's cars on the road."""
+        return [v for v in self.veh if v is not None]
+
+    def begin(self, episode: int) -> None:
+        """Forget the cars (the simulation was reloaded or they were removed)."""
         if len(self.tracks) != self.layout.n_routes:
             raise ValueError(f"cells file {self.spec.cells_file}: has {len(self.tracks)} routes, "
                              f"level {self.spec.level} has {self.layout.n_routes}")
         self.episode = episode
-        if seed is not None or not self.sim.live:
-            if seed is None:
-                seed = self.sim.seed if self.sim.seed is not None else int(np.random.SeedSequence().entropy % 2**31)
-            self.sim.start(sumo_seed(seed))
-        else:
-            self.sim.remove([v for v in self.veh if v is not None])
         self._clear_state()
 
     def enter(self, slots, routes, step: int) -> list[dict[str, Any]]:
         """Insert new cars in ``slots`` at the start of ``routes``; return the refusals."""
         failures = []
         for slot, route in zip(map(int, slots), map(int, routes)):
-            vid = self.sim.new_vehicle_id(f"s{slot}")
+            vid = self.sim.new_vehicle_id(f"{self.prefix}s{slot}")
             lane, pos = self._entry[route]
-            reason = self.sim.insert(vid, self._route_names[route], lane, pos)
+            reason = self.sim.insert(vid, self._sumo_routes[route], lane, pos)
             if reason is not None:
                 failures.append({"episode": self.episode, "step": step, "slot": slot,
                                  "route": self._route_names[route], "reason": reason})
@@ -331,20 +371,29 @@ class JunctionPhysics:
             (its route length once it left), [N] SUMO collisions per car, and
             one event record per colliding pair.
         """
+        self.command(forward)
+        collisions, arrived = self.sim.advance(self.spec.substeps)
+        return self.settle(collisions, arrived, step)
+
+    def command(self, forward) -> None:
+        """Give every car its speed for the coming decision step (forward or stop)."""
         forward = forward.tolist() if isinstance(forward, np.ndarray) else list(forward)
         veh, route, cell, front = self.veh, self.route, self.cell, self.front
         live = [i for i, v in enumerate(veh) if v is not None]
         speeds = [(self._place[route[i]][cell[i] + 1] - front[i]) / self.seconds if forward[i] else 0.0
                   for i in live]
         self.sim.set_speeds([veh[i] for i in live], speeds)
-        collisions, arrived = self.sim.advance(self.spec.substeps)
 
+    def settle(self, collisions, arrived: set[str], step: int) -> tuple[np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        """Read back where the cars got to after the SUMO steps; see :meth:`move`."""
+        veh, route, cell, front = self.veh, self.route, self.cell, self.front
+        live = [i for i, v in enumerate(veh) if v is not None]
         d = np.zeros(self.spec.n_slots, dtype=np.int64)
         events = []
         for c in collisions:
             a, b = self.slot_of.get(c.collider), self.slot_of.get(c.victim)
             if a is None or b is None:
-                continue  # every vehicle is ours; a stranger would be a leftover of an earlier run
+                continue  # another env's pair (network copies), or a leftover of an earlier run
             d[a] += 1
             d[b] += 1
             events.append(self._event(c, a, b, step))
@@ -369,10 +418,13 @@ class JunctionPhysics:
         return np.array(cell, dtype=np.int64), d, events
 
     def _event(self, c, a: int, b: int, step: int) -> dict[str, Any]:
-        junction = c.lane[1:].rsplit("_", 2)[0] if c.lane.startswith(":") else ""
+        lane = c.lane
+        if self.prefix:  # report ids as in a single env
+            lane = ":" + lane[1 + len(self.prefix):] if lane.startswith(":") else lane[len(self.prefix):]
+        junction = lane[1:].rsplit("_", 2)[0] if lane.startswith(":") else ""
         return {
-            "episode": self.episode, "step": step, "sumo_time": c.time, "junction": junction, "lane": c.lane,
-            "x": c.x, "y": c.y, "car_a": a, "car_b": b,
+            "episode": self.episode, "step": step, "sumo_time": c.time, "junction": junction, "lane": lane,
+            "x": c.x - self.x_offset, "y": c.y, "car_a": a, "car_b": b,
             "route_a": self._route_names[self.route[a]], "route_b": self._route_names[self.route[b]],
             "speed_a": c.collider_speed, "speed_b": c.victim_speed, "type": c.kind,
         }
@@ -408,8 +460,9 @@ class JunctionPhysics:
                 self.odo0[i] = self.front[i] - dist
 
     def close(self) -> None:
-        """End the simulation."""
-        self.sim.close()
+        """End the simulation (a shared one is closed by its owner)."""
+        if not self.prefix:
+            self.sim.close()
 
 
 class LocalBatch:
@@ -456,7 +509,11 @@ class SumoJunctionCore(TrafficJunctionCore):
             raise ValueError(f"config={config!r}: must be a SumoJunctionConfig")
         super().__init__(config, num_envs)
         self.spec = PhysicsSpec.from_config(config)
-        if self.num_envs > 1 and config.backend == "libsumo":
+        if self.num_envs > 1 and config.batching == "copies" and not config.net_dir:
+            from imanet_sumo.sumo_workers import CopiesBatch
+
+            self._physics = CopiesBatch(self.spec, self.num_envs)
+        elif self.num_envs > 1 and config.backend == "libsumo":
             from imanet_sumo.sumo_workers import WorkerBatch
 
             self._physics = WorkerBatch(self.spec, self.num_envs)

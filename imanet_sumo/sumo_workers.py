@@ -1,22 +1,30 @@
-"""Batched SUMO Traffic Junctions: one SUMO (libsumo) per worker process.
+"""Batched SUMO Traffic Junctions: B envs' physics, two ways.
 
-libsumo runs one simulation per process, so a batch of B envs runs B worker
-processes, each holding one :class:`~imanet_sumo.sumo_junction.JunctionPhysics`.
-Only the physics lives in the workers; slots, arrivals, rewards, metrics and
-observations stay in the parent's batch core (the grid code), so env b of a
-batch equals a single env seeded ``s + b``.
+libsumo runs one simulation per process, so a batch of B envs needs either
 
-Why workers and not several copies of the network in one simulation: measured
-by ``benchmarks/sumo_throughput.py`` (see its output): the SUMO step of a single
-simulation grows with the vehicles and network copies it holds, while workers
-step their simulations in parallel on separate cores and keep each env's
-collisions and seeds independent by construction.
+- :class:`CopiesBatch`: one simulation of a network made of B copies of the
+  level's network side by side (ids prefixed ``c<b>_``, 50 m apart, so cars of
+  different envs never meet), all in this process; or
+- :class:`WorkerBatch`: B worker processes, one SUMO each.
 
-Each command goes to every worker first and the answers are collected after, so
-the B simulations step concurrently. A worker that dies (a segfault in SUMO, a
-kill) is noticed by its closed pipe or its exit code, never waited on forever:
-the call raises :class:`~imanet_sumo.sumo_sim.SumoCrashError` and the next reset
-starts a fresh worker.
+Either way only the physics is batched here; slots, arrivals, rewards, metrics
+and observations stay in the batch core (the grid code), so env b of a batch
+equals a single env seeded ``s + b`` (SUMO draws no random numbers for these
+cars: every speed is set by the env).
+
+Which one (``SumoJunctionConfig.batching``) was chosen by measurement, with
+``benchmarks/sumo_throughput.py`` on the project's 2-core machine: the copies
+run the same SUMO work of B envs with no inter-process traffic and one batch
+bookkeeping pass, and came out ahead there (see the figures in that script's
+output and the project notes); workers step their simulations on separate
+cores, so they can win on machines with many idle cores, and they isolate a
+segfaulting SUMO in its own process.
+
+Workers: each command goes to every worker first and the answers are collected
+after, so the B simulations step concurrently. A worker that dies (a segfault in
+SUMO, a kill) is noticed by its closed pipe or its exit code, never waited on
+forever: the call raises :class:`~imanet_sumo.sumo_sim.SumoCrashError` and the
+next reset starts a fresh worker.
 """
 
 from __future__ import annotations
@@ -33,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from imanet_sumo.sumo_sim import SumoCrashError, SumoError, SumoInstanceError, SumoStartError
+from imanet_sumo.sumo_sim import SumoCrashError, SumoError, SumoInstanceError, SumoSim, SumoStartError, parse_options
 
 # Exceptions a worker may send back, re-raised in the parent as the same type.
 _ERRORS = {cls.__name__: cls for cls in (ValueError, FileNotFoundError, SumoError, SumoStartError,
@@ -211,6 +219,129 @@ class WorkerBatch:
 
     def close(self) -> None:
         self._finalizer()
+
+
+# ------------------------------------------------------------ network copies
+
+COPY_GAP_M = 50.0  # free space between two copies of the network
+
+
+def copy_prefix(b: int) -> str:
+    """Id prefix of env b's copy of the network."""
+    return f"c{b}_"
+
+
+def copies_network(spec, num_envs: int) -> tuple[Path, Path, float]:
+    """The network and routes files of ``num_envs`` copies of ``spec``'s level (cached).
+
+    Built from the same plan as the shipped network (:func:`networks.generate.plan`)
+    with every node, edge and route id prefixed and each copy shifted east; the
+    lane lengths of every copy are checked against the original's tracks.
+
+    Returns:
+        ``(net_file, route_file, span)``: span = metres between two copies' origins.
+    """
+    import shutil
+    import tempfile
+    import xml.etree.ElementTree as ET
+
+    import networks
+    from networks.generate import Plan, plan, run_netconvert, write_plain
+
+    tracks = networks.load_tracks(spec.cells_file)
+    cell_length = float(ET.parse(spec.cells_file).getroot().get("cellLength"))
+    base = plan(spec.level, cell_length)
+    span = max(x for _, x, _, _ in base.nodes) + COPY_GAP_M
+    root = Path(tempfile.gettempdir()) / f"imanet-sumo-networks-{os.getuid()}" / "copies"
+    target = root / f"{spec.level}-L{cell_length:g}-B{num_envs}"
+    net, rou = target / "copies.net.xml", target / "copies.rou.xml"
+    if net.is_file() and rou.is_file():
+        return net, rou, span
+    root.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=root))
+    try:
+        prefixes = [copy_prefix(b) for b in range(num_envs)]
+        combined = Plan(
+            level=spec.level, cell_length=base.cell_length,
+            nodes=tuple((p + i, x + k * span, y, t) for k, p in enumerate(prefixes) for i, x, y, t in base.nodes),
+            edges=tuple((p + e, p + a, p + z) for p in prefixes for e, a, z in base.edges),
+            connections=tuple((p + a, p + z) for p in prefixes for a, z in base.connections),
+            route_edges=(),
+        )
+        run_netconvert(write_plain(combined, tmp), tmp / net.name)
+        lengths = {el.get("id"): float(el.get("length")) for el in ET.parse(tmp / net.name).getroot().iter("lane")}
+        for p in prefixes:
+            for t in tracks:
+                for lane, length in zip(t.lanes, t.lane_length):
+                    got = lengths.get(":" + p + lane[1:] if lane.startswith(":") else p + lane)
+                    if got is None or abs(got - length) > 0.011:
+                        raise RuntimeError(f"network copy {p}: lane {lane} is {got} m, the original {length} m")
+        source = ET.parse(spec.route_file).getroot()
+        routes = ET.Element("routes")
+        routes.extend(source.iter("vType"))
+        for p in prefixes:
+            for r in source.iter("route"):
+                ET.SubElement(routes, "route", {"id": p + r.get("id"),
+                                                "edges": " ".join(p + e for e in r.get("edges").split())})
+        ET.ElementTree(routes).write(tmp / rou.name, encoding="UTF-8", xml_declaration=True)
+        try:
+            os.replace(tmp, target)  # atomic: a reader sees all files or none
+        except OSError:
+            if not net.is_file():  # not a concurrent build of the same files
+                raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return net, rou, span
+
+
+class CopiesBatch:
+    """B envs' SUMO physics in one simulation of B network copies (interface of ``LocalBatch``).
+
+    The SUMO seed of the batch is env 0's (``seed``); nothing here depends on it.
+
+    Args:
+        spec: the :class:`~imanet_sumo.sumo_junction.PhysicsSpec` of one env.
+        num_envs: B.
+    """
+
+    def __init__(self, spec, num_envs: int):
+        from imanet_sumo.sumo_junction import JunctionPhysics
+
+        net, rou, span = copies_network(spec, num_envs)
+        self.sim = SumoSim(net, rou, step_length=spec.step_length, backend=spec.backend, gui=spec.gui,
+                           extra_options=parse_options(spec.sumo_options))
+        self.substeps = spec.substeps
+        self.envs = [JunctionPhysics(spec, sim=self.sim, prefix=copy_prefix(b), x_offset=b * span)
+                     for b in range(num_envs)]
+
+    def reset(self, seeds: list[int | None], episode: np.ndarray) -> None:
+        from imanet_sumo.sumo_junction import start_sim
+
+        if seeds[0] is not None or not self.sim.live:
+            start_sim(self.sim, seeds[0])
+        else:
+            self.sim.remove([v for env in self.envs for v in env.vehicles()])
+        for env, ep in zip(self.envs, episode):
+            env.begin(int(ep))
+
+    def enter(self, per_env: dict[int, tuple[list[int], list[int]]], step: np.ndarray) -> dict[int, list[dict]]:
+        return {b: self.envs[b].enter(slots, routes, int(step[b])) for b, (slots, routes) in per_env.items()}
+
+    def move(self, forward: np.ndarray, running: np.ndarray, step: np.ndarray):
+        progress = np.zeros(forward.shape, dtype=np.int64)
+        d = np.zeros(forward.shape, dtype=np.int64)
+        events: list[list[dict]] = [[] for _ in self.envs]
+        for b, env in enumerate(self.envs):
+            # A finished env's cars stop where they are while the others drive on.
+            env.command(forward[b] if running[b] else np.zeros(forward.shape[1], dtype=bool))
+        collisions, arrived = self.sim.advance(self.substeps)
+        for b in np.flatnonzero(running):
+            progress[b], d[b], events[b] = self.envs[b].settle(collisions, arrived, int(step[b]))
+        return progress, d, events
+
+    def close(self) -> None:
+        self.sim.close()
 
 
 if __name__ == "__main__":

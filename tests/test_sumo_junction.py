@@ -178,9 +178,10 @@ def test_grid_and_sumo_agree_on_cells_and_grid_collisions(envs, level, steps):
 # ------------------------------------------------------------ batches, backends
 
 
-def test_batched_equals_single_envs(envs):
+@pytest.mark.parametrize("batching", ["copies", "workers"])
+def test_batched_equals_single_envs(envs, batching):
     rng = np.random.default_rng(2)
-    batch = envs(num_envs=2, max_steps=15)
+    batch = envs(num_envs=2, max_steps=15, batching=batching)
     actions = rng.integers(0, 2, (15, 2, batch.n_agents))
     obs, _ = batch.reset(seed=7)
     frames = [obs.copy()]
@@ -310,6 +311,7 @@ def test_bad_config_values_are_rejected():
         ({"gui": True}, "gui=True"),
         ({"grid_size": 9}, "grid_size=9"),
         ({"sumo_options": "'unclosed"}, "sumo_options"),
+        ({"batching": "threads"}, "batching='threads'"),
     ):
         with pytest.raises(ValueError, match=match):
             SumoJunctionConfig(**{**spec_defaults, **bad})
@@ -335,19 +337,21 @@ def test_insertion_refused_by_sumo_is_reported_not_dropped(envs, tmp_path):
     assert m["insert_failures"] == 1 and m["cars_entered"] == 2
 
 
-def test_crashed_libsumo_simulation_is_restarted_on_reset(envs):
+@pytest.mark.parametrize("num_envs", [1, 2])  # 2: one simulation of two network copies
+def test_crashed_libsumo_simulation_is_restarted_on_reset(envs, num_envs):
     import libsumo
 
-    core = envs(max_steps=10)
+    core = envs(num_envs=num_envs, max_steps=10)
+    zeros = np.zeros((num_envs, 4), dtype=np.int64)
     core.reset(seed=0)
-    core.step(np.zeros((1, 4), dtype=np.int64))
+    core.step(zeros)
     libsumo.close()  # the simulation goes away under the env
     with pytest.raises(SumoCrashError, match="restarted on the next reset"):
-        core.step(np.zeros((1, 4), dtype=np.int64))
+        core.step(zeros)
     core.reset(seed=0)
     for _ in range(10):
-        res = core.step(np.zeros((1, 4), dtype=np.int64))
-    assert res.done[0]
+        res = core.step(zeros)
+    assert res.done.all()
 
 
 def test_killed_traci_server_is_restarted_on_reset(envs):
@@ -367,7 +371,7 @@ def test_killed_traci_server_is_restarted_on_reset(envs):
 
 
 def test_killed_worker_is_restarted_on_reset(envs):
-    core = envs(num_envs=2, max_steps=8)
+    core = envs(num_envs=2, max_steps=8, batching="workers")
     core.reset(seed=0)
     victim = core._physics.workers[1].process
     victim.kill()
