@@ -380,6 +380,8 @@ def resume(
             optimizer.load_state_dict(ckpt["optimizer"])
             torch.set_rng_state(ckpt["torch_rng"])
             start, best = int(ckpt["epoch"]), ckpt["best"]
+        if config.epochs < start:
+            raise ValueError(f"epochs={config.epochs}: the run has already done {start} epochs; give at least {start}")
         rows = runs.truncate_progress(run_dir, start)
         if rows:
             wall0 = float(rows[-1]["wall_time"])

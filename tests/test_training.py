@@ -96,6 +96,9 @@ def test_resume_can_extend_a_finished_run(tmp_path):
     resume(run, epochs=3, progress=False)
     assert [r["epoch"] for r in runs.read_progress(run)] == ["1", "2", "3"]
     assert runs.load_config(run)["train"]["epochs"] == 3
+    with pytest.raises(ValueError, match="epochs=2: the run has already done 3"):
+        resume(run, epochs=2, progress=False)
+    assert runs.load_config(run)["train"]["epochs"] == 3
 
 
 def test_existing_run_folder_is_never_overwritten(tmp_path):
