@@ -74,14 +74,20 @@ def _cell(value: Any) -> Any:
     return value
 
 
-def create_run_dir(run_dir: str | os.PathLike) -> Path:
-    """Create an empty run folder; FileExistsError if one is already there (never overwrite)."""
+def check_new_run_dir(run_dir: str | os.PathLike) -> Path:
+    """FileExistsError if ``run_dir`` exists and is not an empty folder (a run is never overwritten)."""
     run_dir = Path(run_dir)
     if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
         raise FileExistsError(
             f"run folder {str(run_dir)!r} already exists and is not empty: pass --resume {run_dir} "
             "to continue it, or choose another --out"
         )
+    return run_dir
+
+
+def create_run_dir(run_dir: str | os.PathLike) -> Path:
+    """Create an empty run folder; FileExistsError if one is already there (never overwrite)."""
+    run_dir = check_new_run_dir(run_dir)
     (run_dir / CHECKPOINT_DIR).mkdir(parents=True, exist_ok=True)
     return run_dir
 

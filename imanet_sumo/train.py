@@ -325,8 +325,7 @@ def train(
     spec = env_spec(env_id)
     max_steps = spec.config(**overrides).max_steps
     run_dir = Path(out) if out is not None else default_run_dir(env_id, agent, seed)
-    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
-        runs.create_run_dir(run_dir)  # raises FileExistsError with the advice
+    runs.check_new_run_dir(run_dir)  # before any work, so a clash fails fast
     _setup_torch(seed, config.threads)
     env = make_batch_env(env_id, num_envs=num_envs_for(config, max_steps), **overrides)
     try:
