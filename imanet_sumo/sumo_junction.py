@@ -54,16 +54,22 @@ How a decision step runs in SUMO (one env; :class:`JunctionPhysics`):
   ``infos[b]["insert_failures"]`` and counted in the metric ``insert_failures``.
 - SUMO keeps each lane's cars in an order it never re-sorts, and these cars can
   pass through each other. After each step a lane whose SUMO order disagrees
-  with the cars' positions is re-seated in place (:meth:`SumoSim.reseat`), or
+  with the cars' positions is re-seated in place (:meth:`SumoSim.reseat_out` / ``reseat_in``), or
   SUMO would report the pair as colliding until one of them left the lane.
 
 Seeds: ``reset(seed)`` (re)loads SUMO with ``--seed (seed + b) % 2**31`` for env
-b, so a seeded reset replays the same trajectories; ``reset()`` keeps the running
-simulation and only removes the cars. Batches: B = 1 runs SUMO in this process
-(libsumo allows one simulation per process; a second live one raises
-:class:`~imanet_sumo.sumo_sim.SumoInstanceError`); B > 1 with libsumo runs one
-SUMO per worker process (:mod:`imanet_sumo.sumo_workers`), with TraCI one SUMO
-server per env from this process.
+b (a batch of network copies shares one simulation: ``--seed`` of env 0), so a
+seeded reset replays the same trajectories (a reload costs about 6-10 ms);
+``reset()`` keeps the running simulation and only removes the cars. SUMO draws
+no random numbers for these cars (sigma 0, no speed spread, every speed set by
+the env), so batched envs equal single ones.
+
+Batches: B = 1 runs SUMO in this process; B > 1 runs one simulation of B network
+copies in this process (``batching="copies"``, the default) or one SUMO per
+worker process (``"workers"``), see :mod:`imanet_sumo.sumo_workers`. libsumo
+allows one simulation per process: a second live libsumo env here raises
+:class:`~imanet_sumo.sumo_sim.SumoInstanceError` (close the first; worker
+batches and the TraCI backend do not count).
 """
 
 from __future__ import annotations

@@ -12,13 +12,14 @@ and observations stay in the batch core (the grid code), so env b of a batch
 equals a single env seeded ``s + b`` (SUMO draws no random numbers for these
 cars: every speed is set by the env).
 
-Which one (``SumoJunctionConfig.batching``) was chosen by measurement, with
-``benchmarks/sumo_throughput.py`` on the project's 2-core machine: the copies
-run the same SUMO work of B envs with no inter-process traffic and one batch
-bookkeeping pass, and came out ahead there (see the figures in that script's
-output and the project notes); workers step their simulations on separate
-cores, so they can win on machines with many idle cores, and they isolate a
-segfaulting SUMO in its own process.
+Which one is the default (``SumoJunctionConfig.batching``) was chosen by
+measurement (``benchmarks.sumo_throughput.batched``, 2-core machine shared with
+other jobs, the trainer's batch sizes): sumo-junction-easy at B = 25, copies
+10300-11200 env-steps/s against 4000-4100 for workers; sumo-junction-hard at
+B = 7, 3300-3900 against 1900-2400; start-up 0.3 s against 10 s. The copies do
+the same SUMO work with no inter-process traffic. Workers step their
+simulations on separate cores, so they may win on a machine with many idle
+cores, and they keep a segfaulting SUMO out of the training process.
 
 Workers: each command goes to every worker first and the answers are collected
 after, so the B simulations step concurrently. A worker that dies (a segfault in
