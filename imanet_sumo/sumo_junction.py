@@ -15,7 +15,8 @@ Metrics                the grid ones (``collisions`` = SUMO's pairs) plus
                        and ``insert_failures``.
 Infos per step         ``collision_events`` (one dict per colliding pair),
                        ``sumo_collisions``, ``grid_collisions``,
-                       ``insert_failures`` (records of cars SUMO refused).
+                       ``insert_failures`` (records of cars SUMO refused;
+                       those of the reset's arrivals come with step 1).
 Levels                 ``sumo-junction-{easy,medium,hard}`` on the networks of
                        :mod:`networks` (generated from the same layout).
 Version                v1.

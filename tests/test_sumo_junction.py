@@ -409,3 +409,16 @@ def test_train_then_watch_on_sumo(tmp_path, capsys):
     finally:
         os.environ.update(env)
     assert "sumo-gui needs a screen" in capsys.readouterr().err
+
+
+def test_other_cell_length_generates_its_network(envs):
+    core = envs(cell_length=12.0, p_arrive=1.0, n_max=1, max_steps=8)
+    core.reset(seed=0)
+    phys = _physics(core)
+    assert phys.spec.net_file != str(__import__("networks").network_files("easy")["net"])
+    start = phys.sim.distances([phys.veh[0]])[0]
+    core.step(_acts(core, FORWARD))
+    assert phys.sim.distances([phys.veh[0]])[0] == pytest.approx(start + 12.0, abs=1e-6)
+    for _ in range(6):
+        res = core.step(_acts(core, FORWARD))
+    assert not res.alive[0, 0] and core.cars_completed[0] == 1  # 7 cells of 12 m, then gone
