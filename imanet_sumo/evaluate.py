@@ -144,9 +144,11 @@ def write_episode_tables(out_dir: str | Path, rows: list[dict], extras: list[dic
     Args:
         out_dir: ``RUN_DIR/eval/<env_id>``.
         rows: one dict per episode (``episode``, ``seed``, metrics).
-        extras: per episode, the other keys of its final env info; a key whose
-            value is a list of dicts becomes a table with one row per item and
-            an ``episode`` column. Empty tables are not written.
+        extras: per episode, the other keys of its env infos (lists gathered
+            over the episode's steps); a key whose value is a list of dicts
+            becomes a table with one row per item and an ``episode`` column
+            (an item's own ``episode`` is renamed ``env_episode``). Empty tables
+            are not written.
 
     Returns:
         The paths written.
@@ -155,8 +157,10 @@ def write_episode_tables(out_dir: str | Path, rows: list[dict], extras: list[dic
     runs.atomic_write_csv(out_dir / "episodes.csv", rows, _columns(rows))
     written = [out_dir / "episodes.csv"]
     for key in sorted({k for e in extras for k, v in e.items() if isinstance(v, list)}):
-        events = [{"episode": rows[i]["episode"], **ev} for i, e in enumerate(extras)
-                  for ev in e.get(key, []) if isinstance(ev, dict)]
+        # "episode" is the evaluation episode (as in episodes.csv); an env's own
+        # episode counter in an event is kept as "env_episode".
+        events = [{"episode": rows[i]["episode"], **{("env_episode" if k == "episode" else k): v for k, v in ev.items()}}
+                  for i, e in enumerate(extras) for ev in e.get(key, []) if isinstance(ev, dict)]
         if events:
             path = out_dir / ("collisions.csv" if key == COLLISION_EVENTS else f"{key}.csv")
             runs.atomic_write_csv(path, events, _columns(events))

@@ -163,8 +163,9 @@ def run_round(
             record attention).
 
     Returns:
-        The rollout; ``episodes[b]`` is env b's metrics dict, with every other
-        key the env put in its final ``infos[b]`` under ``"extra"``.
+        The rollout; ``episodes[b]`` is env b's metrics dict, with the other
+        keys the env put in ``infos[b]`` under ``"extra"`` (list values, such as
+        per-step event lists, concatenated over the episode; others as last seen).
     """
     tick = time.perf_counter()
     obs, alive = env.reset(seed=env_seed)
@@ -175,6 +176,7 @@ def run_round(
     done = np.zeros(batch, dtype=bool)
     logps, ents, vals, rews, alives = [], [], [], [], []
     episodes: list[dict[str, Any] | None] = [None] * batch
+    extras: list[dict[str, Any]] = [{} for _ in range(batch)]
     env_steps = 0
     for t in range(env.max_steps):
         tick = time.perf_counter()
@@ -197,9 +199,19 @@ def run_round(
             timers["env"] = timers.get("env", 0.0) + now - mid
         rews.append(torch.from_numpy(np.asarray(res.rewards, dtype=np.float32)))
         for b, env_info in enumerate(res.infos):
-            if "metrics" in env_info and episodes[b] is None:
-                extra = {k: v for k, v in env_info.items() if k not in ("metrics", "terminated")}
-                episodes[b] = {**env_info["metrics"], "extra": extra}
+            if episodes[b] is not None:
+                continue
+            for key, value in env_info.items():
+                if key in ("metrics", "terminated"):
+                    continue
+                # Per-step event lists (SUMO collision events) add up over the
+                # episode; any other value keeps its latest state.
+                if isinstance(value, list):
+                    extras[b].setdefault(key, []).extend(value)
+                else:
+                    extras[b][key] = value
+            if "metrics" in env_info:
+                episodes[b] = {**env_info["metrics"], "extra": extras[b]}
         obs, alive, done = res.obs, res.alive, np.asarray(res.done, dtype=bool)
         if done.all():
             break

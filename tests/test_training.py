@@ -210,13 +210,14 @@ def test_collect_attention_weights_are_masked_distributions(trained_imanet):
 def test_extra_episode_tables_are_written(tmp_path):
     rows = [{"episode": 0, "seed": 0, "success": 1.0}, {"episode": 1, "seed": 1, "success": 0.0}]
     extras = [{"collision_events": []},
-              {"collision_events": [{"step": 3, "car_a": "car_1", "car_b": "car_2"},
-                                    {"step": 9, "car_a": "car_0", "car_b": "car_3"}]}]
+              {"collision_events": [{"episode": 7, "step": 3, "car_a": "car_1", "car_b": "car_2"},
+                                    {"episode": 7, "step": 9, "car_a": "car_0", "car_b": "car_3"}]}]
     written = write_episode_tables(tmp_path, rows, extras)
     assert sorted(p.name for p in written) == ["collisions.csv", "episodes.csv"]
     with open(tmp_path / "collisions.csv") as fh:
         events = list(csv.DictReader(fh))
-    assert [(e["episode"], e["step"], e["car_b"]) for e in events] == [("1", "3", "car_2"), ("1", "9", "car_3")]
+    assert [(e["episode"], e["env_episode"], e["step"], e["car_b"]) for e in events] == [
+        ("1", "7", "3", "car_2"), ("1", "7", "9", "car_3")]
     assert write_episode_tables(tmp_path / "none", rows, [{"collision_events": []}] * 2)[1:] == []
 
 
@@ -266,3 +267,22 @@ def test_learns_grid_junction_easy(tmp_path):
     summary = evaluate(run, episodes=200, seed=10_000, checkpoint="last")
     random_success = _random_success("grid-junction-easy")
     assert summary["metrics"]["success"]["mean"] >= random_success + 0.3
+
+
+@pytest.mark.sumo
+def test_grid_policy_on_sumo_junction_gathers_collision_events(tmp_path):
+    pytest.importorskip("libsumo")
+    run = train("grid-junction-easy", "nc", out=tmp_path / "r", config=TrainConfig(
+        epochs=1, updates_per_epoch=1, batch_size=20), progress=False)
+    summary = evaluate(run, env_id="sumo-junction-easy", episodes=6, num_envs=3)
+    out = run / "eval" / "sumo-junction-easy"
+    with open(out / "episodes.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 6 and "grid_collisions" in rows[0]
+    n_events = sum(len(e.get("collision_events", [])) for e in summary["extras"])
+    sumo_collisions = sum(float(r["collisions"]) for r in rows)
+    assert n_events == sumo_collisions  # one event per colliding pair and step, all gathered
+    if n_events:
+        with open(out / "collisions.csv") as fh:
+            events = list(csv.DictReader(fh))
+        assert len(events) == n_events and {e["episode"] for e in events} <= {str(i) for i in range(6)}
