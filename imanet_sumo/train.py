@@ -477,6 +477,12 @@ def load_model(run_dir: str | Path, checkpoint: str = "best") -> tuple[BaseAgent
     run_config = runs.load_config(run_dir)
     ckpt = runs.load_checkpoint(run_dir, checkpoint)
     model = build_agent(run_config["agent"], run_config["obs_dim"], run_config["n_actions"], **run_config["model"])
-    model.load_state_dict(ckpt["model"])
+    try:
+        model.load_state_dict(ckpt["model"])
+    except (RuntimeError, KeyError, TypeError) as err:
+        raise ValueError(
+            f"checkpoint {runs.checkpoint_path(run_dir, checkpoint)} does not fit the {run_config['agent']} model of "
+            f"its config.json (obs_dim {run_config['obs_dim']}, n_actions {run_config['n_actions']}): {err}"
+        ) from None
     model.eval()
     return model, run_config

@@ -286,3 +286,13 @@ def test_grid_policy_on_sumo_junction_gathers_collision_events(tmp_path):
         with open(out / "collisions.csv") as fh:
             events = list(csv.DictReader(fh))
         assert len(events) == n_events and {e["episode"] for e in events} <= {str(i) for i in range(6)}
+
+
+def test_checkpoint_that_does_not_fit_its_config_is_refused(tmp_path):
+    cfg = TrainConfig(epochs=1, updates_per_epoch=1, batch_size=20)
+    small = train("predator-prey-small", "nc", out=tmp_path / "small", config=cfg, progress=False)
+    medium = train("predator-prey-medium", "nc", out=tmp_path / "medium", config=cfg, progress=False)
+    (small / "checkpoints" / "best.pt").write_bytes((medium / "checkpoints" / "best.pt").read_bytes())
+    with pytest.raises(ValueError, match="does not fit the nc model.*obs_dim 32"):
+        evaluate(small, episodes=2)
+    assert not (small / "eval").exists()
