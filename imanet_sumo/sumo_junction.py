@@ -163,10 +163,20 @@ def _cells_file_length(cells_file: Path) -> float:
     return float(ET.parse(cells_file).getroot().get("cellLength"))
 
 
+def generator_version() -> str:
+    """A short hash of the network generator's code: cached networks of another version are not reused."""
+    import hashlib
+
+    digest = hashlib.sha1()
+    for name in ("generate.py", "tracks.py"):
+        digest.update((Path(networks.__file__).parent / name).read_bytes())
+    return digest.hexdigest()[:12]
+
+
 def _generated_dir(level: str, cell_length: float) -> Path:
     """A folder holding the networks of ``level`` generated for ``cell_length`` (cached)."""
     root = Path(tempfile.gettempdir()) / f"imanet-sumo-networks-{os.getuid()}"
-    target = root / f"L{cell_length:g}"
+    target = root / f"L{cell_length:g}-{generator_version()}"
     if not (target / level / f"{level}.cells.xml").is_file():
         root.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{level}-", dir=root))

@@ -253,8 +253,14 @@ def copies_network(spec, num_envs: int) -> tuple[Path, Path, float]:
     cell_length = float(ET.parse(spec.cells_file).getroot().get("cellLength"))
     base = plan(spec.level, cell_length)
     span = max(x for _, x, _, _ in base.nodes) + COPY_GAP_M
+    import hashlib
+
+    from imanet_sumo.sumo_junction import generator_version
+
+    # The copies follow the generator's code and the original's files: a change of either rebuilds them.
+    source_hash = hashlib.sha1(Path(spec.net_file).read_bytes() + Path(spec.route_file).read_bytes()).hexdigest()[:8]
     root = Path(tempfile.gettempdir()) / f"imanet-sumo-networks-{os.getuid()}" / "copies"
-    target = root / f"{spec.level}-L{cell_length:g}-B{num_envs}"
+    target = root / f"{spec.level}-L{cell_length:g}-B{num_envs}-{generator_version()}{source_hash}"
     net, rou = target / "copies.net.xml", target / "copies.rou.xml"
     if net.is_file() and rou.is_file():
         return net, rou, span
