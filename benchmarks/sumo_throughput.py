@@ -13,7 +13,7 @@ For each ``sumo-junction-*`` level, with a random policy (pre-drawn actions):
 Then the batched env at ``--batch`` sizes, both ways (``batching="copies"``: one
 simulation of B network copies; ``"workers"``: one SUMO per worker process),
 and the bare SUMO work of B envs in one simulation of B copies (``--copies``),
-the floor of the copies way.
+the floor of the copies way, with the batched env's ratio to it (easy).
 
 An agent-step is one slot of one running env for one decision step (dead slots
 count, as in ``benchmarks/env_throughput.py``).
@@ -254,6 +254,7 @@ def main(argv: list[str] | None = None) -> int:
         r = single(f"sumo-junction-{level}", args.steps, args.seed)
         print(f"{r['env']:<22} {r['env_steps_s']:>12.0f} {r['env_agent_steps_s']:>14.0f} "
               f"{r['bare_steps_s']:>13.0f} {r['ratio']:>9.2f}")
+    copies_env: dict[int, float] = {}  # easy, batching=copies: env-steps/s by B
     if args.batch:
         print(f"\n{'env':<22} {'B':>3} {'batching':>9} {'batch steps/s':>14} {'env-steps/s':>12} "
               f"{'agent-steps/s':>14} {'startup s':>10}")
@@ -261,15 +262,18 @@ def main(argv: list[str] | None = None) -> int:
             for b in args.batch:
                 for batching in ("copies", "workers"):
                     r = batched(f"sumo-junction-{level}", b, max(args.steps // b, 50), args.seed, batching)
+                    if level == "easy" and batching == "copies":
+                        copies_env[b] = r["env_steps_s"]
                     print(f"{r['env']:<22} {b:>3} {batching:>9} {r['batch_steps_s']:>14.0f} "
                           f"{r['env_steps_s']:>12.0f} {r['agent_steps_s']:>14.0f} {r['startup_s']:>10.1f}")
     if args.copies:
-        print(f"\n{'one simulation, B network copies (bare SUMO work only)':<58}")
-        print(f"{'env':<22} {'B':>3} {'batch steps/s':>14} {'env-steps/s':>12}")
+        print("\none simulation, B network copies: bare SUMO work only (the floor of batching=copies)")
+        print(f"{'env':<22} {'B':>3} {'batch steps/s':>14} {'env-steps/s':>12} {'env/bare':>9}")
         for b in args.copies:
             r = copies("sumo-junction-easy", b, max(args.steps // b, 50), args.seed)
-            print(f"{r['env']:<22} {b:>3} {r['copies_bare_batch_steps_s']:>14.0f} "
-                  f"{r['copies_bare_batch_steps_s'] * b:>12.0f}")
+            bare = r["copies_bare_batch_steps_s"] * b
+            ratio = f"{copies_env[b] / bare:>9.2f}" if b in copies_env else f"{'-':>9}"
+            print(f"{r['env']:<22} {b:>3} {r['copies_bare_batch_steps_s']:>14.0f} {bare:>12.0f} {ratio}")
     return 0
 
 
