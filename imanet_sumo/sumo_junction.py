@@ -276,6 +276,14 @@ def start_sim(sim: SumoSim, seed: int | None) -> None:
     sim.start(sumo_seed(seed))
 
 
+def _slot_color(slot: int, n_slots: int) -> tuple[int, int, int]:
+    """A colour per slot on a hue wheel (for sumo-gui), away from red, SUMO's warning colour."""
+    import colorsys
+
+    r, g, b = colorsys.hsv_to_rgb(0.12 + 0.76 * slot / max(n_slots, 1), 0.9, 0.95)
+    return int(r * 255), int(g * 255), int(b * 255)
+
+
 def _prefixed(name: str, prefix: str) -> str:
     """SUMO id of ``name`` in the network copy ``prefix`` (internal ids keep their ``:``)."""
     if not prefix:
@@ -366,7 +374,8 @@ class JunctionPhysics:
         for slot, route in zip(map(int, slots), map(int, routes)):
             vid = self.sim.new_vehicle_id(f"{self.prefix}s{slot}")
             lane, pos = self._entry[route]
-            reason = self.sim.insert(vid, self._sumo_routes[route], lane, pos)
+            color = _slot_color(slot, self.spec.n_slots) if self.spec.gui else None
+            reason = self.sim.insert(vid, self._sumo_routes[route], lane, pos, color=color)
             if reason is not None:
                 failures.append({"episode": self.episode, "step": step, "slot": slot,
                                  "route": self._route_names[route], "reason": reason})

@@ -368,13 +368,15 @@ class SumoSim:
         self._serial += 1
         return f"{tag}.{self._serial}"
 
-    def insert(self, veh_id: str, route_id: str, lane_id: str, lane_pos: float, type_id: str = "car") -> str | None:
+    def insert(self, veh_id: str, route_id: str, lane_id: str, lane_pos: float, type_id: str = "car",
+               color: tuple[int, int, int] | None = None) -> str | None:
         """Put a vehicle on the road now: ``lane_pos`` metres along ``lane_id``.
 
         The vehicle is added with ``depart="now"`` and then placed by ``moveTo``,
         which inserts it at once (SUMO's ordinary insertion would wait for a safe
         gap, while a Traffic Junction car enters when drawn). Speed mode and
-        lane-change mode are set so it ignores SUMO's safety rules.
+        lane-change mode are set so it ignores SUMO's safety rules. ``color``
+        (RGB) paints it, for the GUI.
 
         Returns:
             None on success, else SUMO's reason for refusing the vehicle (the
@@ -393,6 +395,8 @@ class SumoSim:
             api.vehicle.setSpeedMode(veh_id, SPEED_MODE)
             api.vehicle.setLaneChangeMode(veh_id, LANE_CHANGE_MODE)
             api.vehicle.setSpeed(veh_id, 0.0)
+            if color is not None:
+                api.vehicle.setColor(veh_id, (*color, 255))
         except Exception as err:  # noqa: BLE001 - refused placement
             self._raise_if_fatal(err, "vehicle.moveTo")
             try:
