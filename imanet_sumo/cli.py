@@ -17,10 +17,13 @@ SUBCOMMANDS = [
     "imanet_sumo.commands.rollout",
     "imanet_sumo.commands.train",
     "imanet_sumo.commands.evaluate",
-    "imanet_sumo.commands.demo",
+    "imanet_sumo.commands.compare",
+    "imanet_sumo.commands.export_collisions",
+    "imanet_sumo.commands.report",
     "imanet_sumo.commands.sweep",
     "imanet_sumo.commands.networks",
     "imanet_sumo.commands.watch",
+    "imanet_sumo.commands.demo",
 ]
 
 

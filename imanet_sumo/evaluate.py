@@ -148,7 +148,8 @@ def write_episode_tables(out_dir: str | Path, rows: list[dict], extras: list[dic
             over the episode's steps); a key whose value is a list of dicts
             becomes a table with one row per item and an ``episode`` column
             (an item's own ``episode`` is renamed ``env_episode``). Empty tables
-            are not written.
+            are not written, and an earlier evaluation's table of that key is
+            removed, so the folder describes one evaluation only.
 
     Returns:
         The paths written.
@@ -161,10 +162,12 @@ def write_episode_tables(out_dir: str | Path, rows: list[dict], extras: list[dic
         # episode counter in an event is kept as "env_episode".
         events = [{"episode": rows[i]["episode"], **{("env_episode" if k == "episode" else k): v for k, v in ev.items()}}
                   for i, e in enumerate(extras) for ev in e.get(key, []) if isinstance(ev, dict)]
+        path = out_dir / ("collisions.csv" if key == COLLISION_EVENTS else f"{key}.csv")
         if events:
-            path = out_dir / ("collisions.csv" if key == COLLISION_EVENTS else f"{key}.csv")
             runs.atomic_write_csv(path, events, _columns(events))
             written.append(path)
+        else:  # no event this time: a table left by an earlier evaluation must not stay
+            path.unlink(missing_ok=True)
     return written
 
 

@@ -14,7 +14,8 @@ Metrics                the grid ones (``collisions`` = SUMO's pairs) plus
                        ``grid_collisions`` (same-cell pairs from SUMO positions)
                        and ``insert_failures``.
 Infos per step         ``collision_events`` (one dict per colliding pair),
-                       ``sumo_collisions``, ``grid_collisions``,
+                       ``grid_collision_pairs`` (same-cell pairs: step,
+                       car_a, car_b), ``sumo_collisions``, ``grid_collisions``,
                        ``insert_failures`` (records of cars SUMO refused;
                        those of the reset's arrivals come with step 1).
 Levels                 ``sumo-junction-{easy,medium,hard}`` on the networks of
@@ -593,10 +594,12 @@ class SumoJunctionCore(TrafficJunctionCore):
         cells = self.layout.route_cells[self.route, np.minimum(self.progress, self._last_index)]  # car_cells, cheaper
         grid_pairs = same_cell_collisions(cells, on_grid, self.layout.grid_size).sum(axis=1) // 2
         self.grid_collisions += grid_pairs
+        pairs = self._grid_pairs(cells, on_grid, grid_pairs)
         infos = []
         for b in range(self.num_envs):
             infos.append({
                 "collision_events": events[b],
+                "grid_collision_pairs": pairs[b],
                 "sumo_collisions": int(d[b].sum() // 2),
                 "grid_collisions": int(grid_pairs[b]),
                 "insert_failures": self._failures[b],
@@ -604,6 +607,20 @@ class SumoJunctionCore(TrafficJunctionCore):
         self._failures = [[] for _ in range(self.num_envs)]
         self._infos = infos
         return d, infos
+
+    def _grid_pairs(self, cells: np.ndarray, on_grid: np.ndarray, counts: np.ndarray) -> list[list[dict]]:
+        """The same-cell pairs of this step per env, so that SUMO's pairs can be
+        matched against them (``imanet-sumo compare``); only envs with any pair are searched."""
+        pairs: list[list[dict]] = [[] for _ in range(self.num_envs)]
+        g = self.layout.grid_size
+        for b in np.flatnonzero(counts):
+            slots = np.flatnonzero(on_grid[b])
+            flat = cells[b, slots, 0] * g + cells[b, slots, 1]
+            for x in range(len(slots)):
+                for y in range(x + 1, len(slots)):
+                    if flat[x] == flat[y]:
+                        pairs[b].append({"step": int(self.t[b]), "car_a": int(slots[x]), "car_b": int(slots[y])})
+        return pairs
 
     def _metrics(self, b: int) -> dict[str, float]:
         metrics = super()._metrics(b)

@@ -1,0 +1,37 @@
+"""``imanet-sumo compare``: the same trained policies on the grid and on SUMO."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "compare",
+        help="evaluate trained runs on grid-junction-LEVEL and sumo-junction-LEVEL side by side",
+        description="Evaluate each RUN_DIR on grid-junction-LEVEL and sumo-junction-LEVEL with the "
+        "same env seeds, then print and write: success rate, collisions per episode, cars "
+        "completed and mean travel steps side by side; how SUMO's collisions and the grid-rule "
+        "(same cell) collisions on SUMO positions agree; and the train env x eval env success "
+        "matrix. The evaluations are also kept in each run's eval/ folder.",
+    )
+    p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders trained on a junction env")
+    p.add_argument("--level", default="easy", choices=("easy", "medium", "hard"), help="junction level (default: easy)")
+    p.add_argument("--episodes", type=int, default=100, help="episodes per env (default: 100)")
+    p.add_argument("--seed", type=int, default=0, help="env seed of episode 0 on both envs (default: 0)")
+    p.add_argument("--greedy", action="store_true", help="take the most likely action instead of sampling")
+    p.add_argument("--checkpoint", choices=("best", "last"), default="best", help="which weights (default: best)")
+    p.add_argument("--out", default=None, help="folder for the tables (default: compare-LEVEL)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from gridworld.core import check_int
+    from imanet_sumo.compare import compare, format_tables, write_tables
+
+    tables = compare(args.runs, args.level, episodes=check_int("--episodes", args.episodes, 1),
+                     seed=check_int("--seed", args.seed, 0), greedy=args.greedy, checkpoint=args.checkpoint)
+    print(format_tables(tables))
+    written = write_tables(tables, args.out or f"compare-{args.level}")
+    print(f"tables written to {written[-1].parent}/")
+    return 0
