@@ -179,6 +179,11 @@ class BatchCore(abc.ABC):
         """An RGB frame [H, W, 3] uint8 of env ``env_index``."""
         raise NotImplementedError
 
+    def agent_cells(self) -> np.ndarray | None:
+        """Grid cell (row, col) of every slot now, [B, N, 2] int (anything for dead
+        slots), for analyses of who listens to whom; None where a task has no grid."""
+        return None
+
     def close(self) -> None:
         """Release resources (SUMO processes); grid cores hold none."""
 

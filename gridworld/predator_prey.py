@@ -267,6 +267,10 @@ class PredatorPreyCore(BatchCore):
         codes[pr, pc] = 4 if self.on_prey[env_index].any() else 3
         return codes
 
+    def agent_cells(self) -> np.ndarray:
+        """[B, N, 2] grid cell (row, col) of every predator."""
+        return self.pred_pos.copy()
+
     def render_text(self, env_index: int = 0) -> str:
         """A text frame of env ``env_index`` with a header line (step, predators on prey).
 

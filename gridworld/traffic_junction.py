@@ -350,6 +350,10 @@ class TrafficJunctionCore(BatchCore):
     def _check_index(self, b: int) -> None:
         check_int("env_index", b, 0, self.num_envs - 1)
 
+    def agent_cells(self) -> np.ndarray:
+        """[B, N, 2] grid cell of every car (a route's last cell once it has left)."""
+        return self.layout.route_cells[self.route, np.minimum(self.progress, self.layout.route_cells.shape[1] - 1)]
+
     def render_text(self, env_index: int = 0) -> str:
         """A text frame of env ``env_index`` under a header line (t, cars, collisions).
 

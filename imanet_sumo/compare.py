@@ -78,12 +78,13 @@ def agreement(sumo_eval_dir: str | Path) -> dict[str, int]:
 
 def compare(
     run_dirs: list[str | Path], level: str, episodes: int = 100, seed: int = 0, greedy: bool = False,
-    checkpoint: str = "best", num_envs: int = 25,
+    checkpoint: str = "best", num_envs: int = 25, save_attention: bool = False,
 ) -> dict[str, pd.DataFrame]:
     """Evaluate each run on the grid and SUMO version of ``level``; see the module docstring.
 
     The run's own task overrides (``p_arrive``, ``n_max``, ...) are applied on both
-    envs, so both play the task the policy was trained on.
+    envs, so both play the task the policy was trained on. ``save_attention``
+    keeps IMANet's attention of both evaluations (``attention.npz``).
 
     Raises:
         ValueError: unknown level, a run whose observation size does not fit the level.
@@ -100,7 +101,7 @@ def compare(
                                "seed": config["seed"]}
         for env_id in (grid_id, sumo_id):
             evaluate(run_dir, env_id=env_id, episodes=episodes, seed=seed, greedy=greedy, checkpoint=checkpoint,
-                     overrides=task, num_envs=min(num_envs, episodes), save_attention=False)
+                     overrides=task, num_envs=min(num_envs, episodes), save_attention=save_attention)
             frame = pd.read_csv(run_dir / "eval" / env_id / "episodes.csv")
             for column, name in METRICS.items():
                 row[(env_id, name)] = float(frame[column].mean()) if column in frame else float("nan")

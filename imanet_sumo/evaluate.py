@@ -62,18 +62,23 @@ def play_episodes(
         ``metrics``: list of per-episode metric dicts; ``extras``: list of the
         other keys of each episode's final info; and with ``record_attention``
         ``attention`` [E, T, N, N] float32 (0 after an episode ends or where the
-        model has none), ``alive`` [E, T, N] bool, ``length`` [E] int.
+        model has none), ``alive`` [E, T, N] bool, ``cells`` [E, T, N, 2] int
+        (grid cell of each slot, :meth:`BatchCore.agent_cells`), ``length`` [E] int.
     """
     batch, n_agents, t_max = env.num_envs, env.n_agents, env.max_steps
     metrics: list[dict] = []
     extras: list[dict] = []
-    att_chunks, alive_chunks = [], []
+    att_chunks, alive_chunks, cell_chunks = [], [], []
     for k in range(math.ceil(episodes / batch)):
         attention = np.zeros((batch, t_max, n_agents, n_agents), dtype=np.float32)
         alive_rec = np.zeros((batch, t_max, n_agents), dtype=bool)
+        cells_rec = np.zeros((batch, t_max, n_agents, 2), dtype=np.int64)
 
         def record(t: int, info: dict, alive: np.ndarray) -> None:
             alive_rec[:, t] = alive
+            cells = env.agent_cells()  # the env has not stepped yet: cells at step t
+            if cells is not None:
+                cells_rec[:, t] = cells
             if info.get("attention") is not None:
                 attention[:, t] = info["attention"].detach().numpy()
 
@@ -86,10 +91,12 @@ def play_episodes(
             metrics.append(ep)
         att_chunks.append(attention)
         alive_chunks.append(alive_rec)
+        cell_chunks.append(cells_rec)
     out: dict[str, Any] = {"metrics": metrics[:episodes], "extras": extras[:episodes]}
     if record_attention:
         out["attention"] = np.concatenate(att_chunks)[:episodes]
         out["alive"] = np.concatenate(alive_chunks)[:episodes]
+        out["cells"] = np.concatenate(cell_chunks)[:episodes]
         out["length"] = np.array([int(m["steps"]) for m in out["metrics"]], dtype=np.int64)
     return out
 
@@ -117,8 +124,8 @@ def collect_attention(
     Returns:
         ``attention`` [E, T, N(listener), N(speaker)] float32 (all 0 for models
         without attention and after an episode's end), ``alive`` [E, T, N] bool
-        (slots alive at each step), ``length`` [E] episode lengths and ``seed``
-        [E] env seed of each episode.
+        (slots alive at each step), ``cells`` [E, T, N, 2] grid cell of each
+        slot, ``length`` [E] episode lengths and ``seed`` [E] env seed of each episode.
     """
     episodes = check_int("episodes", episodes, 1)
     model, run_config = load_model(run_dir, checkpoint)
@@ -128,6 +135,7 @@ def collect_attention(
     finally:
         env.close()
     return {"attention": played["attention"], "alive": played["alive"], "length": played["length"],
+            "cells": played["cells"],
             "seed": np.arange(seed, seed + episodes, dtype=np.int64)}
 
 
@@ -219,8 +227,11 @@ def evaluate(
     write_episode_tables(out_dir, rows, played["extras"])
     if save_attention and run_config["agent"] == "imanet":
         buf = io.BytesIO()
+        # Junction cells let analysis find the junctions from the level's layout;
+        # other grids only give positions (distances in cells).
+        where = "cells" if env_id.split("-")[1:2] == ["junction"] else "positions"
         np.savez_compressed(buf, attention=played["attention"], alive=played["alive"], length=played["length"],
-                            seed=np.arange(seed, seed + episodes, dtype=np.int64))
+                            seed=np.arange(seed, seed + episodes, dtype=np.int64), **{where: played["cells"]})
         runs.atomic_write_bytes(out_dir / "attention.npz", buf.getvalue())
     summary = {
         "run_dir": str(run_dir), "env_id": env_id, "trained_on": run_config["env_id"], "agent": run_config["agent"],
