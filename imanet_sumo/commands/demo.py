@@ -1,31 +1,103 @@
-"""``imanet-sumo demo``: the main job that ``make demo`` runs."""
+"""``imanet-sumo demo``: the main job that ``make demo`` runs.
+
+Train IMANet on the SUMO easy junction, evaluate it there and on the grid
+version of the same level, export the collision statistics, print the grid-vs-SUMO
+comparison and write a report. Rerunning continues where the last call stopped:
+a finished training is reused, an interrupted one resumed.
+"""
 
 from __future__ import annotations
 
 import argparse
-
-from imanet_sumo.commands.common import summary_table
+from pathlib import Path
 
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "demo",
-        help="the main job of 'make demo'",
-        description="Random-policy rollouts of every grid env, printing their metrics.",
+        help="the main job of 'make demo': train IMANet on sumo-junction-easy, compare with the grid",
+        description="Train IMANet on sumo-junction-easy (real SUMO through libsumo), evaluate the "
+        "policy on sumo-junction-easy and grid-junction-easy with the same seeds, export SUMO's "
+        "collision events and their statistics (Parquet and CSV), print the grid-vs-SUMO "
+        "comparison and write a report with figures. About 10 minutes on 2 cores with the "
+        "defaults; rerunning reuses or resumes the training in OUT.",
     )
-    p.add_argument("--episodes", type=int, default=50, help="episodes per env (default: 50)")
+    p.add_argument("--out", default="demo-out", help="output folder (default: demo-out)")
+    p.add_argument("--agent", default="imanet", choices=("nc", "commnet", "imanet"), help="agent (default: imanet)")
+    p.add_argument("--epochs", type=int, default=100, help="training epochs of 10 updates of 500 env steps (default: 100)")
+    p.add_argument("--episodes", type=int, default=200, help="evaluation episodes per env (default: 200)")
+    p.add_argument("--seed", type=int, default=0, help="training seed (default: 0)")
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    from imanet_sumo.registry import SPECS, make_batch_env
+def _random_baseline(episodes: int, seed: int) -> float:
+    """Success rate of uniformly random actions on the SUMO junction (the bar to clear)."""
+    from imanet_sumo.registry import make_batch_env
     from imanet_sumo.rollout import make_policy, run_episodes
 
-    for env_id, spec in SPECS.items():
-        if spec.family == "sumo-junction":
-            continue
-        core = make_batch_env(env_id, num_envs=min(args.episodes, 32))
-        rows = run_episodes(core, make_policy("random", core, 0), args.episodes, seed=0)
-        print(f"\n== {env_id} ({args.episodes} episodes, random policy)")
-        print(summary_table(rows))
+    core = make_batch_env("sumo-junction-easy", num_envs=25)
+    try:
+        rows = run_episodes(core, make_policy("random", core, seed), episodes, seed)
+    finally:
+        core.close()
+    return sum(r["success"] for r in rows) / len(rows)
+
+
+def run(args: argparse.Namespace) -> int:
+    import csv
+    import warnings
+
+    import pandas as pd
+
+    from analysis import build_report
+    from analysis.collisions import collision_stats, export_collision_stats, export_collisions, read_events
+    from gridworld.core import check_int
+    from imanet_sumo import runs
+    from imanet_sumo.compare import compare, format_tables, write_tables
+    from imanet_sumo.train import TrainConfig, resume, train
+
+    epochs = check_int("--epochs", args.epochs, 1)
+    episodes = check_int("--episodes", args.episodes, 1)
+    seed = check_int("--seed", args.seed, 0)
+    out = Path(args.out)
+    run_dir = out / "runs" / f"{args.agent}-sumo-junction-easy-seed{seed}"
+    eval_seed = 100_000  # evaluation seeds apart from every training seed
+
+    print(f"[1/4] training {args.agent} on sumo-junction-easy for {epochs} epochs -> {run_dir}")
+    if (run_dir / runs.CONFIG_FILE).is_file():
+        resume(run_dir, epochs=max(epochs, len(runs.read_progress(run_dir))))
+    else:
+        train("sumo-junction-easy", args.agent, seed=seed, out=run_dir, config=TrainConfig(epochs=epochs))
+    with open(run_dir / "progress.csv", newline="") as f:
+        progress = list(csv.DictReader(f))
+    first, last = progress[0], progress[-1]
+    random_success = _random_baseline(episodes, eval_seed)
+    print(f"      success rate during training: epoch 1 {float(first['success']):.3f} -> epoch "
+          f"{last['epoch']} {float(last['success']):.3f} (random policy: {random_success:.3f}); "
+          f"collisions/episode {float(first['collisions']):.2f} -> {float(last['collisions']):.2f}")
+
+    print(f"[2/4] evaluating on sumo-junction-easy and grid-junction-easy, {episodes} episodes each, same seeds")
+    tables = compare([run_dir], "easy", episodes=episodes, seed=eval_seed, save_attention=True)
+    print(format_tables(tables))
+    write_tables(tables, out / "compare")
+
+    print("[3/4] collision statistics of the SUMO evaluation")
+    sumo_eval = run_dir / "eval" / "sumo-junction-easy"
+    collisions = sumo_eval / "collisions.csv"
+    if collisions.is_file():
+        for suffix in (".parquet", ".csv"):
+            export_collisions(run_dir, out / f"collisions{suffix}", eval_env="sumo-junction-easy")
+        events = read_events(collisions)
+        export_collision_stats(collision_stats(events, pd.read_csv(sumo_eval / "episodes.csv")), out / "collision-stats")
+        print(f"      {len(events)} events -> {out}/collisions.parquet, {out}/collisions.csv, "
+              f"aggregates in {out}/collision-stats/")
+    else:
+        print("      no collision in the SUMO evaluation: nothing to export")
+
+    print("[4/4] report")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        index = build_report([run_dir], out / "report")
+    print(f"      {index} (tables, learning curves, collision map, attention figures)")
     return 0
+
