@@ -1,0 +1,92 @@
+"""The command line end to end: envs, rollout, and the analysis commands on a tiny SUMO run."""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from imanet_sumo.cli import main
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    head = path.read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG"
+    return struct.unpack(">II", head[16:24])
+
+
+def test_envs_lists_every_id_with_parameters(capsys):
+    assert main(["envs"]) == 0
+    out = capsys.readouterr().out
+    assert "grid-junction-hard" in out and "sumo-junction-easy" in out
+    assert "p_arrive=0.05" in out and "n_agents=10" in out
+
+
+def test_rollout_prints_mean_and_std(capsys):
+    assert main(["rollout", "grid-junction-easy", "--episodes", "6", "--policy", "forward"]) == 0
+    out = capsys.readouterr().out
+    assert "mean" in out and "std" in out and "collisions" in out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["rollout", "grid-junction-huge"], "'grid-junction-huge' is not registered"),
+    (["rollout", "predator-prey-small", "--policy", "forward"], "policy='forward' needs a Traffic Junction env"),
+    (["rollout", "grid-junction-easy", "--set", "p_arrive=1.5"], r"p_arrive=1.5: must be in [0, 1]"),
+    (["rollout", "grid-junction-easy", "--set", "speed"], "--set 'speed': must be KEY=VALUE"),
+    (["rollout", "grid-junction-easy", "--episodes", "0"], "--episodes=0: must be an integer >= 1"),
+])
+def test_bad_input_is_a_clear_error(argv, message, capsys):
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def tiny_sumo_run(tmp_path_factory) -> Path:
+    """IMANet trained on the SUMO easy junction for one small update."""
+    run = tmp_path_factory.mktemp("cli") / "run"
+    assert main(["train", "--env", "sumo-junction-easy", "--agent", "imanet", "--epochs", "1",
+                 "--updates-per-epoch", "1", "--batch-size", "60", "--hidden-size", "16",
+                 "--no-progress", "--out", str(run)]) == 0
+    return run
+
+
+@pytest.mark.sumo
+def test_compare_export_and_report_on_a_tiny_run(tiny_sumo_run, tmp_path, capsys):
+    run = tiny_sumo_run
+    assert main(["compare", str(run), "--level", "easy", "--episodes", "8", "--out", str(tmp_path / "cmp")]) == 0
+    out = capsys.readouterr().out
+    assert "grid-junction-easy" in out and "sumo-junction-easy" in out and "sumo_only" in out
+    side = pd.read_csv(tmp_path / "cmp" / "side_by_side.csv")
+    assert len(side) == 1 and "sumo-junction-easy success" in side.columns
+    agreement = pd.read_csv(tmp_path / "cmp" / "agreement.csv").iloc[0]
+    assert agreement["both"] + agreement["sumo_only"] == agreement["sumo"]
+    assert agreement["both"] + agreement["grid_only"] == agreement["grid"]
+    episodes = pd.read_csv(run / "eval" / "sumo-junction-easy" / "episodes.csv")
+    assert len(episodes) == 8 and agreement["sumo"] == episodes["collisions"].sum()
+    assert agreement["grid"] == episodes["grid_collisions"].sum()
+
+    assert agreement["sumo"] > 0  # a barely trained policy collides on easy, so there is something to export
+    for suffix in (".csv", ".parquet"):
+        target = tmp_path / f"events{suffix}"
+        assert main(["export-collisions", str(run), "--out", str(target)]) == 0
+        events = pd.read_csv(target) if suffix == ".csv" else pd.read_parquet(target)
+        assert len(events) == agreement["sumo"]
+        assert {"episode", "step", "sumo_time", "junction", "x", "y", "collider", "victim",
+                "collider_route", "victim_route", "collider_speed", "sumo_type"} <= set(events.columns)
+    assert main(["export-collisions", str(run), "--out", str(tmp_path / "events.txt")]) == 2
+
+    report = tmp_path / "report"
+    assert main(["report", str(run), "--out", str(report)]) == 0
+    index = (report / "index.md").read_text()
+    for png in report.glob("figures/*.png"):
+        assert png.name in index
+        w, h = png_size(png)
+        assert w >= 300 and h >= 200
+    assert (report / "figures" / "curves_sumo-junction-easy.png").is_file()
+
+
+def test_report_of_nothing_is_a_clear_error(tmp_path, capsys):
+    assert main(["report", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
+    assert "error" in capsys.readouterr().err
