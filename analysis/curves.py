@@ -17,7 +17,8 @@ from analysis._io import new_figure, save_figure
 from analysis.tables import AGENT_NAMES
 
 #: metrics drawn by default, with their axis labels.
-CURVE_METRICS = {"reward": "average reward", "steps": "steps taken", "success": "success rate"}
+CURVE_METRICS = {"reward": "average reward", "steps": "steps taken", "success": "success rate",
+                 "collisions": "collisions per episode"}
 
 
 def _check_smooth(smooth: int) -> int:
@@ -70,7 +71,9 @@ def plot_learning_curves(
 ) -> Path:
     """Draw the learning curves of ``env_id`` (one panel per metric, agents as lines) to a PNG.
 
-    Metrics that the runs do not record (absent or all empty) are left out.
+    Metrics that the runs do not record (absent or all empty) are left out, and
+    so are those that never change (steps on the Traffic Junction, always T_max)
+    when another metric does.
 
     Raises:
         ValueError: no run of ``env_id`` in ``runs``, or none of ``metrics`` recorded.
@@ -79,7 +82,10 @@ def plot_learning_curves(
     if sel.empty:
         known = ", ".join(sorted(runs["env_id"].unique())) or "none"
         raise ValueError(f"env_id {env_id!r} has no runs here; envs with runs: {known}")
-    shown = [m for m in metrics if m in sel.columns and pd.to_numeric(sel[m], errors="coerce").notna().any()]
+    values = {m: pd.to_numeric(sel[m], errors="coerce").dropna() for m in metrics if m in sel.columns}
+    recorded = [m for m in metrics if m in values and not values[m].empty]
+    # A constant panel says nothing, unless every recorded metric is constant.
+    shown = [m for m in recorded if values[m].nunique() > 1] or recorded
     if not shown:
         raise ValueError(f"none of the metrics {', '.join(metrics)} is recorded in the runs of {env_id!r}")
     fig = new_figure(4.2 * len(shown), 3.4)

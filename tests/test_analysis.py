@@ -333,6 +333,16 @@ def test_learning_curve_figure_is_a_png(pp_runs, tmp_path):
         plot_learning_curves(runs, "sumo-junction-easy", tmp_path / "x.png")
 
 
+def test_learning_curves_leave_out_a_metric_that_never_changes(tmp_path):
+    # Traffic Junction episodes always last T_max: a steps panel would be a flat line.
+    make_run(tmp_path / "runs", "tj", "grid-junction-easy", "imanet", 0, [(0.2, 20, -5.0), (0.6, 20, -2.0)])
+    make_run(tmp_path / "runs", "pp", "predator-prey-small", "imanet", 0, [(0.2, 18, -1.0), (0.6, 9, 0.5)])
+    runs = load_runs(tmp_path / "runs")
+    tj = plot_learning_curves(runs, "grid-junction-easy", tmp_path / "tj.png")
+    pp = plot_learning_curves(runs, "predator-prey-small", tmp_path / "pp.png")
+    assert png_size(tj)[0] * 3 == png_size(pp)[0] * 2  # reward + success panels against three
+
+
 # ---------------------------------------------------------------------- collisions
 
 EVENTS = [  # episode, step, sumo_time, junction, lane, x, y, collider, victim, routes, speeds, type
