@@ -77,6 +77,12 @@ def test_compare_export_and_report_on_a_tiny_run(tiny_sumo_run, tmp_path, capsys
                 "collider_route", "victim_route", "collider_speed", "sumo_type"} <= set(events.columns)
     assert main(["export-collisions", str(run), "--out", str(tmp_path / "events.txt")]) == 2
 
+    direct = tmp_path / "direct.parquet"
+    assert main(["evaluate", str(run), "--env", "sumo-junction-easy", "--episodes", "8",
+                 "--collisions", str(direct)]) == 0
+    assert len(pd.read_parquet(direct)) == agreement["sumo"]  # same seeds, same policy, same events
+    assert main(["evaluate", str(run), "--episodes", "2", "--collisions", str(tmp_path / "e.json")]) == 2
+
     report = tmp_path / "report"
     assert main(["report", str(run), "--out", str(report)]) == 0
     index = (report / "index.md").read_text()

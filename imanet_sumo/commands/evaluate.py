@@ -24,12 +24,19 @@ def add_parser(subparsers) -> None:
     p.add_argument("--checkpoint", choices=("best", "last"), default="best", help="which weights (default: best)")
     p.add_argument("--num-envs", type=int, default=50, help="envs stepped together (default: 50)")
     p.add_argument("--no-attention", action="store_true", help="do not write attention.npz")
+    p.add_argument("--collisions", metavar="FILE", help="also write this evaluation's collision events to FILE "
+                   "(.parquet or .csv, by extension; SUMO junctions report them)")
     add_override_argument(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from imanet_sumo.evaluate import evaluate
+
+    if args.collisions and Path(args.collisions).suffix not in (".csv", ".parquet"):
+        raise ValueError(f"--collisions {args.collisions!r}: the file must end in .csv or .parquet")
 
     summary = evaluate(
         args.run_dir, env_id=args.env_id, episodes=args.episodes, seed=args.seed, greedy=args.greedy,
@@ -44,4 +51,11 @@ def run(args: argparse.Namespace) -> int:
     table = pd.DataFrame(summary["metrics"]).T[["mean", "std"]]
     print(table.to_string(float_format=lambda v: f"{v:.4f}"))
     print(f"written to {args.run_dir}/eval/{summary['env_id']}/")
+    if args.collisions:
+        from analysis.collisions import COLLISIONS_FILE, export_collisions
+
+        if not (Path(args.run_dir) / "eval" / summary["env_id"] / COLLISIONS_FILE).is_file():
+            print(f"no collision event in this evaluation: {args.collisions} not written")
+        else:
+            print(f"collision events written: {export_collisions(args.run_dir, args.collisions, summary['env_id'])}")
     return 0
