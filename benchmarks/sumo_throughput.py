@@ -69,9 +69,9 @@ def record(env_id: str, actions: np.ndarray, seed: int) -> tuple[list, list[str]
     for name in RECORDED:
         method = getattr(sim, name)
 
-        def wrapper(*args, _name=name, _method=method):
-            ops.append((_name, args))
-            return _method(*args)
+        def wrapper(*args, _name=name, _method=method, **kwargs):
+            ops.append((_name, args))  # keyword arguments (an insert's GUI colour) change no SUMO work here
+            return _method(*args, **kwargs)
 
         setattr(sim, name, wrapper)
     try:
