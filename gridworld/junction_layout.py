@@ -319,6 +319,32 @@ def _obs_tables(level: str, grid_size: int, vision: int) -> tuple[np.ndarray, np
     return pos_cell, window_cells
 
 
+@lru_cache(maxsize=None)
+def _obs_lists(level: str, grid_size: int, vision: int) -> tuple[list[int], list[dict[int, int]]]:
+    """:func:`_obs_tables` as Python lists, for the few-cars path of :func:`encode_observations`.
+
+    Returns:
+        ``pos_cell`` as a list, and per road cell a dict {road cell id: window
+        square} of the road cells in its window (off-road squares left out).
+    """
+    pos_cell, window_cells = _obs_tables(level, grid_size, vision)
+    n_cells = window_cells.shape[0]
+    squares = [{int(w): k for k, w in enumerate(row) if w != n_cells} for row in window_cells.tolist()]
+    return pos_cell.tolist(), squares
+
+
+@lru_cache(maxsize=None)
+def _obs_offsets(obs_layout: ObsLayout) -> tuple[int, int, int, int, int]:
+    """Start of the slot, route, cell, window and last-action parts of ``obs_layout``."""
+    sl = obs_layout.slices
+    return sl["slot"].start, sl["route"].start, sl["cell"].start, sl["window"].start, sl["last_action"].start
+
+
+# Up to this many live cars, observations are encoded with plain Python: at that
+# size each numpy call costs more than the work it does (the B = 1 SUMO env).
+_FEW_CARS = 16
+
+
 def encode_observations(
     layout: Layout,
     obs_layout: ObsLayout,
@@ -337,12 +363,14 @@ def encode_observations(
     """
     b, n = alive.shape
     dim = obs_layout.dim
-    sl = obs_layout.slices
     # Everything is written through flat indices into one buffer: scattering
     # with (env, slot, feature) index triples costs several times more.
     obs = np.zeros(b * n * dim, dtype=np.float32)
     flat = np.flatnonzero(alive)
     if flat.size == 0:
+        return obs.reshape(b, n, dim)
+    if flat.size <= _FEW_CARS:
+        obs[_few_car_ones(layout, obs_layout, flat.tolist(), n, route, progress, last_action)] = 1.0
         return obs.reshape(b, n, dim)
     pos_cell, window_cells = _obs_tables(layout.level, layout.grid_size, obs_layout.vision)
     env, slot = np.divmod(flat, n)
@@ -350,6 +378,7 @@ def encode_observations(
     l_max = layout.route_cells.shape[1]
     cell = pos_cell[rt * l_max + np.clip(progress.reshape(-1)[flat], 0, l_max - 1)]
     base = flat * dim
+    slot0, route0, cell0, window0, action0 = _obs_offsets(obs_layout)
 
     # Cars per road cell and env (one spare bin per env for off-road window cells).
     bins = layout.n_cells + 1
@@ -364,14 +393,37 @@ def encode_observations(
     last = last_action.reshape(-1)[flat]
     acted = last >= 0
     ones = np.concatenate([
-        base + (sl["slot"].start + slot),
-        base + (sl["route"].start + rt),
-        base + (sl["cell"].start + cell),
-        base[car] + (sl["window"].start + square),
-        base[acted] + (sl["last_action"].start + last[acted]),
+        base + (slot0 + slot),
+        base + (route0 + rt),
+        base + (cell0 + cell),
+        base[car] + (window0 + square),
+        base[acted] + (action0 + last[acted]),
     ])
     obs[ones] = 1.0
     return obs.reshape(b, n, dim)
+
+
+def _few_car_ones(layout: Layout, obs_layout: ObsLayout, cars: list[int], n: int, route: np.ndarray,
+                  progress: np.ndarray, last_action: np.ndarray) -> list[int]:
+    """Flat indices of the ones of :func:`encode_observations` for the live slots ``cars`` (flat ids)."""
+    pos_cell, squares = _obs_lists(layout.level, layout.grid_size, obs_layout.vision)
+    slot0, route0, cell0, window0, action0 = _obs_offsets(obs_layout)
+    dim = obs_layout.dim
+    l_max = layout.route_cells.shape[1]
+    routes, prog, last = route.reshape(-1).tolist(), progress.reshape(-1).tolist(), last_action.reshape(-1).tolist()
+    cells = [pos_cell[routes[i] * l_max + min(max(prog[i], 0), l_max - 1)] for i in cars]
+    ones = []
+    for i, c in zip(cars, cells):
+        base = i * dim
+        ones += (base + slot0 + i % n, base + route0 + routes[i], base + cell0 + c)
+        if last[i] >= 0:
+            ones.append(base + action0 + last[i])
+        # A window square is 1 where another car of the same env is (duplicates are harmless).
+        window, env = squares[c], i // n
+        for j, other in zip(cars, cells):
+            if j != i and j // n == env and other in window:
+                ones.append(base + window0 + window[other])
+    return ones
 
 
 def same_cell_collisions(cells: np.ndarray, alive: np.ndarray, grid_size: int) -> np.ndarray:
