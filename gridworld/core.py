@@ -194,10 +194,15 @@ class BatchCore(abc.ABC):
             raise ValueError(
                 f"actions of shape {actions.shape}: must be ({self.num_envs}, {self.n_agents})"
             )
-        if not np.issubdtype(actions.dtype, np.integer):
+        if actions.dtype.kind not in "iu":  # np.issubdtype(dtype, np.integer), several times cheaper
             raise ValueError(f"actions of dtype {actions.dtype}: must be integers")
-        bad = (actions < 0) | (actions >= self.n_actions)
-        if bad.any():
+        if actions.size <= 64:  # small batches: Python's min/max beat numpy's per-call overhead
+            values = actions.reshape(-1).tolist()
+            in_range = not values or (min(values) >= 0 and max(values) < self.n_actions)
+        else:
+            in_range = not ((actions < 0) | (actions >= self.n_actions)).any()
+        if not in_range:
+            bad = (actions < 0) | (actions >= self.n_actions)
             raise ValueError(
                 f"action {int(actions[bad][0])}: must be in [0, {self.n_actions - 1}] "
                 f"({', '.join(self.action_names)})"

@@ -554,6 +554,7 @@ class SumoJunctionCore(TrafficJunctionCore):
         self._entering: dict[int, tuple[list[int], list[int]]] = {}
         self._failures: list[list[dict]] = [[] for _ in range(b)]  # shown in the next infos
         self._infos: list[dict[str, Any]] | None = None
+        self._flat_cell_list: list[int] | None = None
 
     # ------------------------------------------------------------------ hooks
 
@@ -590,30 +591,45 @@ class SumoJunctionCore(TrafficJunctionCore):
         acted = self.alive
         progress, d, events = self._physics.move(forward, ~self.done, self.t)
         self.progress = np.where(acted, progress, self.progress)
-        on_grid = acted & (self.progress < self._route_length[self.route])
-        cells = self.layout.route_cells[self.route, np.minimum(self.progress, self._last_index)]  # car_cells, cheaper
-        grid_pairs = same_cell_collisions(cells, on_grid, self.layout.grid_size).sum(axis=1) // 2
+        pairs = self._grid_pairs(acted)
+        grid_pairs = [len(p) for p in pairs]  # the same-cell pairs of each env
         self.grid_collisions += grid_pairs
-        pairs = self._grid_pairs(cells, on_grid, grid_pairs)
+        sumo_pairs = (d.sum(axis=1) // 2).tolist()
         infos = []
         for b in range(self.num_envs):
             infos.append({
                 "collision_events": events[b],
                 "grid_collision_pairs": pairs[b],
-                "sumo_collisions": int(d[b].sum() // 2),
-                "grid_collisions": int(grid_pairs[b]),
+                "sumo_collisions": sumo_pairs[b],
+                "grid_collisions": grid_pairs[b],
                 "insert_failures": self._failures[b],
             })
         self._failures = [[] for _ in range(self.num_envs)]
         self._infos = infos
         return d, infos
 
-    def _grid_pairs(self, cells: np.ndarray, on_grid: np.ndarray, counts: np.ndarray) -> list[list[dict]]:
-        """The same-cell pairs of this step per env, so that SUMO's pairs can be
-        matched against them (``imanet-sumo compare``); only envs with any pair are searched."""
+    def _grid_pairs(self, acted: np.ndarray) -> list[list[dict]]:
+        """The same-cell pairs of this step per env (cars of ``acted`` still on the grid),
+        so that SUMO's pairs can be matched against them (``imanet-sumo compare``)."""
         pairs: list[list[dict]] = [[] for _ in range(self.num_envs)]
         g = self.layout.grid_size
-        for b in np.flatnonzero(counts):
+        if acted.size <= 64:
+            # Few slots (B = 1): plain Python costs less than the numpy calls below.
+            flat_cell, l_max = self._flat_cells(), self._last_index + 1
+            lengths = self._route_length.tolist()
+            steps = self.t.tolist()
+            for b, (alive, route, prog) in enumerate(zip(acted.tolist(), self.route.tolist(), self.progress.tolist())):
+                cars = [(i, flat_cell[r * l_max + p]) for i, (a, r, p) in enumerate(zip(alive, route, prog))
+                        if a and p < lengths[r]]
+                for x, (i, ci) in enumerate(cars):
+                    for j, cj in cars[x + 1:]:
+                        if ci == cj:
+                            pairs[b].append({"step": steps[b], "car_a": i, "car_b": j})
+            return pairs
+        on_grid = acted & (self.progress < self._route_length[self.route])
+        cells = self.layout.route_cells[self.route, np.minimum(self.progress, self._last_index)]  # car_cells, cheaper
+        counts = same_cell_collisions(cells, on_grid, g).sum(axis=1) // 2
+        for b in np.flatnonzero(counts):  # only envs with any pair are searched
             slots = np.flatnonzero(on_grid[b])
             flat = cells[b, slots, 0] * g + cells[b, slots, 1]
             for x in range(len(slots)):
@@ -621,6 +637,13 @@ class SumoJunctionCore(TrafficJunctionCore):
                     if flat[x] == flat[y]:
                         pairs[b].append({"step": int(self.t[b]), "car_a": int(slots[x]), "car_b": int(slots[y])})
         return pairs
+
+    def _flat_cells(self) -> list[int]:
+        """Grid cell ``row * G + col`` at each (route, progress along it), flat, as a list (cached)."""
+        if self._flat_cell_list is None:
+            rc = self.layout.route_cells
+            self._flat_cell_list = (rc[..., 0] * self.layout.grid_size + rc[..., 1]).reshape(-1).tolist()
+        return self._flat_cell_list
 
     def _metrics(self, b: int) -> dict[str, float]:
         metrics = super()._metrics(b)
