@@ -334,10 +334,12 @@ def _obs_lists(level: str, grid_size: int, vision: int) -> tuple[list[int], list
 
 
 @lru_cache(maxsize=None)
-def _obs_offsets(obs_layout: ObsLayout) -> tuple[int, int, int, int, int]:
-    """Start of the slot, route, cell, window and last-action parts of ``obs_layout``."""
+def _obs_offsets(obs_layout: ObsLayout) -> tuple[int, int, int, int, int, int]:
+    """Start of the slot, route, cell, window and last-action parts of ``obs_layout``, and its dim
+    (cached: the properties build a dict on every call)."""
     sl = obs_layout.slices
-    return sl["slot"].start, sl["route"].start, sl["cell"].start, sl["window"].start, sl["last_action"].start
+    return (sl["slot"].start, sl["route"].start, sl["cell"].start, sl["window"].start, sl["last_action"].start,
+            obs_layout.dim)
 
 
 # Up to this many live cars, observations are encoded with plain Python: at that
@@ -362,7 +364,7 @@ def encode_observations(
         last_action: [B, N] int, the car's previous action, -1 before its first.
     """
     b, n = alive.shape
-    dim = obs_layout.dim
+    slot0, route0, cell0, window0, action0, dim = _obs_offsets(obs_layout)
     # Everything is written through flat indices into one buffer: scattering
     # with (env, slot, feature) index triples costs several times more.
     obs = np.zeros(b * n * dim, dtype=np.float32)
@@ -378,7 +380,6 @@ def encode_observations(
     l_max = layout.route_cells.shape[1]
     cell = pos_cell[rt * l_max + np.clip(progress.reshape(-1)[flat], 0, l_max - 1)]
     base = flat * dim
-    slot0, route0, cell0, window0, action0 = _obs_offsets(obs_layout)
 
     # Cars per road cell and env (one spare bin per env for off-road window cells).
     bins = layout.n_cells + 1
@@ -407,8 +408,7 @@ def _few_car_ones(layout: Layout, obs_layout: ObsLayout, cars: list[int], n: int
                   progress: np.ndarray, last_action: np.ndarray) -> list[int]:
     """Flat indices of the ones of :func:`encode_observations` for the live slots ``cars`` (flat ids)."""
     pos_cell, squares = _obs_lists(layout.level, layout.grid_size, obs_layout.vision)
-    slot0, route0, cell0, window0, action0 = _obs_offsets(obs_layout)
-    dim = obs_layout.dim
+    slot0, route0, cell0, window0, action0, dim = _obs_offsets(obs_layout)
     l_max = layout.route_cells.shape[1]
     routes, prog, last = route.reshape(-1).tolist(), progress.reshape(-1).tolist(), last_action.reshape(-1).tolist()
     cells = [pos_cell[routes[i] * l_max + min(max(prog[i], 0), l_max - 1)] for i in cars]

@@ -288,20 +288,26 @@ class TrafficJunctionCore(BatchCore):
         """
         n_entries = len(self._entry_routes)
         u = self.rng.random(2, n_entries)  # [B, 2, E]: arrive?, which route
-        want = (u[:, 0] < self.config.p_arrive) & open_envs[:, None]
-        if not want.any():
-            return
-        free = ~(self.alive | freed)
-        rank = np.cumsum(want, axis=1) - 1  # k-th wanting point of its env takes its k-th free slot
-        accept = want & (rank < free.sum(axis=1)[:, None])
-        env, point = np.divmod(np.flatnonzero(accept), n_entries)  # faster than a 2-d nonzero
-        if env.size == 0:
-            return
-        # The (r+1)-th free slot is the first whose running count of free slots exceeds r.
-        slot = (np.cumsum(free[env], axis=1) <= rank[env, point][:, None]).sum(axis=1)
-        n_routes = self._entry_n_routes[point]
-        pick = np.minimum((u[env, 1, point] * n_routes).astype(np.int64), n_routes - 1)
-        route = self._entry_routes[point, pick]
+        if u.size <= 128:
+            placed = self._place_few(u, open_envs, freed)
+            if placed is None:
+                return
+            env, slot, route = placed
+        else:
+            want = (u[:, 0] < self.config.p_arrive) & open_envs[:, None]
+            if not want.any():
+                return
+            free = ~(self.alive | freed)
+            rank = np.cumsum(want, axis=1) - 1  # k-th wanting point of its env takes its k-th free slot
+            accept = want & (rank < free.sum(axis=1)[:, None])
+            env, point = np.divmod(np.flatnonzero(accept), n_entries)  # faster than a 2-d nonzero
+            if env.size == 0:
+                return
+            # The (r+1)-th free slot is the first whose running count of free slots exceeds r.
+            slot = (np.cumsum(free[env], axis=1) <= rank[env, point][:, None]).sum(axis=1)
+            n_routes = self._entry_n_routes[point]
+            pick = np.minimum((u[env, 1, point] * n_routes).astype(np.int64), n_routes - 1)
+            route = self._entry_routes[point, pick]
         self.alive[env, slot] = True
         self.route[env, slot] = route
         self.progress[env, slot] = 0
@@ -310,6 +316,30 @@ class TrafficJunctionCore(BatchCore):
         self.car_return[env, slot] = 0.0
         self.cars_entered += np.bincount(env, minlength=self.num_envs)
         self._on_enter(env, slot, route)
+
+    def _place_few(self, u: np.ndarray, open_envs: np.ndarray,
+                   freed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """:meth:`_arrive`'s choice of (env, slot, route) for the new cars, in plain
+        Python: for a few envs (B = 1) cheaper than numpy's per-call overhead. None if no car arrives."""
+        p_arrive = self.config.p_arrive
+        n_routes, routes = self._entry_n_routes.tolist(), self._entry_routes.tolist()
+        busy = None
+        env, slot, route = [], [], []
+        for b, (is_open, (arrive, which)) in enumerate(zip(open_envs.tolist(), u.tolist())):
+            wants = [e for e, x in enumerate(arrive) if x < p_arrive] if is_open else ()
+            if not wants:
+                continue
+            if busy is None:
+                busy = (self.alive | freed).tolist()
+            free = [i for i, x in enumerate(busy[b]) if not x]
+            for e, i in zip(wants, free):  # arrival points in order take the lowest free slots
+                k = n_routes[e]
+                env.append(b)
+                slot.append(i)
+                route.append(routes[e][min(int(which[e] * k), k - 1)])
+        if not env:
+            return None
+        return np.array(env, dtype=np.int64), np.array(slot, dtype=np.int64), np.array(route, dtype=np.int64)
 
     def _observe(self) -> np.ndarray:
         return encode_observations(self.layout, self.obs_layout, self.alive, self.route, self.progress,
