@@ -4,16 +4,16 @@ Part 1 runs the same small sweep (4 runs of ``predator-prey-small``, one thread
 each) with 1 worker and with 2, and prints both wall times and the speed-up.
 
 Part 2 trains every (env, agent) of the shipped paper sweeps for a short run
-(1 epoch of ``--updates`` updates at the files' batch size, one at a time), takes
-its env steps per second from ``progress.csv`` (training time only, without the
-process start), and estimates each sweep's wall time on this machine as
+(2 epochs of ``--updates`` updates at the files' batch size, one at a time), takes
+its env steps per second from the second epoch's rows of ``progress.csv`` (so
+neither process start nor SUMO start counts), and estimates each sweep's wall time on this machine as
 
     sum over runs (epochs * updates_per_epoch * env steps per update / steps per s)
     / (workers * efficiency)
 
 with ``workers = os.cpu_count()`` and ``efficiency`` the measured speed-up of
-part 1 divided by its 2 workers. The first epoch of a policy is the one that
-fails most (long episodes), so this is rather an upper bound for Predator-Prey.
+part 1 divided by its 2 workers. The early epochs of a policy are the ones that
+fail most (long episodes), so this is rather an upper bound for Predator-Prey.
 Process start and evaluation are left out.
 
     .venv/bin/python benchmarks/sweep_scaling.py [--updates 2] [--skip-estimate]
@@ -63,15 +63,20 @@ def time_small_sweep(workers: int, tmp: Path) -> float:
 
 
 def short_run(env_id: str, agent: str, sweep: sw.Sweep, updates: int, tmp: Path) -> tuple[float, float]:
-    """(env steps per second, env steps per update) of a one-epoch run as ``sweep`` trains it."""
+    """(env steps per second, env steps per update) of a short run as ``sweep`` trains it.
+
+    Two epochs are trained and only the second one is timed, so one-off costs
+    (SUMO start, building the network copies) do not count as training speed.
+    """
     out = tmp / "throughput" / env_id / agent
-    train = {**sweep.train, "epochs": 1, "updates_per_epoch": updates, "threads": 1}
+    train = {**sweep.train, "epochs": 2, "updates_per_epoch": updates, "threads": 1}
     argv = [sys.executable, "-m", "imanet_sumo.cli", "train", "--env", env_id, "--agent", agent,
             "--out", str(out), *sw.options_to_argv(train, sw.subcommand_parser("train")), "--no-progress"]
     subprocess.run(argv, check=True, cwd=REPO, env=sw.child_env(1), stdout=subprocess.DEVNULL)
     with open(out / "progress.csv", newline="") as fh:
-        row = list(csv.DictReader(fh))[-1]
-    steps, wall = float(row["env_steps"]), float(row["wall_time"])
+        first, second = list(csv.DictReader(fh))[-2:]
+    steps = float(second["env_steps"]) - float(first["env_steps"])
+    wall = float(second["wall_time"]) - float(first["wall_time"])
     return steps / wall, steps / updates
 
 
@@ -99,7 +104,7 @@ def main() -> None:
         if args.skip_estimate:
             return
         efficiency = min(1.0, speedup / 2)
-        print(f"\npart 2: per-run throughput (1 epoch x {args.updates} updates, one run at a time) "
+        print(f"\npart 2: per-run throughput (second of 2 epochs x {args.updates} updates, one run at a time) "
               f"and estimated paper sweep wall time on {cpus} workers")
         print(f"  {'env':24s} {'agent':8s} {'steps/s':>9s} {'steps/upd':>9s} {'one run':>11s}")
         measured: dict[tuple[str, str], float] = {}
