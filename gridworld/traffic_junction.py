@@ -85,6 +85,7 @@ from gridworld.render import rgb_frame, text_frame
 FORWARD, BRAKE = 0, 1
 COLLISION_PENALTY = 10.0  # eq. 27
 TIME_PENALTY = 0.01  # eq. 27
+_DRAW_AHEAD = 32  # steps of arrival draws taken from the RNG in one call
 
 # Render codes: 0 off-road, 1 empty road, 2 collision (two or more cars), 3 + i car in slot i.
 _SLOT_CHARS = "0123456789abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
@@ -165,6 +166,8 @@ class TrafficJunctionCore(BatchCore):
         self.obs_layout = ObsLayout(config.n_max, self.layout.n_routes, self.layout.n_cells, config.vision)
         self.obs_dim = self.obs_layout.dim
         self.rng = CounterRNG(self.num_envs)
+        self._draws: np.ndarray | None = None  # arrival draws taken ahead, [B, _DRAW_AHEAD, 2, E]
+        self._draw_next = 0
 
         # Arrival table: per arrival point, its route ids (padded with its first one).
         entries = self.layout.entries
@@ -230,6 +233,7 @@ class TrafficJunctionCore(BatchCore):
         """Start a new episode in every env; return (obs, alive)."""
         if seed is not None:
             self.rng.seed(seed)
+            self._draws = None  # numbers drawn ahead from the old stream
         for arr in (self.route, self.progress, self.tau, self.t, self.collisions, self.cars_entered,
                     self.cars_completed, self.travel_sum):
             arr.fill(0)
@@ -287,7 +291,7 @@ class TrafficJunctionCore(BatchCore):
         on this step) wait one step.
         """
         n_entries = len(self._entry_routes)
-        u = self.rng.random(2, n_entries)  # [B, 2, E]: arrive?, which route
+        u = self._arrival_draws(n_entries)  # [B, 2, E]: arrive?, which route
         if u.size <= 128:
             placed = self._place_few(u, open_envs, freed)
             if placed is None:
@@ -316,6 +320,23 @@ class TrafficJunctionCore(BatchCore):
         self.car_return[env, slot] = 0.0
         self.cars_entered += np.bincount(env, minlength=self.num_envs)
         self._on_enter(env, slot, route)
+
+    def _arrival_draws(self, n_entries: int) -> np.ndarray:
+        """This step's arrival draws [B, 2, E]: exactly what ``self.rng.random(2, E)`` returns.
+
+        The RNG hands out consecutive numbers of each env's stream, so drawing
+        ``_DRAW_AHEAD`` steps' worth at once gives the same numbers in the same
+        order; one call then serves that many steps (at B = 1 the call's cost is
+        all overhead). ``self.rng`` is drawn from nowhere else, and ``reset(seed)``
+        drops the unused rest (the stream starts again), so every result is as with
+        one draw per step.
+        """
+        if self._draws is None or self._draw_next == self._draws.shape[1]:
+            self._draws = self.rng.random(_DRAW_AHEAD, 2, n_entries)
+            self._draw_next = 0
+        u = self._draws[:, self._draw_next]
+        self._draw_next += 1
+        return u
 
     def _place_few(self, u: np.ndarray, open_envs: np.ndarray,
                    freed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
