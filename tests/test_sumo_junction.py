@@ -397,6 +397,9 @@ def test_train_then_watch_on_sumo(tmp_path, capsys):
     assert (run / "checkpoints" / "last.pt").is_file()
     capsys.readouterr()
     assert cli.main(["watch", str(run), "--env", EASY, "--checkpoint", "last", "--episodes", "2"]) == 0
+    import torch
+
+    assert torch.is_grad_enabled()  # watching must not switch autograd off for whatever runs next
     out = capsys.readouterr().out
     assert out.count("\nt=") + out.startswith("t=") == 40  # one frame per step of 2 x 20 steps
     assert "episode 2/2 (seed 1)" in out and "grid_collisions" in out

@@ -79,12 +79,9 @@ def _watch(args: argparse.Namespace) -> int:
     if args.policy == "model":
         if not args.run_dir:
             raise UsageError("RUN_DIR is needed with --policy model (or use --policy random/forward)")
-        import torch
-
         from imanet_sumo.train import load_model
 
         model, run_config = load_model(args.run_dir, args.checkpoint)
-        torch.set_grad_enabled(False)
     env_id = args.env_id or run_config.get("env_id")
     if not env_id:
         raise UsageError("--env is needed when no RUN_DIR is given")
@@ -137,8 +134,10 @@ def _policy(args, core, model, seed: int):
     def policy(obs, alive):
         if state["h"] is None:
             state["h"] = model.initial_state(*alive.shape)
-        logits, _, state["h"], _ = model(torch.from_numpy(np.asarray(obs, dtype=np.float32)), state["h"],
-                                         torch.from_numpy(np.asarray(alive, dtype=bool)))
+        # no_grad here, not a global switch: a library call must not turn autograd off for its caller.
+        with torch.no_grad():
+            logits, _, state["h"], _ = model(torch.from_numpy(np.asarray(obs, dtype=np.float32)), state["h"],
+                                             torch.from_numpy(np.asarray(alive, dtype=bool)))
         return select_actions(logits, not args.sample, generator).numpy().astype(np.int64)
 
     policy.reset = lambda: state.update(h=None)  # type: ignore[attr-defined]
