@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -185,34 +184,14 @@ def copies(env_id: str, num_envs: int, steps: int, seed: int) -> dict:
     decision step the envs' calls are issued one env after the other, then the
     one simulation takes its SUMO steps once for all of them.
     """
-    import xml.etree.ElementTree as ET
-
     from imanet_sumo.registry import env_spec
-    from imanet_sumo.sumo_junction import SumoJunctionConfig, network_files
-    from networks.generate import Plan, plan, run_netconvert, write_plain
+    from imanet_sumo.sumo_junction import PhysicsSpec, SumoJunctionConfig
+    from imanet_sumo.sumo_workers import copies_network, copy_prefix
 
+    # The very network files the batched env runs on, so floor and env do the same SUMO work.
     config = SumoJunctionConfig(**env_spec(env_id).defaults)
-    base = plan(config.level, config.cell_length)
-    span = max(x for _, x, _, _ in base.nodes) + 50.0  # copies side by side, 50 m apart
-    prefixes = [f"c{b}_" for b in range(num_envs)]
-    combined = Plan(
-        level=config.level, cell_length=base.cell_length,
-        nodes=tuple((p + i, x + k * span, y, t) for k, p in enumerate(prefixes) for i, x, y, t in base.nodes),
-        edges=tuple((p + e, p + a, p + z) for p in prefixes for e, a, z in base.edges),
-        connections=tuple((p + a, p + z) for p in prefixes for a, z in base.connections),
-        route_edges=(),
-    )
-    tmp = Path(tempfile.mkdtemp(prefix="sumo-copies-"))
-    net = tmp / "copies.net.xml"
-    run_netconvert(write_plain(combined, tmp), net)
-    source = ET.parse(network_files(config)["routes"]).getroot()
-    root = ET.Element("routes")
-    root.append(next(source.iter("vType")))
-    for p in prefixes:
-        for r in source.iter("route"):
-            ET.SubElement(root, "route", {"id": p + r.get("id"), "edges": " ".join(p + e for e in r.get("edges").split())})
-    rou = tmp / "copies.rou.xml"
-    ET.ElementTree(root).write(rou)
+    net, rou, _ = copies_network(PhysicsSpec.from_config(config), num_envs)
+    prefixes = [copy_prefix(b) for b in range(num_envs)]
 
     per_step = []  # per env: its calls, cut into decision steps (each ends with "advance")
     for b in range(num_envs):
