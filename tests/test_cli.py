@@ -96,3 +96,27 @@ def test_compare_export_and_report_on_a_tiny_run(tiny_sumo_run, tmp_path, capsys
 def test_report_of_nothing_is_a_clear_error(tmp_path, capsys):
     assert main(["report", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
     assert "error" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+def test_report_replaces_a_previous_report_whole_and_refuses_other_folders(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    for agent in ("nc", "imanet"):
+        assert main(["train", "--env", "predator-prey-small", "--agent", agent, "--epochs", "2",
+                     "--updates-per-epoch", "1", "--batch-size", "40", "--hidden-size", "8",
+                     "--no-progress", "--out", str(runs / agent)]) == 0
+    out = tmp_path / "report"
+    assert main(["report", str(runs), "--out", str(out)]) == 0
+    first = {p.relative_to(out) for p in out.rglob("*")}
+    (out / "figures" / "stale.png").write_bytes(b"old")
+    assert main(["report", str(runs / "nc"), "--out", str(out)]) == 0
+    assert not (out / "figures" / "stale.png").exists()
+    assert "imanet" not in (out / "index.md").read_text()
+    assert {p.relative_to(out) for p in out.rglob("*")} <= first
+    other = tmp_path / "mine"
+    other.mkdir()
+    (other / "notes.txt").write_text("keep me")
+    assert main(["report", str(runs), "--out", str(other)]) == 2
+    assert "is not a report folder" in capsys.readouterr().err
+    assert (other / "notes.txt").read_text() == "keep me"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp folder left

@@ -16,7 +16,8 @@ def add_parser(subparsers) -> None:
         "folders are reported and skipped.",
     )
     p.add_argument("runs", nargs="+", metavar="RUNS", help="run folders or folders holding run folders")
-    p.add_argument("--out", required=True, help="report folder (created; its files are replaced)")
+    p.add_argument("--out", required=True,
+                   help="report folder: new, empty, or a previous report (replaced whole); anything else is refused")
     p.add_argument("--last-k", type=int, default=10,
                    help="last epochs averaged for a run's final value when it has no evaluation (default: 10)")
     p.add_argument("--smooth", type=int, default=1, help="rolling window of the learning curves in epochs (default: 1)")
@@ -24,12 +25,35 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import os
+    import shutil
+    import tempfile
     import warnings
+    from pathlib import Path
 
     from analysis import build_report
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # build_report lists skipped runs in index.md and prints them below
-        index = build_report(args.runs, args.out, k=args.last_k, smooth=args.smooth)
-    print(f"report written: {index}")
+    out = Path(args.out)
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "index.md").is_file())):
+        raise FileExistsError(f"--out {str(out)!r} exists and is not a report folder (no index.md): "
+                              "choose a new or empty folder, or a previous report")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # Build beside it, then swap: a previous report is replaced whole, so no figure
+    # of a run that is gone stays behind, and a failed build leaves it untouched.
+    fresh = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # build_report lists skipped runs in index.md
+            build_report(args.runs, fresh, k=args.last_k, smooth=args.smooth)
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+            os.replace(out, old / "report")
+            os.replace(fresh, out)
+            shutil.rmtree(old)
+        else:
+            os.replace(fresh, out)
+    finally:
+        if fresh.exists():
+            shutil.rmtree(fresh)
+    print(f"report written: {out / 'index.md'}")
     return 0
