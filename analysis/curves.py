@@ -2,7 +2,8 @@
 
 Like the paper's Figures 9 (average reward) and 10 (steps taken): one figure per
 env, every agent in it, one panel per metric, a line for the mean over seeds and a
-band of ± one std.
+band of ± one std. Runs of one agent with different trainer settings (the
+``setting`` of :mod:`analysis.runs`) are separate lines, never averaged together.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def curve_table(runs: pd.DataFrame, metric: str, smooth: int = 1, ddof: int = 1)
 
     Each run's series is first smoothed with a trailing rolling mean of ``smooth``
     epochs (shorter at the start), then mean and std are taken over the runs of one
-    env and agent that reached that epoch.
+    env, agent and setting that reached that epoch.
 
     Args:
         runs: the frame of :func:`analysis.runs.load_runs`.
@@ -41,7 +42,7 @@ def curve_table(runs: pd.DataFrame, metric: str, smooth: int = 1, ddof: int = 1)
         ddof: delta degrees of freedom of the std (1: sample std; NaN for one run).
 
     Returns:
-        Columns ``env_id, agent, epoch, mean, std, n`` (n = runs at that epoch).
+        Columns ``env_id, agent, setting, epoch, mean, std, n`` (n = runs at that epoch).
 
     Raises:
         ValueError: ``metric`` is not a column of ``runs``, or a bad ``smooth``.
@@ -49,17 +50,24 @@ def curve_table(runs: pd.DataFrame, metric: str, smooth: int = 1, ddof: int = 1)
     smooth = _check_smooth(smooth)
     if metric not in runs.columns:
         raise ValueError(f"metric {metric!r} is not a progress column; columns: {', '.join(map(str, runs.columns))}")
-    cols = ["env_id", "agent", "epoch", "mean", "std", "n"]
+    keys = ["env_id", "agent", "setting", "epoch"]
+    cols = [*keys, "mean", "std", "n"]
     if runs.empty:
         return pd.DataFrame(columns=cols)
-    frame = runs[["run", "env_id", "agent", "epoch", metric]].copy()
+    frame = runs[["run", *keys, metric]].copy()
     frame[metric] = pd.to_numeric(frame[metric], errors="coerce")
     frame = frame.sort_values(["run", "epoch"], kind="stable")
     frame["value"] = frame.groupby("run", sort=False)[metric].transform(lambda s: s.rolling(smooth, min_periods=1).mean())
-    grouped = frame.groupby(["env_id", "agent", "epoch"], sort=True)["value"]
+    grouped = frame.groupby(keys, sort=True)["value"]
     out = grouped.agg(mean="mean", n="count").reset_index()
     out["std"] = grouped.std(ddof=ddof).to_numpy()
     return out[cols]
+
+
+def line_label(agent: str, setting: str, n: int) -> str:
+    """The legend of one line: ``"IMANet [entropy_coef=0.02] (5 seeds)"``, no brackets without a setting."""
+    name = AGENT_NAMES.get(str(agent).lower(), agent)
+    return f"{name}{f' [{setting}]' if setting else ''} ({n} seed{'s' if n != 1 else ''})"
 
 
 def plot_learning_curves(
@@ -69,7 +77,7 @@ def plot_learning_curves(
     metrics: tuple[str, ...] = tuple(CURVE_METRICS),
     smooth: int = 1,
 ) -> Path:
-    """Draw the learning curves of ``env_id`` (one panel per metric, agents as lines) to a PNG.
+    """Draw the learning curves of ``env_id`` (one panel per metric, a line per agent and setting) to a PNG.
 
     Metrics that the runs do not record (absent or all empty) are left out, and
     so are those that never change (steps on the Traffic Junction, always T_max)
@@ -88,15 +96,16 @@ def plot_learning_curves(
     shown = [m for m in recorded if values[m].nunique() > 1] or recorded
     if not shown:
         raise ValueError(f"none of the metrics {', '.join(metrics)} is recorded in the runs of {env_id!r}")
+    # One colour per (agent, setting) line, the same in every panel.
+    colours = {line: f"C{i}" for i, line in enumerate(sorted(set(zip(sel["agent"], sel["setting"]))))}
     fig = new_figure(4.2 * len(shown), 3.4)
     axes = fig.subplots(1, len(shown), squeeze=False)[0]
     for ax, metric in zip(axes, shown):
         table = curve_table(sel, metric, smooth=smooth)
-        for i, (agent, curve) in enumerate(table.groupby("agent", sort=True)):
-            colour = f"C{i}"
-            n = int(curve["n"].max())
+        for (agent, setting), curve in table.groupby(["agent", "setting"], sort=True):
+            colour = colours[(agent, setting)]
             ax.plot(curve["epoch"], curve["mean"], color=colour, lw=1.5,
-                    label=f"{AGENT_NAMES.get(str(agent).lower(), agent)} ({n} seed{'s' if n != 1 else ''})")
+                    label=line_label(agent, setting, int(curve["n"].max())))
             std = curve["std"].fillna(0.0)
             ax.fill_between(curve["epoch"], curve["mean"] - std, curve["mean"] + std, color=colour, alpha=0.2, lw=0)
         ax.set_xlabel("epoch")

@@ -12,8 +12,10 @@
     collisions/<run>/<env>/collisions_<table>.{csv,parquet}
     attention/<run>/<env>/attention_by_{distance,junction}.csv
 
-Runs or files that cannot be read are skipped with a warning and listed in the
-index. Every file is written atomically; index.md last.
+Every table carries each run's trainer ``setting`` (:mod:`analysis.runs`), and
+groups by it: runs of one agent with different settings are never averaged
+together. Runs or files that cannot be read are skipped with a warning and listed
+in the index. Every file is written atomically; index.md last.
 """
 
 from __future__ import annotations
@@ -79,8 +81,8 @@ def _net_file(level: str | None, net_files: dict[str, str | os.PathLike] | None)
 
 
 def evaluation_summary(episodes: pd.DataFrame) -> pd.DataFrame:
-    """Mean of :data:`EVAL_METRICS` per run and eval env, with the episode count."""
-    keys = ["run", "agent", "seed", "train_env", "eval_env"]
+    """Mean of :data:`EVAL_METRICS` per run and eval env, with the episode count (and the run's setting)."""
+    keys = ["run", "agent", "setting", "seed", "train_env", "eval_env"]
     metrics = [m for m in EVAL_METRICS if m in episodes.columns]
     if episodes.empty:
         return pd.DataFrame(columns=[*keys, "episodes", *metrics])
@@ -91,21 +93,22 @@ def evaluation_summary(episodes: pd.DataFrame) -> pd.DataFrame:
 
 
 def evaluation_matrix(episodes: pd.DataFrame, metric: str = "success") -> pd.DataFrame:
-    """Train env x eval env: mean over runs of each run's mean ``metric``, one block per agent.
+    """Train env x eval env: mean over runs of each run's mean ``metric``, one block per agent and setting.
 
     Returns:
-        Rows ``(agent, train_env)``, columns the eval envs, NaN where a run trained
-        there was not evaluated there; plus a ``runs`` column (runs per row).
+        Rows ``(agent, setting, train_env)``, columns the eval envs, NaN where a run
+        trained there was not evaluated there; plus a ``runs`` column (runs per row).
 
     Raises:
         ValueError: ``metric`` is not an episodes.csv column.
     """
     if metric not in episodes.columns:
         raise ValueError(f"metric {metric!r} is not an episodes column; columns: {', '.join(map(str, episodes.columns))}")
-    per_run = episodes.groupby(["agent", "train_env", "eval_env", "run"], sort=True)[metric].mean().reset_index()
-    matrix = per_run.pivot_table(index=["agent", "train_env"], columns="eval_env", values=metric, aggfunc="mean")
+    rows = ["agent", "setting", "train_env"]  # different settings are different rows, never averaged
+    per_run = episodes.groupby([*rows, "eval_env", "run"], sort=True)[metric].mean().reset_index()
+    matrix = per_run.pivot_table(index=rows, columns="eval_env", values=metric, aggfunc="mean")
     matrix.columns.name = None
-    matrix["runs"] = per_run.groupby(["agent", "train_env"])["run"].nunique()
+    matrix["runs"] = per_run.groupby(rows)["run"].nunique()
     return matrix
 
 
@@ -157,8 +160,8 @@ def build_report(
     final_out = final.assign(run=final["run"].map(labels))
     write_table(final_out, out / "final.csv")
 
-    md += ["## Runs", "", markdown_table(final_out[["run", "env_id", "agent", "seed", "epochs", "basis", "n",
-                                                      "success", "steps", "reward"]]),
+    shown = ["run", "env_id", "agent", "setting", "seed", "epochs", "basis", "n", "success", "steps", "reward"]
+    md += ["## Runs", "", markdown_table(final_out[shown]),
            "Per-run final values: [final.csv](final.csv).", ""]
 
     md += ["## Paper tables", ""]

@@ -5,6 +5,18 @@ after evaluation ``eval/<env_id>/episodes.csv``. :func:`load_runs` and
 :func:`load_episodes` accept run folders or any folder above them, find the runs
 recursively, and skip (with a warning naming the folder and the reason) every run
 that is broken or half-written, so that one crashed run never stops a report.
+
+Every frame carries a run's ``setting``: runs of one agent and env trained with
+different trainer or model settings are different experiments, and averaging
+them into one table cell or curve would be wrong, so the tables, curves and
+reports group by it. The rule: over all runs read in one call, for each agent
+separately, the settings (every key of ``config["train"]`` except ``threads``,
+which changes speed only, and every key of ``config["model"]``) whose value is
+not the same in all runs of that agent; a run's ``setting`` is those keys with
+its own values, sorted by key, as ``"key=value"`` joined by ``", "`` (e.g.
+``"entropy_coef=0.02, reward_mode=individual"``), and ``""`` when nothing
+varies. A key missing from an older config counts as the value None. The label
+thus depends on the set of runs loaded together: a run alone is always ``""``.
 """
 
 from __future__ import annotations
@@ -14,7 +26,7 @@ import json
 import os
 import warnings
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +45,9 @@ REQUIRED_EPISODES = ("episode", "success", "steps")
 #: env families, by the prefix of their env ids (imanet_sumo/registry.py).
 FAMILIES = ("predator-prey", "grid-junction", "sumo-junction")
 #: columns describing a run, first in every frame this module returns.
-RUN_COLUMNS = ("run", "run_name", "env_id", "family", "level", "scenario", "agent", "seed", "overrides")
+RUN_COLUMNS = ("run", "run_name", "env_id", "family", "level", "scenario", "agent", "setting", "seed", "overrides")
+#: config["train"] keys that are not part of a run's setting (they change speed, not results).
+SETTING_IGNORED = ("threads",)
 
 
 class BrokenRunWarning(UserWarning):
@@ -49,6 +63,9 @@ class RunInfo:
         config: the parsed ``config.json``.
         env_id, agent, seed: from the config.
         overrides: the env overrides the run was trained with (may be empty).
+        train, model: ``config["train"]`` and ``config["model"]`` (empty if absent).
+        setting: the settings that tell this run apart from the other runs of its
+            agent read with it (module docstring); set by :func:`read_runs`.
     """
 
     path: Path
@@ -57,6 +74,9 @@ class RunInfo:
     agent: str
     seed: int
     overrides: dict[str, Any] = field(default_factory=dict)
+    train: dict[str, Any] = field(default_factory=dict)
+    model: dict[str, Any] = field(default_factory=dict)
+    setting: str = ""
 
 
 def split_env_id(env_id: str) -> tuple[str | None, str | None, str | None]:
@@ -134,7 +154,9 @@ def read_config(folder: Path) -> RunInfo:
     overrides = config.get("overrides") or {}
     if not isinstance(overrides, dict):
         raise ValueError(f"{CONFIG_FILE} 'overrides' is a {type(overrides).__name__}, not an object")
-    return RunInfo(folder, config, config["env_id"], config["agent"], seed, dict(overrides))
+    # An old config without (or with a malformed) train/model block has no settings to compare.
+    train, model = (config.get(key) if isinstance(config.get(key), dict) else {} for key in ("train", "model"))
+    return RunInfo(folder, config, config["env_id"], config["agent"], seed, dict(overrides), dict(train), dict(model))
 
 
 def read_csv_checked(path: Path, required: Iterable[str]) -> pd.DataFrame:
@@ -183,6 +205,7 @@ def _run_columns(info: RunInfo) -> dict[str, Any]:
         "level": level,
         "scenario": scenario,
         "agent": info.agent,
+        "setting": info.setting,
         "seed": info.seed,
         "overrides": json.dumps(info.overrides, sort_keys=True),
     }
@@ -199,8 +222,43 @@ def _prepend(frame: pd.DataFrame, cols: dict[str, Any]) -> pd.DataFrame:
     return pd.concat([head, frame], axis=1)
 
 
+def _settings(info: RunInfo) -> dict[str, Any]:
+    settings = {k: v for k, v in info.train.items() if k not in SETTING_IGNORED}
+    settings.update({(f"model.{k}" if k in settings else k): v for k, v in info.model.items()})
+    return settings
+
+
+def _plain(value: Any) -> str:
+    if isinstance(value, (dict, list)):
+        return json.dumps(value, sort_keys=True, separators=(",", ":"))
+    return str(value)  # 0.02, True, individual, None: no quotes
+
+
+def setting_labels(infos: list[RunInfo]) -> list[str]:
+    """The ``setting`` of each run of ``infos``, by the rule of the module docstring.
+
+    >>> a = RunInfo(Path("a"), {}, "e", "commnet", 0, train={"reward_mode": "team", "threads": 1})
+    >>> b = RunInfo(Path("b"), {}, "e", "commnet", 1, train={"reward_mode": "individual", "threads": 4})
+    >>> setting_labels([a, b])
+    ['reward_mode=team', 'reward_mode=individual']
+    """
+    settings = [_settings(i) for i in infos]
+    varying: dict[str, list[str]] = {}
+    for agent in {i.agent for i in infos}:
+        mine = [s for i, s in zip(infos, settings) if i.agent == agent]
+        keys = set().union(*mine)
+        # Compare canonical JSON: a missing key is null, and True is not 1.
+        values = {k: {json.dumps(s.get(k), sort_keys=True, default=str) for s in mine} for k in keys}
+        varying[agent] = sorted(k for k in keys if len(values[k]) > 1)
+    return [", ".join(f"{k}={_plain(s.get(k))}" for k in varying[i.agent]) for i, s in zip(infos, settings)]
+
+
 def read_runs(paths) -> list[RunInfo]:
-    """The readable runs at or below ``paths``; broken configs and failed runs are warned and skipped."""
+    """The readable runs at or below ``paths``, with their ``setting`` among them.
+
+    Broken configs and failed runs are warned and skipped (and play no part in the
+    settings of the others).
+    """
     infos = []
     for folder in discover_runs(paths):
         if (folder / FAILED_FILE).exists():
@@ -210,7 +268,8 @@ def read_runs(paths) -> list[RunInfo]:
             infos.append(read_config(folder))
         except ValueError as err:
             _warn(folder, str(err))
-    return infos
+    # After all configs: a run's label depends on every run read with it.
+    return [replace(info, setting=label) for info, label in zip(infos, setting_labels(infos))]
 
 
 def load_runs(paths) -> pd.DataFrame:
@@ -222,7 +281,9 @@ def load_runs(paths) -> pd.DataFrame:
 
     Returns:
         One row per run and epoch: the columns of :data:`RUN_COLUMNS` (``overrides``
-        is the overrides as canonical JSON, for grouping), one column per env
+        is the overrides as canonical JSON, for grouping; ``setting`` the trainer
+        and model settings that vary among the agent's runs, see the module
+        docstring), one column per env
         override (named like the override; ``override_<name>`` if that name is
         taken), then the ``progress.csv`` columns. Sorted by run and epoch. Runs that
         are broken or half-written (config.json missing or invalid, progress.csv

@@ -4,8 +4,11 @@ A run's *final* value of a metric is, by default (``basis="auto"``), the mean ov
 its evaluation episodes on its own training env when ``eval/<env_id>/episodes.csv``
 exists, and otherwise the mean of its last ``k`` epochs of ``progress.csv``. A
 table cell is the mean ± sample std (ddof 1) of the final values over the runs
-(seeds) of one env and agent trained without env overrides; a run with overrides
-is another task and is left out (the caption counts them). Success rates are shown
+(seeds) of one env, agent and trainer setting (:mod:`analysis.runs`) trained
+without env overrides; a run with overrides is another task and is left out (the
+caption counts them). An agent whose runs differ in their settings gets one row
+per setting, labelled e.g. "CommNet (reward_mode=team)", so that different
+experiments are never averaged into one cell. Success rates are shown
 in percent, as in the paper. Each caption says which basis gave the cells and how
 many seeds and epochs they rest on; a cell with no runs shows "—".
 """
@@ -37,7 +40,8 @@ class TableSpec:
         groups: column groups as ``(label, env family)``; the env id of a cell is
             ``f"{family}-{scenario}"``.
         scenarios: ``(scenario, header label)`` in column order, in every group.
-        agents: rows, as agent keys of the run configs (``nc``, ``commnet``...).
+        agents: rows, as agent keys of the run configs (``nc``, ``commnet``...);
+            an agent with runs of several settings gets a row per setting.
         paper: the paper's ``(mean, std)`` per ``(agent, scenario)``, in the units
             shown (percent for success); it sits in the first group only.
         decimals: digits of the mean and of the std.
@@ -133,7 +137,7 @@ def final_metrics(
             without such episodes are then left out).
 
     Returns:
-        Columns ``run, env_id, family, scenario, agent, seed, overrides, success,
+        Columns ``run, env_id, family, scenario, agent, setting, seed, overrides, success,
         steps, reward, basis`` (``"eval"`` or ``"progress"``), ``n`` (episodes or
         epochs averaged) and ``epochs`` (epochs the run trained).
 
@@ -143,7 +147,7 @@ def final_metrics(
     k = _check_k(k)
     if basis not in BASES:
         raise ValueError(f"basis={basis!r}: must be one of {', '.join(BASES)}")
-    keys = ["run", "env_id", "family", "scenario", "agent", "seed", "overrides"]
+    keys = ["run", "env_id", "family", "scenario", "agent", "setting", "seed", "overrides"]
     metrics = ["success", "steps", "reward"]
     columns = [*keys, *metrics, "basis", "n", "epochs"]
     if runs.empty:
@@ -179,9 +183,10 @@ class PaperTable:
 
     Attributes:
         spec: its layout.
-        cells: long form, one row per ``(agent, group, scenario, source)`` with
-            ``source`` in ``ours``/``paper``, and ``mean, std, n_seeds`` (NaN/0
-            where there are no runs); success in percent.
+        cells: long form, one row per ``(agent, setting, group, scenario, source)``
+            with ``source`` in ``ours``/``paper``, and ``mean, std, n_seeds``
+            (NaN/0 where there are no runs); success in percent. The paper's
+            numbers are repeated in every setting row of their agent.
         caption: what the cells are (basis, seeds, epochs, runs left out).
     """
 
@@ -199,10 +204,15 @@ class PaperTable:
                     cols.append((group, scenario, "paper"))
         return cols
 
-    def _cell(self, agent: str, column: tuple[str, str, str]) -> str:
+    def rows(self) -> list[tuple[str, str]]:
+        """``(agent, setting)`` of each row, in order (agents as in the spec, settings sorted)."""
+        return list(self.cells[["agent", "setting"]].drop_duplicates().itertuples(index=False, name=None))
+
+    def _cell(self, agent: str, setting: str, column: tuple[str, str, str]) -> str:
         group, scenario, source = column
         c = self.cells
-        hit = c[(c.agent == agent) & (c.group == group) & (c.scenario == scenario) & (c.source == source)]
+        hit = c[(c.agent == agent) & (c.setting == setting) & (c.group == group) & (c.scenario == scenario)
+                & (c.source == source)]
         if hit.empty or not np.isfinite(hit["mean"].iloc[0]):
             return MISSING
         mean, std = hit["mean"].iloc[0], hit["std"].iloc[0]
@@ -212,10 +222,10 @@ class PaperTable:
         return f"{mean:.{dm}f} ± {std:.{ds}f}"
 
     def wide(self) -> pd.DataFrame:
-        """The table as shown: rows = agents, columns = (group, scenario, source), strings."""
-        cols = self.columns()
-        data = [[self._cell(a, col) for col in cols] for a in self.spec.agents]
-        index = pd.Index([AGENT_NAMES.get(a, a) for a in self.spec.agents], name="agent")
+        """The table as shown: rows = agents (one per setting), columns = (group, scenario, source), strings."""
+        cols, rows = self.columns(), self.rows()
+        data = [[self._cell(a, s, col) for col in cols] for a, s in rows]
+        index = pd.Index([row_label(a, s) for a, s in rows], name="agent")
         return pd.DataFrame(data, index=index, columns=pd.MultiIndex.from_tuples(cols, names=["group", "scenario", "source"]))
 
     def _header(self, column: tuple[str, str, str]) -> str:
@@ -288,6 +298,12 @@ class PaperTable:
         }
 
 
+def row_label(agent: str, setting: str) -> str:
+    """The agent's display name, with its setting in parentheses when it has one."""
+    name = AGENT_NAMES.get(agent, agent)
+    return f"{name} ({setting})" if setting else name
+
+
 def _range(values) -> str:
     values = sorted(set(int(v) for v in values))
     if not values:
@@ -316,22 +332,27 @@ def paper_table(final: pd.DataFrame, key: str, k: int = 10, ddof: int = 1) -> Pa
     left_out = int((mine["overrides"] != "{}").sum())
     used = mine[mine["overrides"] == "{}"]
 
+    agent_of = used["agent"].str.lower()
+    # One row per setting an agent was run with (never averaged across); "" when it has no runs.
+    table_rows = [(agent, setting) for agent in spec.agents
+                  for setting in (sorted(used.loc[agent_of == agent, "setting"].unique()) or [""])]
+
     rows = []
     for group, family in spec.groups:
         for scenario, _ in spec.scenarios:
-            for agent in spec.agents:
-                sel = used[(used["env_id"] == f"{family}-{scenario}") & (used["agent"].str.lower() == agent)]
+            for agent, setting in table_rows:
+                sel = used[(used["env_id"] == f"{family}-{scenario}") & (agent_of == agent) & (used["setting"] == setting)]
                 vals = sel[spec.metric].to_numpy(dtype=float) * scale
                 vals = vals[np.isfinite(vals)]
                 mean = float(vals.mean()) if vals.size else np.nan
                 std = float(vals.std(ddof=ddof)) if vals.size > ddof else np.nan
-                rows.append(dict(agent=agent, group=group, scenario=scenario, source="ours",
+                rows.append(dict(agent=agent, setting=setting, group=group, scenario=scenario, source="ours",
                                  mean=mean, std=std, n_seeds=int(vals.size)))
                 if group == spec.groups[0][0]:
                     pm, ps = spec.paper.get((agent, scenario), (np.nan, np.nan))
-                    rows.append(dict(agent=agent, group=group, scenario=scenario, source="paper",
+                    rows.append(dict(agent=agent, setting=setting, group=group, scenario=scenario, source="paper",
                                      mean=pm, std=ps, n_seeds=0))
-    cells = pd.DataFrame(rows, columns=["agent", "group", "scenario", "source", "mean", "std", "n_seeds"])
+    cells = pd.DataFrame(rows, columns=["agent", "setting", "group", "scenario", "source", "mean", "std", "n_seeds"])
 
     n_eval = int((used["basis"] == "eval").sum())
     n_prog = int((used["basis"] == "progress").sum())
@@ -348,6 +369,8 @@ def paper_table(final: pd.DataFrame, key: str, k: int = 10, ddof: int = 1) -> Pa
     else:
         mine_text = "Ours: no runs yet."
     caption = f"{mine_text} Paper: its Table {key[-1]}. {MISSING} = no runs / no number."
+    if any(setting for _, setting in table_rows):
+        caption += " Runs of one agent with different trainer settings are separate rows."
     if left_out:
         caption += f" {left_out} run(s) with env overrides left out."
     return PaperTable(spec, cells, caption)

@@ -16,8 +16,8 @@ import pytest
 
 from analysis import attention as att
 from analysis import collisions as col
-from analysis.curves import curve_table, plot_learning_curves
-from analysis.report import build_report, evaluation_matrix
+from analysis.curves import curve_table, line_label, plot_learning_curves
+from analysis.report import build_report, evaluation_matrix, evaluation_summary
 from analysis.runs import BrokenRunWarning, discover_runs, load_episodes, load_runs, split_env_id
 from analysis.tables import TABLES, final_metrics, paper_table, paper_tables
 
@@ -26,12 +26,17 @@ EPISODE_HEADER = "episode,seed,success,steps,steps_per_agent,avg_reward,collisio
 EVENT_HEADER = ",".join(col.EVENT_COLUMNS)
 
 
-def make_run(root: Path, name: str, env_id: str, agent: str, seed: int, rows, overrides=None) -> Path:
-    """A run folder with config.json and progress.csv; ``rows`` are (success, steps, reward) per epoch."""
+def make_run(root: Path, name: str, env_id: str, agent: str, seed: int, rows, overrides=None,
+             train=None, model=None) -> Path:
+    """A run folder with config.json and progress.csv; ``rows`` are (success, steps, reward) per epoch.
+
+    ``train`` and ``model`` are added to the config's ``train`` (``{"epochs": len(rows)}``) and ``model`` blocks.
+    """
     run = root / name
     run.mkdir(parents=True)
     config = {"env_id": env_id, "agent": agent, "seed": seed, "overrides": overrides or {},
-              "train": {"epochs": len(rows)}, "model": {}, "obs_dim": 3, "n_agents": 2, "n_actions": 2}
+              "train": {"epochs": len(rows), **(train or {})}, "model": dict(model or {}),
+              "obs_dim": 3, "n_agents": 2, "n_actions": 2}
     (run / "config.json").write_text(json.dumps(config))
     lines = [PROGRESS_HEADER] + [
         f"{e},{100 * e},{10 * e},{s},{st},{r},,0.5,0.1,0.2,{0.5 * e}" for e, (s, st, r) in enumerate(rows, 1)
@@ -193,12 +198,112 @@ def test_evaluation_matrix_train_by_eval_env(pp_runs):
     write_eval(pp_runs / "tj", "grid-junction-easy", [(1, 20, -1.0, 0)])
     m = evaluation_matrix(load_episodes(pp_runs))
     assert list(m.columns) == ["grid-junction-easy", "predator-prey-small", "sumo-junction-easy", "runs"]
-    assert m.loc[("imanet", "predator-prey-small"), "sumo-junction-easy"] == pytest.approx(0.75)  # (0.5 + 1) / 2
-    assert m.loc[("imanet", "predator-prey-small"), "predator-prey-small"] == pytest.approx(0.5)
-    assert m.loc[("imanet", "predator-prey-small"), "runs"] == 2
-    assert np.isnan(m.loc[("nc", "grid-junction-easy"), "sumo-junction-easy"])
+    assert m.loc[("imanet", "", "predator-prey-small"), "sumo-junction-easy"] == pytest.approx(0.75)  # (0.5 + 1) / 2
+    assert m.loc[("imanet", "", "predator-prey-small"), "predator-prey-small"] == pytest.approx(0.5)
+    assert m.loc[("imanet", "", "predator-prey-small"), "runs"] == 2
+    assert np.isnan(m.loc[("nc", "", "grid-junction-easy"), "sumo-junction-easy"])
     with pytest.raises(ValueError, match="metric 'speed'"):
         evaluation_matrix(load_episodes(pp_runs), "speed")
+
+
+# ---------------------------------------------------------------------- settings
+
+
+@pytest.fixture
+def setting_runs(tmp_path):
+    """CommNet on predator-prey-small with two reward modes, two seeds each; two NC runs differing only in threads.
+
+    Final success (k=1, the last epoch): team 0.6 / 0.8 (mean 70 %, sample std 14.1), individual 0.1 / 0.4
+    (mean 25 %, std 21.2); averaged together they would give 47.5 %.
+    """
+    root = tmp_path / "runs"
+    base = {"threads": 1, "entropy_coef": 0.01, "reward_mode": "individual"}
+    for name, seed, mode, rows in [
+        ("team0", 0, "team", [(0.2, 20, -1.0), (0.6, 10, 1.0)]),
+        ("team1", 1, "team", [(0.4, 20, -1.0), (0.8, 6, 2.0)]),
+        ("ind0", 0, "individual", [(0.3, 20, -1.0), (0.1, 18, -0.5)]),
+        ("ind1", 1, "individual", [(0.1, 20, -1.0), (0.4, 14, 0.5)]),
+    ]:
+        make_run(root, name, "predator-prey-small", "commnet", seed, rows,
+                 train={**base, "reward_mode": mode}, model={"hidden_size": 128})
+    for name, seed, threads in [("nc0", 0, 1), ("nc1", 1, 4)]:  # threads change speed, not the setting
+        make_run(root, name, "predator-prey-small", "nc", seed, [(0.5, 10, 1.0)],
+                 train={**base, "threads": threads}, model={"hidden_size": 128})
+    return root
+
+
+def test_setting_labels_the_trainer_settings_that_vary_per_agent(setting_runs):
+    runs = load_runs(setting_runs)
+    labels = runs.groupby("run_name")["setting"].first().to_dict()
+    # NC has reward_mode individual like half of CommNet, but it does not vary among NC's runs: no label.
+    assert labels == {"team0": "reward_mode=team", "team1": "reward_mode=team",
+                      "ind0": "reward_mode=individual", "ind1": "reward_mode=individual", "nc0": "", "nc1": ""}
+    assert list(runs.columns[:10]) == ["run", "run_name", "env_id", "family", "level", "scenario", "agent",
+                                       "setting", "seed", "overrides"]
+    write_eval(setting_runs / "team0", "predator-prey-small", [(1, 4, 1.0, 0)])
+    eps = load_episodes(setting_runs)
+    assert eps["setting"].tolist() == ["reward_mode=team"]  # same label from the episode loader
+    # The label depends on the runs loaded together: a run alone has nothing that varies.
+    assert load_runs(setting_runs / "team0")["setting"].unique().tolist() == [""]
+
+
+def test_paper_table_keeps_settings_in_separate_rows(setting_runs, tmp_path):
+    final = final_metrics(load_runs(setting_runs), k=1)
+    assert "setting" in final.columns
+    table = paper_table(final, "table3", k=1)
+    wide = table.wide()
+    assert wide.index.tolist() == ["CommNet (reward_mode=individual)", "CommNet (reward_mode=team)", "NC", "IMANet"]
+    small = ("Predator-Prey", "small", "ours")
+    assert wide.loc["CommNet (reward_mode=team)", small] == "70.0 ± 14.1"
+    assert wide.loc["CommNet (reward_mode=individual)", small] == "25.0 ± 21.2"
+    assert wide.loc["NC", small] == "50.0 ± 0.0"  # both threads runs in one row
+    for row in ("CommNet (reward_mode=team)", "CommNet (reward_mode=individual)"):  # the paper beside each row
+        assert wide.loc[row, ("Predator-Prey", "small", "paper")] == "99.0 ± 0.9"
+    cell = table.cells.query("agent == 'commnet' and setting == 'reward_mode=team' and scenario == 'small' "
+                             "and source == 'ours'")
+    assert len(cell) == 1 and cell["mean"].item() == pytest.approx(70.0) and cell["n_seeds"].item() == 2
+    assert "different trainer settings are separate rows" in table.caption
+    files = table.write(tmp_path / "out")
+    assert "| CommNet (reward_mode=team) | 70.0 ± 14.1 | 99.0 ± 0.9 |" in files["md"].read_text()
+    assert r"CommNet (reward\_mode=individual) & $25.0 \pm 21.2$ & $99.0 \pm 0.9$" in files["tex"].read_text()
+    cells = pd.read_csv(files["csv"], keep_default_na=False)
+    assert sorted(set(cells["setting"])) == ["", "reward_mode=individual", "reward_mode=team"]
+    assert len(cells) == 4 * 3 * 2  # (agent, setting) rows x sizes x (ours, paper)
+
+
+def test_curves_and_evaluation_keep_settings_apart(setting_runs):
+    runs = load_runs(setting_runs)
+    t = curve_table(runs[runs["agent"] == "commnet"], "success").set_index(["setting", "epoch"])
+    assert t.loc[("reward_mode=team", 2), "mean"] == pytest.approx(0.7)  # (0.6 + 0.8) / 2
+    assert t.loc[("reward_mode=individual", 2), "mean"] == pytest.approx(0.25)  # (0.1 + 0.4) / 2
+    assert t.loc[("reward_mode=team", 2), "n"] == 2 and len(t) == 4
+    assert line_label("imanet", "entropy_coef=0.02", 5) == "IMANet [entropy_coef=0.02] (5 seeds)"
+    assert line_label("nc", "", 1) == "NC (1 seed)"
+    write_eval(setting_runs / "team0", "predator-prey-small", [(1, 4, 1.0, 0)])
+    write_eval(setting_runs / "ind0", "predator-prey-small", [(0, 20, -1.0, 0)])
+    eps = load_episodes(setting_runs)
+    m = evaluation_matrix(eps)
+    assert m.loc[("commnet", "reward_mode=team", "predator-prey-small"), "predator-prey-small"] == 1.0
+    assert m.loc[("commnet", "reward_mode=individual", "predator-prey-small"), "predator-prey-small"] == 0.0
+    summary = evaluation_summary(eps).set_index("run")
+    assert summary["setting"].tolist() == ["reward_mode=individual", "reward_mode=team"]
+
+
+def test_setting_with_a_key_missing_from_an_old_config(tmp_path):
+    make_run(tmp_path, "new", "grid-junction-hard", "imanet", 0, [(0.5, 40, -1.0)],
+             train={"entropy_coef": 0.02}, model={"scale_scores": True})
+    make_run(tmp_path, "old", "grid-junction-hard", "imanet", 1, [(0.1, 40, -3.0)], model={"scale_scores": False})
+    config = json.loads((tmp_path / "old" / "config.json").read_text())
+    del config["model"]  # an old config without a model block
+    (tmp_path / "old" / "config.json").write_text(json.dumps(config))
+    make_run(tmp_path, "older", "grid-junction-hard", "imanet", 2, [(0.2, 40, -2.0)], train={"entropy_coef": 0.1},
+             model={"scale_scores": True})
+    labels = load_runs(tmp_path).groupby("run_name")["setting"].first().to_dict()
+    assert labels == {"new": "entropy_coef=0.02, scale_scores=True",
+                      "old": "entropy_coef=None, scale_scores=None",
+                      "older": "entropy_coef=0.1, scale_scores=True"}
+    table = paper_table(final_metrics(load_runs(tmp_path)), "table5").wide()
+    assert len(table.loc[table.index.str.startswith("IMANet")]) == 3  # three settings, three rows
 
 
 # ---------------------------------------------------------------------- tables
@@ -547,6 +652,7 @@ def test_build_report_index_links_existing_files(pp_runs, tmp_path):
     for ext in ("csv", "parquet"):
         assert (out / "collisions" / "s0" / "sumo-junction-easy" / f"collisions_per_location.{ext}").is_file()
     assert (out / "tables" / "table5.tex").is_file()
+    assert "setting" in pd.read_csv(out / "final.csv").columns and "setting" in pd.read_csv(out / "evaluation.csv")
     # Same files, same report, byte for byte (figures and Parquet included).
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
