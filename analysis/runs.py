@@ -46,8 +46,10 @@ REQUIRED_EPISODES = ("episode", "success", "steps")
 FAMILIES = ("predator-prey", "grid-junction", "sumo-junction")
 #: columns describing a run, first in every frame this module returns.
 RUN_COLUMNS = ("run", "run_name", "env_id", "family", "level", "scenario", "agent", "setting", "seed", "overrides")
-#: config["train"] keys that are not part of a run's setting (they change speed, not results).
-SETTING_IGNORED = ("threads",)
+#: config["train"] keys that are not part of a run's setting: threads changes speed, not
+#: results; num_envs is derived from batch_size and the env's T_max, so it differs between
+#: envs of one sweep without being a choice.
+SETTING_IGNORED = ("threads", "num_envs")
 
 
 class BrokenRunWarning(UserWarning):
