@@ -41,8 +41,10 @@ command, exit code, stderr tail, time), ``logs/<run>.train.stdout|stderr`` (and
 
 A run's processes get their own session: a stop signals the whole group (SUMO's
 worker processes too), and on Linux the kernel ends a run whose sweep died even
-by SIGKILL. ``threads`` bounds torch/OpenMP; a SUMO run with B > 1 envs also has
-B SUMO worker processes, which it does not bound.
+by SIGKILL. ``threads`` bounds torch/OpenMP. A SUMO run keeps its B envs in one libsumo
+simulation in its own process (``batching=copies``, the default), so it needs one
+core like a grid run; only ``--set batching=workers`` adds B SUMO worker
+processes, which ``threads`` (and Ray's ``num_cpus``) do not count.
 """
 
 from __future__ import annotations
