@@ -98,7 +98,9 @@ def plot_learning_curves(
         raise ValueError(f"none of the metrics {', '.join(metrics)} is recorded in the runs of {env_id!r}")
     # One colour per (agent, setting) line, the same in every panel.
     colours = {line: f"C{i}" for i, line in enumerate(sorted(set(zip(sel["agent"], sel["setting"]))))}
-    fig = new_figure(4.2 * len(shown), 3.4)
+    # The legend goes under the panels: labels with settings are too long to sit inside one.
+    ncol = min(3, len(colours))
+    fig = new_figure(4.2 * len(shown), 3.4 + 0.22 * -(-len(colours) // ncol))
     axes = fig.subplots(1, len(shown), squeeze=False)[0]
     for ax, metric in zip(axes, shown):
         table = curve_table(sel, metric, smooth=smooth)
@@ -111,7 +113,7 @@ def plot_learning_curves(
         ax.set_xlabel("epoch")
         ax.set_ylabel(CURVE_METRICS.get(metric, metric))
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize="small")
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=ncol, fontsize="small")
     smooth_note = f", rolling mean of {smooth} epochs" if smooth > 1 else ""
     fig.suptitle(f"{env_id}: mean ± std over seeds{smooth_note}")
     return save_figure(fig, path)
