@@ -10,8 +10,8 @@ Every frame carries a run's ``setting``: runs of one agent and env trained with
 different trainer or model settings are different experiments, and averaging
 them into one table cell or curve would be wrong, so the tables, curves and
 reports group by it. The rule: over all runs read in one call, for each agent
-separately, the settings (every key of ``config["train"]`` except ``threads``,
-which changes speed only, and every key of ``config["model"]``) whose value is
+separately, the settings (every key of ``config["train"]`` except those of
+:data:`SETTING_IGNORED`, and every key of ``config["model"]``) whose value is
 not the same in all runs of that agent; a run's ``setting`` is those keys with
 its own values, sorted by key, as ``"key=value"`` joined by ``", "`` (e.g.
 ``"entropy_coef=0.02, reward_mode=individual"``), and ``""`` when nothing
