@@ -12,6 +12,11 @@
   pairs both report, pairs only SUMO reports, pairs only the grid rule reports;
 - ``matrix``: train env x eval env success rate, one row per agent and train env
   (it shows the full matrix when runs trained on grid and on SUMO are given).
+
+:func:`disagreements` (``compare --trace EPISODES``) replays SUMO episodes one at
+a time and records, for every pair on which SUMO and the grid rule disagree,
+where SUMO had both cars, and sorts them into the cases we found
+(:data:`CASES`).
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ import pandas as pd
 from gridworld.traffic_junction import TrafficJunctionConfig
 from gridworld.junction_layout import LEVELS
 from imanet_sumo import runs
-from imanet_sumo.evaluate import evaluate
+from imanet_sumo.evaluate import _check_compatible, evaluate
 
 #: Columns of the side-by-side table, from episodes.csv.
 METRICS = {"success": "success", "collisions": "collisions/ep", "cars_completed": "cars completed",
@@ -74,6 +79,135 @@ def agreement(sumo_eval_dir: str | Path) -> dict[str, int]:
     grid = _pairs(_read_events(folder / "grid_collision_pairs.csv"))
     return {"sumo": len(sumo), "grid": len(grid), "both": len(sumo & grid),
             "sumo_only": len(sumo - grid), "grid_only": len(grid - sumo)}
+
+
+#: What each disagreement case means (``case`` column of :func:`disagreements`).
+CASES = {
+    "junction_corner": "grid only: one car on a junction's internal lane, the other on an ordinary lane; "
+                       "the grid cell holds both, SUMO's bodies do not touch (e.g. a right turn just out "
+                       "of the junction beside the opposite car's left-turn arc)",
+    "same_lane": "grid only: both cars on one SUMO lane; SUMO checks a car against its lane leader only "
+                 "(3 cars on one spot give 2 SUMO pairs, 3 grid pairs), and reports a car that just "
+                 "joined the lane on top of another one step late",
+    "entry_cell": "SUMO only: one car in the first cell of its route; a car inserted onto a car still "
+                  "in the entry cell overlaps it until one drives on, and the grid rule, checked after "
+                  "the moves and before the arrivals, never sees that",
+    "other": "anything else",
+}
+
+
+def _case(kind: str, a: dict[str, Any], b: dict[str, Any]) -> str:
+    if kind == "grid_only":
+        if a["lane"] and a["lane"] == b["lane"]:
+            return "same_lane"
+        if a["lane"].startswith(":") != b["lane"].startswith(":"):
+            return "junction_corner"
+    elif 0 in (a["cell"], b["cell"]):
+        return "entry_cell"
+    return "other"
+
+
+class _TracedEnv:
+    """A B = 1 SUMO junction env that logs where the cars of each disagreeing pair are."""
+
+    def __init__(self, core):
+        self.core = core
+        self.rows: list[dict[str, Any]] = []
+        self.episode = -1
+        self._prev_grid: set[tuple[int, int]] = set()
+        self._sumo_by_step: dict[int, set[tuple[int, int]]] = {}
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.core, name)
+
+    def reset(self, seed: int | None = None):
+        self.episode += 1
+        self._prev_grid, self._sumo_by_step = set(), {}
+        return self.core.reset(seed=seed)
+
+    def step(self, actions):
+        res = self.core.step(actions)
+        info = res.infos[0]
+        sumo = {(min(e["car_a"], e["car_b"]), max(e["car_a"], e["car_b"])) for e in info["collision_events"]}
+        grid = {(min(p["car_a"], p["car_b"]), max(p["car_a"], p["car_b"])) for p in info["grid_collision_pairs"]}
+        step = int(self.core.t[0])
+        self._sumo_by_step[step] = sumo
+        # A SUMO pair one step after a same-cell pair of the same cars is the same
+        # contact seen over two steps (see the env's docstring), not a disagreement.
+        found = [("grid_only", p) for p in sorted(grid - sumo)]
+        found += [("sumo_only", p) for p in sorted(sumo - grid - self._prev_grid)]
+        self._prev_grid = grid
+        for kind, (i, j) in found:
+            a, b = self.core.car_places([i, j])
+            row = {"episode": self.episode, "step": step, "car_a": i, "car_b": j, "kind": kind,
+                   "case": _case(kind, a, b)}
+            row.update({f"a_{k}": v for k, v in a.items()})
+            row.update({f"b_{k}": v for k, v in b.items()})
+            self.rows.append(row)
+        if bool(res.done[0]):
+            for row in self.rows:
+                if row["episode"] == self.episode and row["kind"] == "grid_only":
+                    pair, t = (row["car_a"], row["car_b"]), row["step"]
+                    row["sumo_adjacent"] = any(pair in self._sumo_by_step.get(t + d, ()) for d in (-1, 1))
+        return res
+
+
+def disagreements(
+    run_dir: str | Path, level: str, episodes: int = 50, seed: int = 0, greedy: bool = False,
+    checkpoint: str = "best",
+) -> pd.DataFrame:
+    """Replay ``episodes`` episodes of ``run_dir`` on ``sumo-junction-<level>`` and
+    record every pair on which SUMO and the grid rule disagree.
+
+    The episodes are those of ``evaluate(run_dir, sumo env, episodes, seed,
+    num_envs=1)`` (same env seeds, same action samples), played one env at a time
+    so that SUMO's cars can be asked where they are.
+
+    Returns:
+        One row per disagreeing pair and decision step: ``episode``, ``step``,
+        ``car_a``, ``car_b``, ``kind`` (``grid_only``: same cell, no SUMO
+        collision; ``sumo_only``: a SUMO collision without a same-cell pair in this
+        step or the one before), ``case`` (:data:`CASES`), ``sumo_adjacent``
+        (grid only: SUMO reports the pair one step before or after) and where
+        SUMO had each car after the step: ``a_lane``, ``a_lane_pos``, ``a_x``,
+        ``a_y``, ``a_route``, ``a_cell`` and the same for ``b_``.
+    """
+    import torch
+
+    from gridworld.core import check_int
+    from imanet_sumo.registry import make_batch_env
+    from imanet_sumo.train import derive_seed, load_model, run_round
+
+    _, sumo_id = eval_envs(level)
+    episodes, seed = check_int("episodes", episodes, 1), check_int("seed", seed, 0)
+    model, config = load_model(run_dir, checkpoint)
+    task = {k: v for k, v in config.get("overrides", {}).items() if k in _TASK_FIELDS}
+    core = make_batch_env(sumo_id, num_envs=1, **task)
+    try:
+        _check_compatible(core, config, sumo_id)
+        env = _TracedEnv(core)
+        with torch.no_grad():
+            for k in range(episodes):
+                # The seeding of evaluate.play_episodes with a batch of one.
+                generator = torch.Generator().manual_seed(derive_seed(seed, k))
+                run_round(model, env, seed + k, generator, greedy=greedy)
+    finally:
+        core.close()
+    columns = ["episode", "step", "car_a", "car_b", "kind", "case", "sumo_adjacent"]
+    frame = pd.DataFrame(env.rows)
+    if frame.empty:
+        return pd.DataFrame(columns=columns)
+    frame["sumo_adjacent"] = frame.get("sumo_adjacent", pd.Series(pd.NA, index=frame.index))
+    rest = [c for c in frame.columns if c not in columns]
+    return frame[columns + rest]
+
+
+def disagreement_cases(frame: pd.DataFrame) -> pd.DataFrame:
+    """Pairs per (kind, case) of a :func:`disagreements` table (with a ``run`` column if given)."""
+    keys = [k for k in ("run", "kind", "case") if k in frame.columns]
+    if frame.empty:
+        return pd.DataFrame(columns=[*keys, "pairs"]).set_index(keys)
+    return frame.groupby(keys).size().rename("pairs").to_frame()
 
 
 def compare(
@@ -132,6 +266,8 @@ def format_tables(tables: dict[str, pd.DataFrame]) -> str:
         + "\n\nSUMO collisions vs grid-rule collisions on SUMO positions (pairs per decision step)\n"
         + tables["agreement"].to_string()
         + "\n\nSuccess rate, train env x eval env\n" + tables["matrix"].to_string(float_format=fmt) + "\n"
+        + ("\nDisagreeing pairs per case (compare --trace; the cases: imanet_sumo.compare.CASES)\n"
+           + tables["cases"].to_string() + "\n" if "cases" in tables else "")
     )
 
 
@@ -144,7 +280,7 @@ def write_tables(tables: dict[str, pd.DataFrame], out_dir: str | Path) -> list[P
         flat = frame.copy()
         flat.columns = [" ".join(c) if isinstance(c, tuple) else str(c) for c in flat.columns]
         path = out / f"{name}.csv"
-        runs.atomic_write_text(path, flat.to_csv())
+        runs.atomic_write_text(path, flat.to_csv(index=not isinstance(flat.index, pd.RangeIndex)))
         written.append(path)
     md = out / "compare.md"
     runs.atomic_write_text(md, "```\n" + format_tables(tables) + "```\n")

@@ -361,6 +361,24 @@ class JunctionPhysics:
         """SUMO ids of this env's cars on the road."""
         return [v for v in self.veh if v is not None]
 
+    def car_places(self, slots: list[int]) -> list[dict[str, Any]]:
+        """Where SUMO has each slot's car now: ``lane`` (SUMO id, with this copy's
+        prefix), ``lane_pos`` (m), ``x``, ``y`` (m, as in a single env), ``route``
+        and ``cell`` (index along the route); a slot without a car on the road
+        gets ``lane`` "" and NaN positions."""
+        out = []
+        for slot in slots:
+            vid = self.veh[slot]
+            if vid is None:
+                out.append({"lane": "", "lane_pos": float("nan"), "x": float("nan"), "y": float("nan"),
+                            "route": "", "cell": -1})
+                continue
+            (lane, pos), = self.sim.lane_positions([vid])
+            x, y = self.sim.position(vid)
+            out.append({"lane": lane, "lane_pos": float(pos), "x": float(x) - self.x_offset, "y": float(y),
+                        "route": self._route_names[self.route[slot]], "cell": int(self.cell[slot])})
+        return out
+
     def begin(self, episode: int) -> None:
         """Forget the cars (the simulation was reloaded or they were removed)."""
         if len(self.tracks) != self.layout.n_routes:
@@ -644,6 +662,16 @@ class SumoJunctionCore(TrafficJunctionCore):
             rc = self.layout.route_cells
             self._flat_cell_list = (rc[..., 0] * self.layout.grid_size + rc[..., 1]).reshape(-1).tolist()
         return self._flat_cell_list
+
+    def car_places(self, slots: list[int]) -> list[dict[str, Any]]:
+        """:meth:`JunctionPhysics.car_places` of env 0 (B = 1: SUMO runs in this process).
+
+        Raises:
+            ValueError: a batch (B > 1), whose cars live in a shared or worker simulation.
+        """
+        if not isinstance(self._physics, LocalBatch) or self.num_envs != 1:
+            raise ValueError(f"car_places needs num_envs=1 (got num_envs={self.num_envs})")
+        return self._physics.envs[0].car_places(slots)
 
     def _metrics(self, b: int) -> dict[str, float]:
         metrics = super()._metrics(b)

@@ -93,6 +93,37 @@ def test_compare_export_and_report_on_a_tiny_run(tiny_sumo_run, tmp_path, capsys
     assert (report / "figures" / "curves_sumo-junction-easy.png").is_file()
 
 
+@pytest.mark.sumo
+def test_compare_trace_finds_exactly_the_disagreements_of_the_evaluation(tiny_sumo_run, tmp_path, capsys):
+    """The traced episodes are evaluate's with one env at a time: the pairs it lists
+    must be exactly the disagreements counted from that evaluation's event files."""
+    from imanet_sumo.compare import CASES, _pairs, _read_events
+    from imanet_sumo.evaluate import evaluate
+
+    run = tiny_sumo_run
+    assert main(["compare", str(run), "--level", "easy", "--episodes", "4", "--trace", "12",
+                 "--seed", "7", "--out", str(tmp_path / "cmp")]) == 0
+    assert "Disagreeing pairs per case" in capsys.readouterr().out
+    found = pd.read_csv(tmp_path / "cmp" / "disagreements.csv", keep_default_na=False)
+    assert set(found["case"]) <= set(CASES) and set(found["kind"]) <= {"grid_only", "sumo_only"}
+
+    evaluate(run, env_id="sumo-junction-easy", episodes=12, seed=7, num_envs=1, save_attention=False)
+    folder = run / "eval" / "sumo-junction-easy"
+    sumo, grid = _pairs(_read_events(folder / "collisions.csv")), _pairs(_read_events(folder / "grid_collision_pairs.csv"))
+    grid_only = grid - sumo
+    sumo_only = {(e, t, a, b) for e, t, a, b in sumo - grid if (e, t - 1, a, b) not in grid}
+    traced = {kind: set(zip(rows["episode"], rows["step"], rows["car_a"], rows["car_b"]))
+              for kind, rows in found.groupby("kind")}
+    assert traced.get("grid_only", set()) == grid_only
+    assert traced.get("sumo_only", set()) == sumo_only
+    assert len(found) > 0  # a barely trained policy disagrees somewhere, or the check above is empty
+    # Every car of a pair is somewhere on SUMO's road, or has just left it (a SUMO-only pair).
+    on_road = found[found["kind"] == "grid_only"]
+    assert (on_road["a_lane"] != "").all() and (on_road["b_lane"] != "").all()
+    assert main(["compare", str(run), "--trace", "-1"]) == 2
+    assert "--trace=-1: must be an integer >= 0" in capsys.readouterr().err
+
+
 def test_report_of_nothing_is_a_clear_error(tmp_path, capsys):
     assert main(["report", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
     assert "error" in capsys.readouterr().err

@@ -21,16 +21,30 @@ def add_parser(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="env seed of episode 0 on both envs (default: 0)")
     p.add_argument("--greedy", action="store_true", help="take the most likely action instead of sampling")
     p.add_argument("--checkpoint", choices=("best", "last"), default="best", help="which weights (default: best)")
+    p.add_argument("--trace", type=int, default=0, metavar="EPISODES",
+                   help="also replay EPISODES SUMO episodes per run, one at a time, and write "
+                   "disagreements.csv: every pair on which SUMO and the grid rule disagree, with "
+                   "where SUMO had both cars and its case (imanet_sumo.compare.CASES); 0: off (default: 0)")
     p.add_argument("--out", default=None, help="folder for the tables (default: compare-LEVEL)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from gridworld.core import check_int
-    from imanet_sumo.compare import compare, format_tables, write_tables
+    import pandas as pd
 
+    from imanet_sumo.compare import compare, disagreement_cases, disagreements, format_tables, write_tables
+
+    trace = check_int("--trace", args.trace, 0)
     tables = compare(args.runs, args.level, episodes=check_int("--episodes", args.episodes, 1),
                      seed=check_int("--seed", args.seed, 0), greedy=args.greedy, checkpoint=args.checkpoint)
+    if trace:
+        frames = [disagreements(run_dir, args.level, episodes=trace, seed=args.seed, greedy=args.greedy,
+                                checkpoint=args.checkpoint).assign(run=label)
+                  for run_dir, label in zip(args.runs, tables["side_by_side"].index)]
+        found = pd.concat(frames, ignore_index=True)
+        tables["disagreements"] = found[["run", *[c for c in found.columns if c != "run"]]]
+        tables["cases"] = disagreement_cases(tables["disagreements"])
     print(format_tables(tables))
     written = write_tables(tables, args.out or f"compare-{args.level}")
     print(f"tables written to {written[-1].parent}/")
