@@ -83,9 +83,10 @@ def agreement(sumo_eval_dir: str | Path) -> dict[str, int]:
 
 #: What each disagreement case means (``case`` column of :func:`disagreements`).
 CASES = {
-    "junction_corner": "grid only: one car on a junction's internal lane, the other on an ordinary lane; "
-                       "the grid cell holds both, SUMO's bodies do not touch (e.g. a right turn just out "
-                       "of the junction beside the opposite car's left-turn arc)",
+    "junction_corner": "grid only: two cars at a junction on different lanes, one on an internal lane or "
+                       "at the very start of its exit lane; the grid cell holds both, SUMO's bodies do not "
+                       "touch (e.g. a right turn just out of the junction beside the opposite car's "
+                       "left-turn arc, centres 4.4 m apart on the hard networks)",
     "same_lane": "grid only: both cars on one SUMO lane; SUMO checks a car against its lane leader only "
                  "(3 cars on one spot give 2 SUMO pairs, 3 grid pairs), and reports a car that just "
                  "joined the lane on top of another one step late",
@@ -100,7 +101,8 @@ def _case(kind: str, a: dict[str, Any], b: dict[str, Any]) -> str:
     if kind == "grid_only":
         if a["lane"] and a["lane"] == b["lane"]:
             return "same_lane"
-        if a["lane"].startswith(":") != b["lane"].startswith(":"):
+        at_junction = [c["lane"].startswith(":") or c["lane_pos"] < 1.0 for c in (a, b)]
+        if a["lane"] and b["lane"] and any(at_junction):
             return "junction_corner"
     elif 0 in (a["cell"], b["cell"]):
         return "entry_cell"
