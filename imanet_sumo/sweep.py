@@ -7,6 +7,7 @@ A sweep file names what to cross and how to train::
     agents = ["nc", "commnet", "imanet"]
     envs = ["predator-prey-small", "predator-prey-medium"]
     seeds = [0, 1, 2, 3, 4]
+    order = "seeds"                       # optional: "envs" (default) or "seeds", see below
 
     [overrides]        # env parameters; a list sweeps its values, a scalar is fixed
     vision = [1, 2]
@@ -22,6 +23,11 @@ A sweep file names what to cross and how to train::
     [quick]            # what --quick changes, for a smoke run
     seeds = [0]
     train = { epochs = 2 }
+
+Runs start in the order env x override set x agent x seed (``order = "envs"``),
+or seed x env x override set x agent (``order = "seeds"``): then a sweep stopped
+part-way has every agent of its first seeds, pairs to compare, rather than all
+seeds of its first agents.
 
 Each run is its own process running the train command (and the evaluate command
 if the file asks for it) in its own folder ``OUT/<env>[+<overrides>]/<agent>/seed-<s>``.
@@ -71,7 +77,8 @@ from typing import Any, Callable, Iterable, Sequence
 BACKENDS = ("local", "ray")
 RAY_INSTALL_HINT = "pip install 'imanet-sumo[ray]'"
 
-_TOP_KEYS = ("name", "out", "agents", "envs", "seeds", "overrides", "train", "evaluate", "quick")
+_TOP_KEYS = ("name", "out", "agents", "envs", "seeds", "order", "overrides", "train", "evaluate", "quick")
+ORDERS = ("envs", "seeds")
 _QUICK_KEYS = ("out", "agents", "envs", "seeds", "overrides", "train", "evaluate")
 # train/evaluate flags that the sweep sets itself for every run
 _SWEEP_TRAIN_FLAGS = ("env", "agent", "seed", "out", "resume", "set", "no_progress")
@@ -115,6 +122,7 @@ class Sweep:
         evaluate: the ``imanet-sumo evaluate`` options, or None for no evaluation.
         eval_envs: env ids to evaluate on; empty means each run's own env.
         source: the file it came from.
+        order: ``"envs"`` or ``"seeds"``, the outermost loop of :meth:`runs`.
     """
 
     name: str
@@ -127,6 +135,7 @@ class Sweep:
     evaluate: dict[str, Any] | None
     eval_envs: tuple[str, ...] = ()
     source: Path | None = None
+    order: str = "envs"
 
     @property
     def epochs(self) -> int:
@@ -134,11 +143,14 @@ class Sweep:
         return int(self.train["epochs"])
 
     def runs(self) -> list[RunSpec]:
-        """The cross product env x override set x agent x seed, in that order."""
-        out = []
-        for env_id, ov, agent, seed in itertools.product(self.envs, self.overrides, self.agents, self.seeds):
-            out.append(RunSpec(env_id, agent, seed, dict(ov), run_name(env_id, agent, seed, ov)))
-        return out
+        """The cross product env x override set x agent x seed, in that order, or
+        with the seed outermost (``order = "seeds"``)."""
+        if self.order == "seeds":
+            combos = [(e, o, a, s) for s, e, o, a in itertools.product(self.seeds, self.envs, self.overrides, self.agents)]
+        else:
+            combos = list(itertools.product(self.envs, self.overrides, self.agents, self.seeds))
+        return [RunSpec(env_id, agent, seed, dict(ov), run_name(env_id, agent, seed, ov))
+                for env_id, ov, agent, seed in combos]
 
     def eval_envs_of(self, run: RunSpec) -> tuple[str, ...]:
         """The env ids ``run`` is evaluated on (none if evaluation is off)."""
@@ -300,6 +312,9 @@ def load_sweep(
     agents = _str_list(source, data["agents"], "agents", known_agents())
     envs = _str_list(source, data["envs"], "envs", ENV_IDS)
     seeds = _seeds(source, data["seeds"])
+    order = data.get("order", "envs")
+    if order not in ORDERS:
+        _fail(source, f"order = {order!r}: must be one of {', '.join(map(repr, ORDERS))}")
     sets = _override_sets(source, data.get("overrides", {}))
     _check_overrides(source, envs, sets)
 
@@ -324,7 +339,7 @@ def load_sweep(
         check_options(source, "evaluate", evaluate, _SWEEP_EVAL_FLAGS)
     return Sweep(
         name=name, out=Path(out_dir), agents=agents, envs=envs, seeds=seeds, overrides=sets,
-        train=train, evaluate=evaluate, eval_envs=eval_envs, source=path,
+        train=train, evaluate=evaluate, eval_envs=eval_envs, source=path, order=order,
     )
 
 

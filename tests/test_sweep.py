@@ -229,6 +229,14 @@ def test_expansion_names_and_quick(tmp_path):
     assert sw.load_sweep(write_sweep(tmp_path, text), out=tmp_path / "x").out == tmp_path / "x"
 
 
+def test_order_seeds_starts_every_agent_of_a_seed_before_the_next_seed(tmp_path):
+    envs_first = sw.load_sweep(write_sweep(tmp_path, TINY)).runs()
+    seeds_first = sw.load_sweep(write_sweep(tmp_path, TINY.replace("seeds = [0, 1]", 'seeds = [0, 1]\norder = "seeds"'))).runs()
+    assert [r.name for r in envs_first] == NAMES  # nc 0, nc 1, imanet 0, imanet 1
+    assert [(r.agent, r.seed) for r in seeds_first] == [("nc", 0), ("imanet", 0), ("nc", 1), ("imanet", 1)]
+    assert sorted(seeds_first, key=lambda r: r.name) == sorted(envs_first, key=lambda r: r.name)  # same runs
+
+
 def test_override_tag_is_safe_and_unique():
     assert sw.override_tag({}) == ""
     assert sw.run_name("grid-junction-easy", "nc", 0, {"p_arrive": 0.3}) == "grid-junction-easy+p_arrive=0.3/nc/seed-0"
@@ -257,6 +265,7 @@ BAD = [  # (text replaced in TINY, replacement, what the error must say)
     ("batch_size = 40", "batch_size = 40\nscale_scores = 1", "[train] scale_scores = 1: a switch, must be true or false"),
     ("episodes = 6", "episods = 6", "[evaluate] unknown option 'episods'"),
     ('out = "OUT"', "", "missing key 'out'"),
+    ("seeds = [0, 1]", 'seeds = [0, 1]\norder = "agents"', "order = 'agents': must be one of 'envs', 'seeds'"),
 ]
 
 
@@ -340,6 +349,7 @@ def test_shipped_paper_sweeps(name):
     }[name]
     assert full.envs == envs
     assert len(full.runs()) == len(envs) * len(agents) * 5
+    assert full.order == "seeds"  # a part-way sweep holds whole seeds, comparable across agents
     quick = sw.load_sweep(path, quick=True)
     assert quick.epochs <= 2 and len(quick.seeds) <= 2 and quick.out != full.out
     assert sw.plan_runs(quick, threads=1)  # every option spelled as the trainer takes it
