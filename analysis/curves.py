@@ -99,8 +99,12 @@ def plot_learning_curves(
     # One colour per (agent, setting) line, the same in every panel.
     colours = {line: f"C{i}" for i, line in enumerate(sorted(set(zip(sel["agent"], sel["setting"]))))}
     # The legend goes under the panels: labels with settings are too long to sit inside one.
-    ncol = min(3, len(colours))
-    fig = new_figure(4.2 * len(shown), 3.4 + 0.22 * -(-len(colours) // ncol))
+    # As many columns as fit the figure's width (about 0.065 in per character at
+    # "small", plus the line sample), so that no label is cut at the edges.
+    width = 4.2 * len(shown)
+    longest = max(len(line_label(a, st, 99)) for a, st in colours)
+    ncol = max(1, min(3, len(colours), int(width // (0.065 * longest + 0.7))))
+    fig = new_figure(width, 3.4 + 0.22 * -(-len(colours) // ncol))
     axes = fig.subplots(1, len(shown), squeeze=False)[0]
     for ax, metric in zip(axes, shown):
         table = curve_table(sel, metric, smooth=smooth)

@@ -289,6 +289,26 @@ def test_curves_and_evaluation_keep_settings_apart(setting_runs):
     assert summary["setting"].tolist() == ["reward_mode=individual", "reward_mode=team"]
 
 
+def test_curve_legend_of_long_settings_fits_inside_the_figure(tmp_path, monkeypatch):
+    import analysis.curves as curves
+
+    for i, (ent, gamma, mode) in enumerate([(0.01, 0.9, "team"), (0.03, 0.9, "individual"),
+                                            (0.1, 1.0, "team"), (0.3, 1.0, "individual")]):
+        make_run(tmp_path, f"r{i}", "predator-prey-small", "commnet", i, [(0.1, 10, -1.0), (0.3, 8, -0.5)],
+                 train={"entropy_coef": ent, "gamma": gamma, "reward_mode": mode})
+    drawn = {}
+    monkeypatch.setattr(curves, "save_figure", lambda fig, path: drawn.setdefault("fig", fig))
+    plot_learning_curves(load_runs(tmp_path), "predator-prey-small", tmp_path / "c.png")
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = drawn["fig"]
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    legend = fig.legends[0].get_window_extent(canvas.get_renderer())
+    assert len(fig.legends[0].get_texts()) == 4
+    assert fig.bbox.x0 <= legend.x0 and legend.x1 <= fig.bbox.x1, "legend cut at the figure's edges"
+
+
 def test_setting_with_a_key_missing_from_an_old_config(tmp_path):
     make_run(tmp_path, "new", "grid-junction-hard", "imanet", 0, [(0.5, 40, -1.0)],
              train={"entropy_coef": 0.02}, model={"scale_scores": True})
