@@ -30,12 +30,18 @@ import pandas as pd
 from gridworld.traffic_junction import TrafficJunctionConfig
 from gridworld.junction_layout import LEVELS
 from imanet_sumo import runs
-from imanet_sumo.evaluate import _check_compatible, evaluate
+from imanet_sumo.evaluate import _open_env, evaluate, play_episodes
 
 #: Columns of the side-by-side table, from episodes.csv.
 METRICS = {"success": "success", "collisions": "collisions/ep", "cars_completed": "cars completed",
            "travel_steps": "travel steps"}
 _TASK_FIELDS = {f.name for f in fields(TrafficJunctionConfig)}
+
+
+def _task_overrides(config: dict[str, Any]) -> dict[str, Any]:
+    """The run's env overrides that change the task itself (``p_arrive``, ``n_max``, ...),
+    which apply on the grid and on SUMO alike."""
+    return {k: v for k, v in config.get("overrides", {}).items() if k in _TASK_FIELDS}
 
 
 def eval_envs(level: str) -> tuple[str, str]:
@@ -109,6 +115,11 @@ def _case(kind: str, a: dict[str, Any], b: dict[str, Any]) -> str:
     return "other"
 
 
+def _slot_pairs(records: list[dict[str, Any]]) -> set[tuple[int, int]]:
+    """(lower slot, higher slot) of each pair record (``car_a``, ``car_b``) of one step."""
+    return {(min(r["car_a"], r["car_b"]), max(r["car_a"], r["car_b"])) for r in records}
+
+
 class _TracedEnv:
     """A B = 1 SUMO junction env that logs where the cars of each disagreeing pair are."""
 
@@ -116,6 +127,7 @@ class _TracedEnv:
         self.core = core
         self.rows: list[dict[str, Any]] = []
         self.episode = -1
+        self._episode_start = 0  # index in rows of this episode's first row
         self._prev_grid: set[tuple[int, int]] = set()
         self._sumo_by_step: dict[int, set[tuple[int, int]]] = {}
 
@@ -124,14 +136,14 @@ class _TracedEnv:
 
     def reset(self, seed: int | None = None):
         self.episode += 1
+        self._episode_start = len(self.rows)
         self._prev_grid, self._sumo_by_step = set(), {}
         return self.core.reset(seed=seed)
 
     def step(self, actions):
         res = self.core.step(actions)
         info = res.infos[0]
-        sumo = {(min(e["car_a"], e["car_b"]), max(e["car_a"], e["car_b"])) for e in info["collision_events"]}
-        grid = {(min(p["car_a"], p["car_b"]), max(p["car_a"], p["car_b"])) for p in info["grid_collision_pairs"]}
+        sumo, grid = (_slot_pairs(info[key]) for key in ("collision_events", "grid_collision_pairs"))
         step = int(self.core.t[0])
         self._sumo_by_step[step] = sumo
         # A SUMO pair one step after a same-cell pair of the same cars is the same
@@ -142,13 +154,13 @@ class _TracedEnv:
         for kind, (i, j) in found:
             a, b = self.core.car_places([i, j])
             row = {"episode": self.episode, "step": step, "car_a": i, "car_b": j, "kind": kind,
-                   "case": _case(kind, a, b)}
+                   "case": _case(kind, a, b), "sumo_adjacent": None}  # set for grid_only at the episode's end
             row.update({f"a_{k}": v for k, v in a.items()})
             row.update({f"b_{k}": v for k, v in b.items()})
             self.rows.append(row)
         if bool(res.done[0]):
-            for row in self.rows:
-                if row["episode"] == self.episode and row["kind"] == "grid_only":
+            for row in self.rows[self._episode_start:]:
+                if row["kind"] == "grid_only":
                     pair, t = (row["car_a"], row["car_b"]), row["step"]
                     row["sumo_adjacent"] = any(pair in self._sumo_by_step.get(t + d, ()) for d in (-1, 1))
         return res
@@ -174,34 +186,23 @@ def disagreements(
         SUMO had each car after the step: ``a_lane``, ``a_lane_pos``, ``a_x``,
         ``a_y``, ``a_route``, ``a_cell`` and the same for ``b_``.
     """
-    import torch
-
     from gridworld.core import check_int
-    from imanet_sumo.registry import make_batch_env
-    from imanet_sumo.train import derive_seed, load_model, run_round
+    from imanet_sumo.train import load_model
 
     _, sumo_id = eval_envs(level)
     episodes, seed = check_int("episodes", episodes, 1), check_int("seed", seed, 0)
     model, config = load_model(run_dir, checkpoint)
-    task = {k: v for k, v in config.get("overrides", {}).items() if k in _TASK_FIELDS}
-    core = make_batch_env(sumo_id, num_envs=1, **task)
+    core, _, _ = _open_env(config, sumo_id, _task_overrides(config), num_envs=1)
+    env = _TracedEnv(core)
     try:
-        _check_compatible(core, config, sumo_id)
-        env = _TracedEnv(core)
-        with torch.no_grad():
-            for k in range(episodes):
-                # The seeding of evaluate.play_episodes with a batch of one.
-                generator = torch.Generator().manual_seed(derive_seed(seed, k))
-                run_round(model, env, seed + k, generator, greedy=greedy)
+        play_episodes(model, env, episodes, seed, greedy)  # evaluate's episodes, batch of one
     finally:
         core.close()
     columns = ["episode", "step", "car_a", "car_b", "kind", "case", "sumo_adjacent"]
     frame = pd.DataFrame(env.rows)
     if frame.empty:
         return pd.DataFrame(columns=columns)
-    frame["sumo_adjacent"] = frame.get("sumo_adjacent", pd.Series(pd.NA, index=frame.index))
-    rest = [c for c in frame.columns if c not in columns]
-    return frame[columns + rest]
+    return frame[columns + [c for c in frame.columns if c not in columns]]
 
 
 def disagreement_cases(frame: pd.DataFrame) -> pd.DataFrame:
@@ -232,7 +233,7 @@ def compare(
     side, agree = [], []
     for run_dir in map(Path, run_dirs):
         config = runs.load_config(run_dir)
-        task = {k: v for k, v in config.get("overrides", {}).items() if k in _TASK_FIELDS}
+        task = _task_overrides(config)
         row: dict[str, Any] = {"run": _label(config), "agent": config["agent"], "train_env": config["env_id"],
                                "seed": config["seed"]}
         for env_id in (grid_id, sumo_id):
