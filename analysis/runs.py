@@ -43,7 +43,7 @@ REQUIRED_PROGRESS = ("epoch", "success", "steps", "reward")
 #: episodes.csv columns an evaluation must have to be usable.
 REQUIRED_EPISODES = ("episode", "success", "steps")
 #: env families, by the prefix of their env ids (imanet_sumo/registry.py).
-FAMILIES = ("predator-prey", "grid-junction", "sumo-junction")
+FAMILIES = ("predator-prey", "grid-junction", "sumo-junction", "sumo-kinematic")
 #: columns describing a run, first in every frame this module returns.
 RUN_COLUMNS = ("run", "run_name", "env_id", "family", "level", "scenario", "agent", "setting", "seed", "overrides")
 #: config["train"] keys that are not part of a run's setting: threads changes speed, not

@@ -185,12 +185,12 @@ def copies(env_id: str, num_envs: int, steps: int, seed: int) -> dict:
     one simulation takes its SUMO steps once for all of them.
     """
     from imanet_sumo.registry import env_spec
-    from imanet_sumo.sumo_junction import PhysicsSpec, SumoJunctionConfig
-    from imanet_sumo.sumo_workers import copies_network, copy_prefix
+    from imanet_sumo.sumo_junction import physics_spec
+    from networks.cache import copies_network, copy_prefix
 
     # The very network files the batched env runs on, so floor and env do the same SUMO work.
-    config = SumoJunctionConfig(**env_spec(env_id).defaults)
-    net, rou, _ = copies_network(PhysicsSpec.from_config(config), num_envs)
+    spec = physics_spec(env_spec(env_id).config())
+    net, rou, _ = copies_network(spec.level, spec.net_file, spec.route_file, spec.cells_file, num_envs)
     prefixes = [copy_prefix(b) for b in range(num_envs)]
 
     per_step = []  # per env: its calls, cut into decision steps (each ends with "advance")

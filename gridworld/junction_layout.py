@@ -426,6 +426,40 @@ def _few_car_ones(layout: Layout, obs_layout: ObsLayout, cars: list[int], n: int
     return ones
 
 
+def speed_features(layout: Layout, obs_layout: ObsLayout, alive: np.ndarray, route: np.ndarray,
+                   progress: np.ndarray, speed: np.ndarray) -> np.ndarray:
+    """The ``obs_speed`` part of a SUMO car's observation, [B, N, 1 + (2v+1)^2] float32.
+
+    Feature 0 is the car's own speed; then, in the window's row-major order of
+    :class:`ObsLayout`, the highest speed among the *other* cars in each window
+    cell (0 where there is none or the cell is off the road). ``speed`` [B, N]
+    is already normalised (speed / lane speed); dead slots get zeros.
+    """
+    b, n = alive.shape
+    width = obs_layout.window ** 2
+    out = np.zeros((b, n, 1 + width), dtype=np.float32)
+    if not alive.any():
+        return out
+    pos_cell, window_cells = _obs_tables(layout.level, layout.grid_size, obs_layout.vision)
+    l_max = layout.route_cells.shape[1]
+    cell = pos_cell[route * l_max + np.clip(progress, 0, l_max - 1)]  # [B, N] road cell id
+    spd = np.where(alive, speed, 0.0).astype(np.float32)
+    out[..., 0] = spd
+    # Highest speed per (env, road cell), one spare bin per env for off-road window cells.
+    bins = layout.n_cells + 1
+    flat = (np.arange(b)[:, None] * bins + cell)[alive]
+    top = np.zeros(b * bins, dtype=np.float32)
+    np.maximum.at(top, flat, spd[alive])
+    env = np.broadcast_to(np.arange(b)[:, None, None] * bins, (b, n, 1))
+    out[..., 1:] = top[env + window_cells[cell]]
+    # The centre square is the car's own cell: only the others count there.
+    same = (cell[:, :, None] == cell[:, None, :]) & alive[:, :, None] & alive[:, None, :]
+    same &= ~np.eye(n, dtype=bool)[None]
+    out[..., 1 + width // 2] = np.where(same, spd[:, None, :], 0.0).max(axis=2)
+    out[~alive] = 0.0
+    return out
+
+
 def same_cell_collisions(cells: np.ndarray, alive: np.ndarray, grid_size: int) -> np.ndarray:
     """Grid-rule collisions: per car, how many other live cars share its cell.
 

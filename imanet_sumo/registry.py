@@ -22,7 +22,8 @@ class EnvSpec:
 
     Attributes:
         env_id: e.g. ``"grid-junction-easy"``.
-        family: ``predator-prey``, ``grid-junction`` or ``sumo-junction``.
+        family: ``predator-prey``, ``grid-junction``, ``sumo-junction`` (SUMO,
+            cell dynamics) or ``sumo-kinematic`` (SUMO's vehicle dynamics).
         module: module holding ``config_cls`` and ``core_cls`` (imported lazily, so
             the grid envs work without SUMO installed).
         config_cls: name of the frozen config dataclass in ``module``.
@@ -89,13 +90,21 @@ def _build_specs() -> dict[str, EnvSpec]:
         specs[f"sumo-junction-{level}"] = EnvSpec(
             f"sumo-junction-{level}", "sumo-junction", "imanet_sumo.sumo_junction",
             "SumoJunctionConfig", "SumoJunctionCore", defaults,
-            f"SUMO Traffic Junction {level}: {g}x{g} layout, N_max {n}, p_arrive {p}, T_max {t}",
+            f"SUMO Traffic Junction {level}: {g}x{g} layout, N_max {n}, p_arrive {p}, T_max {t}; one cell per step",
+        )
+        specs[f"sumo-kinematic-{level}"] = EnvSpec(
+            f"sumo-kinematic-{level}", "sumo-kinematic", "imanet_sumo.sumo_junction",
+            "SumoJunctionConfig", "SumoJunctionCore", {**defaults, "dynamics": "kinematic"},
+            f"SUMO Traffic Junction {level}: {g}x{g} layout, N_max {n}, p_arrive {p}, T_max {t}; "
+            "SUMO's vehicle dynamics (accel 2.6, decel 4.5 m/s^2)",
         )
     return specs
 
 
 SPECS: dict[str, EnvSpec] = _build_specs()
 ENV_IDS: tuple[str, ...] = tuple(SPECS)
+#: The env families that run SUMO.
+SUMO_FAMILIES = ("sumo-junction", "sumo-kinematic")
 
 
 def env_spec(env_id: str) -> EnvSpec:

@@ -43,8 +43,12 @@ BACKENDS = ("libsumo", "traci")
 
 # Speed mode 32 keeps only bit 5 ("disregard right of way within intersections"):
 # no safe speed, no acceleration/deceleration limits, no right of way, no red
-# lights. Lane-change mode 0: no lane changes of any kind.
+# lights: a set speed applies at once. KINEMATIC_SPEED_MODE adds bits 1 and 2
+# (regard the vehicle type's maximum acceleration and deceleration), so a set
+# speed is approached within those limits and still nothing else is regarded.
+# Lane-change mode 0: no lane changes of any kind.
 SPEED_MODE = 32
+KINEMATIC_SPEED_MODE = 32 | 2 | 4
 LANE_CHANGE_MODE = 0
 
 PREFLIGHT_TIMEOUT_S = 60
@@ -178,6 +182,10 @@ class SumoSim:
             subprocess over a socket; needed for ``sumo-gui``).
         gui: run ``sumo-gui`` (TraCI backend only).
         extra_options: more SUMO command-line options, appended as given.
+        ssm: put SUMO's SSM device on every vehicle with these settings
+            (:mod:`imanet_sumo.ssm`); each (re)load writes a new output file and
+            :attr:`finished_ssm_file` names the complete one of the simulation
+            the (re)load ended.
     """
 
     def __init__(
@@ -189,6 +197,7 @@ class SumoSim:
         backend: str = "libsumo",
         gui: bool = False,
         extra_options: Sequence[str] = (),
+        ssm=None,
     ):
         if backend not in BACKENDS:
             raise ValueError(f"backend={backend!r}: must be one of {', '.join(BACKENDS)}")
@@ -204,6 +213,11 @@ class SumoSim:
         self.crashed = False
         self._api: Any = None  # the libsumo module or a traci Connection while live
         self._label: str | None = None
+        self.ssm = ssm
+        self._ssm_dir: str | None = None
+        self._loads = 0  # (re)loads so far: which of the two SSM files is being written
+        self.finished_ssm_file: Path | None = None
+        self._types: dict[str, tuple[str, float, float]] = {}  # vehicle types to create on each load
 
     # ------------------------------------------------------------- lifecycle
 
@@ -212,8 +226,17 @@ class SumoSim:
         """True while a simulation is running (started, not closed, not crashed)."""
         return self._api is not None and not self.crashed
 
-    def options(self, seed: int) -> list[str]:
-        """The SUMO command-line options (without the binary) for ``seed``."""
+    def ssm_file(self, index: int | None = None) -> Path:
+        """SSM output file ``index`` (0 or 1) of this simulation; None: the preflight's."""
+        if self._ssm_dir is None:
+            import tempfile
+
+            self._ssm_dir = tempfile.mkdtemp(prefix="imanet-sumo-ssm-")
+        return Path(self._ssm_dir) / ("preflight.xml" if index is None else f"ssm-{index}.xml")
+
+    def options(self, seed: int, ssm_index: int | None = None) -> list[str]:
+        """The SUMO command-line options (without the binary) for ``seed``
+        (and with the SSM device, output file ``ssm_index``)."""
         opts = [
             "--net-file", str(self.net_file),
             "--route-files", str(self.route_file),
@@ -230,6 +253,8 @@ class SumoSim:
         ]
         if self.gui:
             opts += ["--start", "true", "--quit-on-end", "true"]
+        if self.ssm is not None:
+            opts += self.ssm.options(self.ssm_file(ssm_index))
         return opts + list(self.extra_options)
 
     def start(self, seed: int) -> None:
@@ -243,7 +268,7 @@ class SumoSim:
             SumoInstanceError: another libsumo simulation is live in this process.
         """
         seed = int(seed)
-        opts = self.options(seed)
+        opts = self.options(seed, self._loads % 2)
         if self.crashed:
             self.close()
         if self._api is None:
@@ -255,11 +280,33 @@ class SumoSim:
                 self._start_libsumo(opts)
             else:
                 self._start_traci(opts)
+            self.finished_ssm_file = None
         else:
             # Both libsumo (the module) and a TraCI Connection offer load(args).
             self._call("reload", lambda api: api.load(opts))
+            # The reload ended the previous simulation, which closed its SSM file.
+            self.finished_ssm_file = self.ssm_file((self._loads - 1) % 2) if self.ssm is not None else None
+        self._loads += 1
         self.seed = seed
         self._serial = 0
+        for type_id, (base, accel, decel) in self._types.items():
+            self._create_type(type_id, base, accel, decel)
+
+    def define_type(self, type_id: str, base: str, accel: float, decel: float) -> None:
+        """A vehicle type ``type_id``: ``base`` with these acceleration and deceleration
+        limits (m/s^2); made now if the simulation runs, and again after every (re)load."""
+        self._types[type_id] = (base, float(accel), float(decel))
+        if self.live:
+            self._create_type(type_id, base, float(accel), float(decel))
+
+    def _create_type(self, type_id: str, base: str, accel: float, decel: float) -> None:
+        def run(api):
+            vt = api.vehicletype
+            vt.copy(base, type_id)
+            vt.setAccel(type_id, accel)
+            vt.setDecel(type_id, decel)
+            vt.setEmergencyDecel(type_id, decel)
+        self._call("vehicletype", run)
 
     def _start_libsumo(self, opts: list[str]) -> None:
         global _LIBSUMO_OWNER
@@ -318,12 +365,19 @@ class SumoSim:
         global _LIBSUMO_OWNER
         api, self._api = self._api, None
         self.crashed = False
+        if api is not None:
+            try:
+                api.close()
+            except Exception:  # noqa: BLE001 - a dead simulation cannot be closed cleanly
+                pass
+        if self._ssm_dir is not None:
+            import shutil
+
+            shutil.rmtree(self._ssm_dir, ignore_errors=True)
+            self._ssm_dir = None
+            self.finished_ssm_file = None
         if api is None:
             return
-        try:
-            api.close()
-        except Exception:  # noqa: BLE001 - a dead simulation cannot be closed cleanly
-            pass
         if self.backend == "libsumo" and _LIBSUMO_OWNER is not None and _LIBSUMO_OWNER() is self:
             _LIBSUMO_OWNER = None
 
@@ -369,14 +423,17 @@ class SumoSim:
         return f"{tag}.{self._serial}"
 
     def insert(self, veh_id: str, route_id: str, lane_id: str, lane_pos: float, type_id: str = "car",
-               color: tuple[int, int, int] | None = None) -> str | None:
+               color: tuple[int, int, int] | None = None, speed: float = 0.0,
+               speed_mode: int = SPEED_MODE) -> str | None:
         """Put a vehicle on the road now: ``lane_pos`` metres along ``lane_id``.
 
         The vehicle is added with ``depart="now"`` and then placed by ``moveTo``,
         which inserts it at once (SUMO's ordinary insertion would wait for a safe
         gap, while a Traffic Junction car enters when drawn). Speed mode and
-        lane-change mode are set so it ignores SUMO's safety rules. ``color``
-        (RGB) paints it, for the GUI.
+        lane-change mode are set so it ignores SUMO's safety rules (``speed_mode``:
+        :data:`SPEED_MODE` or :data:`KINEMATIC_SPEED_MODE`); it starts at
+        ``speed`` (m/s) and is held there until told otherwise. ``color`` (RGB)
+        paints it, for the GUI.
 
         Returns:
             None on success, else SUMO's reason for refusing the vehicle (the
@@ -392,9 +449,11 @@ class SumoSim:
             return f"{type(err).__name__}: {err}"
         try:
             api.vehicle.moveTo(veh_id, lane_id, float(lane_pos))
-            api.vehicle.setSpeedMode(veh_id, SPEED_MODE)
+            api.vehicle.setSpeedMode(veh_id, speed_mode)
             api.vehicle.setLaneChangeMode(veh_id, LANE_CHANGE_MODE)
-            api.vehicle.setSpeed(veh_id, 0.0)
+            if speed:
+                api.vehicle.setPreviousSpeed(veh_id, float(speed))  # its speed now, not only a target
+            api.vehicle.setSpeed(veh_id, float(speed))
             if color is not None:
                 api.vehicle.setColor(veh_id, (*color, 255))
         except Exception as err:  # noqa: BLE001 - refused placement
@@ -452,6 +511,17 @@ class SumoSim:
                 arrived.update(get_arrived())
             return list(collisions.values()), arrived
         return self._call("simulationStep", run)
+
+    def speeds(self, veh_ids: Sequence[str]) -> list[float]:
+        """Current speeds (m/s)."""
+        return self._call("getSpeed", lambda api: [api.vehicle.getSpeed(v) for v in veh_ids])
+
+    def set_previous_speeds(self, veh_ids: Sequence[str], speeds: Sequence[float]) -> None:
+        """Set each vehicle's current speed (m/s) as if it had driven at it (no acceleration limit)."""
+        def run(api):
+            for v, s in zip(veh_ids, speeds):
+                api.vehicle.setPreviousSpeed(v, s)
+        self._call("setPreviousSpeed", run)
 
     def distances(self, veh_ids: Sequence[str]) -> list[float]:
         """Odometer readings (m driven since insertion, as SUMO counts them)."""

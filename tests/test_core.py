@@ -62,7 +62,8 @@ def test_validation_messages_name_the_value(call, message):
 
 def test_env_ids_cover_every_task():
     expected = {f"predator-prey-{s}" for s in ("small", "medium", "large", "sparse", "normal", "crowded")}
-    expected |= {f"{f}-junction-{lv}" for f in ("grid", "sumo") for lv in ("easy", "medium", "hard")}
+    expected |= {f"{f}-{lv}" for f in ("grid-junction", "sumo-junction", "sumo-kinematic")
+                 for lv in ("easy", "medium", "hard")}
     assert set(ENV_IDS) == expected
 
 

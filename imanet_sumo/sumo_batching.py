@@ -1,20 +1,24 @@
-"""Batched SUMO Traffic Junctions: B envs' physics, two ways.
+"""Batches of SUMO Traffic Junction physics behind one small interface.
 
-libsumo runs one simulation per process, so a batch of B envs needs either
+A batch of B envs' physics (:class:`imanet_sumo.sumo_physics.JunctionPhysics`)
+offers ``reset(seeds, episode)``, ``enter(per_env, step)``, ``move(forward,
+running, step) -> (progress, d, events, speed)``, ``finish(envs) -> {b:
+conflicts}`` and ``close()``. Three ways, chosen by :func:`make_batch`:
 
+- :class:`LocalBatch`: each env its own simulation in this process (B = 1 with
+  libsumo, which runs one simulation per process; any B with TraCI);
 - :class:`CopiesBatch`: one simulation of a network made of B copies of the
-  level's network side by side (ids prefixed ``c<b>_``, 50 m apart, so cars of
-  different envs never meet), all in this process; or
+  level's network side by side (:func:`networks.cache.copies_network`), all in
+  this process (the default for B > 1);
 - :class:`WorkerBatch`: B worker processes, one SUMO each.
 
-Either way only the physics is batched here; slots, arrivals, rewards, metrics
-and observations stay in the batch core (the grid code), so env b of a batch
-equals a single env seeded ``s + b`` (SUMO draws no random numbers for these
-cars: every speed is set by the env).
+Only the physics is batched; slots, arrivals, rewards, metrics and observations
+stay in the batch core (the grid code), so env b of a batch equals a single env
+seeded ``s + b`` (SUMO draws no random numbers for these cars).
 
 Which one is the default (``SumoJunctionConfig.batching``) was chosen by
-measurement (``benchmarks.sumo_throughput.batched``, 2-core machine shared with
-other jobs, the trainer's batch sizes): sumo-junction-easy at B = 25, copies
+measurement (``benchmarks.sumo_throughput``, 2-core machine shared with other
+jobs, the trainer's batch sizes): sumo-junction-easy at B = 25, copies
 10300-11200 env-steps/s against 4000-4100 for workers; sumo-junction-hard at
 B = 7, 3300-3900 against 1900-2400; start-up 0.3 s against 10 s. The copies do
 the same SUMO work with no inter-process traffic. Workers step their
@@ -42,7 +46,10 @@ from typing import Any
 
 import numpy as np
 
-from imanet_sumo.sumo_sim import SumoCrashError, SumoError, SumoInstanceError, SumoSim, SumoStartError, parse_options
+from networks.cache import copies_network, copy_prefix
+from imanet_sumo.ssm import read_conflicts
+from imanet_sumo.sumo_physics import JunctionPhysics, PhysicsSpec, prepare_sim, start_sim
+from imanet_sumo.sumo_sim import SumoCrashError, SumoError, SumoInstanceError, SumoStartError
 
 # Exceptions a worker may send back, re-raised in the parent as the same type.
 _ERRORS = {cls.__name__: cls for cls in (ValueError, FileNotFoundError, SumoError, SumoStartError,
@@ -50,10 +57,51 @@ _ERRORS = {cls.__name__: cls for cls in (ValueError, FileNotFoundError, SumoErro
 _POLL_S = 1.0  # how often a waiting parent checks that the worker is still alive
 
 
+def _empty_moves(shape) -> tuple:
+    """``move``'s result for B envs of which none moved."""
+    return (np.zeros(shape, dtype=np.int64), np.zeros(shape, dtype=np.int64), [[] for _ in range(shape[0])],
+            np.zeros(shape, dtype=np.float64))
+
+
+def _put(out: tuple, b: int, res: tuple) -> None:
+    """Write env b's ``JunctionPhysics.move`` result into a batch's ``move`` result."""
+    out[0][b], out[1][b], out[2][b], out[3][b] = res
+
+
+class LocalBatch:
+    """B envs' physics in this process, each its own simulation (B = 1 with libsumo; any B with TraCI)."""
+
+    def __init__(self, spec: PhysicsSpec, num_envs: int):
+        self.envs = [JunctionPhysics(spec) for _ in range(num_envs)]
+
+    def reset(self, seeds: list[int | None], episode: np.ndarray) -> None:
+        for env, seed, ep in zip(self.envs, seeds, episode):
+            env.reset(seed, int(ep))
+
+    def enter(self, per_env: dict[int, tuple[list[int], list[int]]], step: np.ndarray) -> dict[int, list[dict]]:
+        return {b: self.envs[b].enter(slots, routes, int(step[b])) for b, (slots, routes) in per_env.items()}
+
+    def move(self, forward: np.ndarray, running: np.ndarray, step: np.ndarray):
+        if len(self.envs) == 1:  # the common case, without the batch bookkeeping
+            if not running[0]:
+                return _empty_moves(forward.shape)
+            progress, d, events, speed = self.envs[0].move(forward[0], int(step[0]))
+            return progress[None], d[None], [events], speed[None]
+        out = _empty_moves(forward.shape)
+        for b in np.flatnonzero(running):
+            _put(out, b, self.envs[b].move(forward[b], int(step[b])))
+        return out
+
+    def finish(self, envs: np.ndarray) -> dict[int, list[dict]]:
+        return {b: self.envs[b].finish() for b in np.flatnonzero(envs).tolist()}
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
 def _worker_main(conn: Connection) -> None:
     """Serve commands for one env's physics until told to close."""
-    from imanet_sumo.sumo_junction import JunctionPhysics
-
     physics = JunctionPhysics(conn.recv())
     try:
         while True:
@@ -75,7 +123,7 @@ def _worker_main(conn: Connection) -> None:
 
 
 class _Worker:
-    """One worker process (``python -m imanet_sumo.sumo_workers``) and its socket.
+    """One worker process (``python -m imanet_sumo.sumo_batching``) and its socket.
 
     A plain subprocess rather than ``multiprocessing``: spawn would re-import the
     caller's ``__main__`` in every worker (breaking scripts without a main guard)
@@ -89,7 +137,7 @@ class _Worker:
         root = str(Path(__file__).resolve().parents[1])  # importable even when not installed
         env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "imanet_sumo.sumo_workers", str(theirs.fileno())],
+            [sys.executable, "-m", "imanet_sumo.sumo_batching", str(theirs.fileno())],
             pass_fds=[theirs.fileno()], env=env, stdin=subprocess.DEVNULL,
         )
         theirs.close()
@@ -160,7 +208,7 @@ class WorkerBatch:
     """B envs' SUMO physics, one worker process each (same interface as ``LocalBatch``).
 
     Args:
-        spec: the :class:`~imanet_sumo.sumo_junction.PhysicsSpec` every worker runs.
+        spec: the :class:`~imanet_sumo.sumo_physics.PhysicsSpec` every worker runs.
         num_envs: B.
     """
 
@@ -209,126 +257,41 @@ class WorkerBatch:
 
     def move(self, forward: np.ndarray, running: np.ndarray, step: np.ndarray):
         args = [(forward[b], int(step[b])) if running[b] else None for b in range(len(self.workers))]
-        results = self._all("move", args)
-        progress = np.zeros(forward.shape, dtype=np.int64)
-        d = np.zeros(forward.shape, dtype=np.int64)
-        events: list[list[dict]] = [[] for _ in self.workers]
-        for b, res in enumerate(results):
+        out = _empty_moves(forward.shape)
+        for b, res in enumerate(self._all("move", args)):
             if res is not None:
-                progress[b], d[b], events[b] = res
-        return progress, d, events
+                _put(out, b, res)
+        return out
+
+    def finish(self, envs: np.ndarray) -> dict[int, list[dict]]:
+        results = self._all("finish", [() if envs[b] else None for b in range(len(self.workers))])
+        return {b: results[b] for b in np.flatnonzero(envs).tolist()}
 
     def close(self) -> None:
         self._finalizer()
 
 
-# ------------------------------------------------------------ network copies
-
-COPY_GAP_M = 50.0  # free space between two copies of the network
-
-
-def copy_prefix(b: int) -> str:
-    """Id prefix of env b's copy of the network."""
-    return f"c{b}_"
-
-
-def copies_network(spec, num_envs: int) -> tuple[Path, Path, float]:
-    """The network and routes files of ``num_envs`` copies of ``spec``'s level (cached).
-
-    Built from the same plan as the shipped network (:func:`networks.generate.plan`)
-    with every node, edge and route id prefixed and each copy shifted east; the
-    lane lengths of every copy are checked against the original's tracks.
-
-    Returns:
-        ``(net_file, route_file, span)``: span = metres between two copies' origins.
-    """
-    import shutil
-    import tempfile
-    import xml.etree.ElementTree as ET
-
-    import networks
-    from networks.generate import Plan, plan, run_netconvert, write_plain
-
-    tracks = networks.load_tracks(spec.cells_file)
-    cell_length = float(ET.parse(spec.cells_file).getroot().get("cellLength"))
-    base = plan(spec.level, cell_length)
-    span = max(x for _, x, _, _ in base.nodes) + COPY_GAP_M
-    import hashlib
-
-    from imanet_sumo.sumo_junction import generator_version
-
-    # The copies follow the generator's code and the original's files: a change of either rebuilds them.
-    source_hash = hashlib.sha1(Path(spec.net_file).read_bytes() + Path(spec.route_file).read_bytes()).hexdigest()[:8]
-    root = Path(tempfile.gettempdir()) / f"imanet-sumo-networks-{os.getuid()}" / "copies"
-    target = root / f"{spec.level}-L{cell_length:g}-B{num_envs}-{generator_version()}{source_hash}"
-    net, rou = target / "copies.net.xml", target / "copies.rou.xml"
-    if net.is_file() and rou.is_file():
-        return net, rou, span
-    root.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=root))
-    try:
-        prefixes = [copy_prefix(b) for b in range(num_envs)]
-        combined = Plan(
-            level=spec.level, cell_length=base.cell_length,
-            nodes=tuple((p + i, x + k * span, y, t) for k, p in enumerate(prefixes) for i, x, y, t in base.nodes),
-            edges=tuple((p + e, p + a, p + z) for p in prefixes for e, a, z in base.edges),
-            connections=tuple((p + a, p + z) for p in prefixes for a, z in base.connections),
-            route_edges=(),
-        )
-        run_netconvert(write_plain(combined, tmp), tmp / net.name)
-        lengths = {el.get("id"): float(el.get("length")) for el in ET.parse(tmp / net.name).getroot().iter("lane")}
-        for p in prefixes:
-            for t in tracks:
-                for lane, length in zip(t.lanes, t.lane_length):
-                    got = lengths.get(":" + p + lane[1:] if lane.startswith(":") else p + lane)
-                    if got is None or abs(got - length) > 0.011:
-                        raise RuntimeError(f"network copy {p}: lane {lane} is {got} m, the original {length} m")
-        source = ET.parse(spec.route_file).getroot()
-        routes = ET.Element("routes")
-        routes.extend(source.iter("vType"))
-        for p in prefixes:
-            for r in source.iter("route"):
-                ET.SubElement(routes, "route", {"id": p + r.get("id"),
-                                                "edges": " ".join(p + e for e in r.get("edges").split())})
-        ET.ElementTree(routes).write(tmp / rou.name, encoding="UTF-8", xml_declaration=True)
-        try:
-            os.replace(tmp, target)  # atomic: a reader sees all files or none
-        except OSError:
-            if not net.is_file():  # not a concurrent build of the same files
-                raise
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-    return net, rou, span
-
-
 class CopiesBatch:
-    """B envs' SUMO physics in one simulation of B network copies (interface of ``LocalBatch``).
+    """B envs' SUMO physics in one simulation of B network copies (the interface of :class:`LocalBatch`).
 
     The SUMO seed of the batch is env 0's (``seed``); nothing here depends on it.
 
     Args:
-        spec: the :class:`~imanet_sumo.sumo_junction.PhysicsSpec` of one env.
+        spec: the :class:`~imanet_sumo.sumo_physics.PhysicsSpec` of one env.
         num_envs: B.
     """
 
-    def __init__(self, spec, num_envs: int):
-        from imanet_sumo.sumo_junction import JunctionPhysics
-
-        net, rou, span = copies_network(spec, num_envs)
-        self.sim = SumoSim(net, rou, step_length=spec.step_length, backend=spec.backend, gui=spec.gui,
-                           extra_options=parse_options(spec.sumo_options))
+    def __init__(self, spec: PhysicsSpec, num_envs: int):
+        net, rou, span = copies_network(spec.level, spec.net_file, spec.route_file, spec.cells_file, num_envs)
+        self.sim = spec.make_sim(str(net), str(rou))
         self.substeps = spec.substeps
         self.envs = [JunctionPhysics(spec, sim=self.sim, prefix=copy_prefix(b), x_offset=b * span)
                      for b in range(num_envs)]
+        self._fresh = False
 
     def reset(self, seeds: list[int | None], episode: np.ndarray) -> None:
-        from imanet_sumo.sumo_junction import start_sim
-
-        if seeds[0] is not None or not self.sim.live:
-            start_sim(self.sim, seeds[0])
-        else:
-            self.sim.remove([v for env in self.envs for v in env.vehicles()])
+        prepare_sim(self.sim, seeds[0], self._fresh, [v for env in self.envs for v in env.vehicles()])
+        self._fresh = False
         for env, ep in zip(self.envs, episode):
             env.begin(int(ep))
 
@@ -336,19 +299,45 @@ class CopiesBatch:
         return {b: self.envs[b].enter(slots, routes, int(step[b])) for b, (slots, routes) in per_env.items()}
 
     def move(self, forward: np.ndarray, running: np.ndarray, step: np.ndarray):
-        progress = np.zeros(forward.shape, dtype=np.int64)
-        d = np.zeros(forward.shape, dtype=np.int64)
-        events: list[list[dict]] = [[] for _ in self.envs]
+        out = _empty_moves(forward.shape)
         for b, env in enumerate(self.envs):
             # A finished env's cars stop where they are while the others drive on.
             env.command(forward[b] if running[b] else np.zeros(forward.shape[1], dtype=bool))
         collisions, arrived = self.sim.advance(self.substeps)
         for b in np.flatnonzero(running):
-            progress[b], d[b], events[b] = self.envs[b].settle(collisions, arrived, int(step[b]))
-        return progress, d, events
+            _put(out, b, self.envs[b].settle(collisions, arrived, int(step[b])))
+        return out
+
+    def finish(self, envs: np.ndarray) -> dict[int, list[dict]]:
+        """The envs' conflicts; all envs of the one simulation end their episodes together."""
+        if self.sim.ssm is None:
+            return {b: [] for b in np.flatnonzero(envs).tolist()}
+        if not envs.all():
+            raise RuntimeError("network copies share one simulation: their episodes must end together")
+        start_sim(self.sim, self.sim.seed)
+        self._fresh = True
+        conflicts = read_conflicts(self.sim.finished_ssm_file)
+        return {b: env.conflict_records(conflicts) for b, env in enumerate(self.envs)}
 
     def close(self) -> None:
         self.sim.close()
+
+
+BATCHINGS = ("copies", "workers")
+
+
+def make_batch(spec: PhysicsSpec, num_envs: int, batching: str, copies_allowed: bool = True):
+    """The physics of ``num_envs`` envs of ``spec``, run the ``batching`` way where it applies.
+
+    B = 1, or any B over TraCI (a SUMO server per env), is a :class:`LocalBatch`;
+    libsumo B > 1 is a :class:`CopiesBatch` (``batching="copies"``, where the
+    network can be copied) or a :class:`WorkerBatch`.
+    """
+    if num_envs > 1 and batching == "copies" and copies_allowed:
+        return CopiesBatch(spec, num_envs)
+    if num_envs > 1 and spec.backend == "libsumo":
+        return WorkerBatch(spec, num_envs)
+    return LocalBatch(spec, num_envs)
 
 
 if __name__ == "__main__":
