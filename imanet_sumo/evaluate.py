@@ -8,7 +8,9 @@
 - ``summary.json``: mean and std of every metric, and what was evaluated;
 - ``collisions.csv``: one row per collision event, where the env reports them in
   ``infos[b]["collision_events"]`` (the SUMO junctions); other list-valued extras
-  go to ``<key>.csv``;
+  go to ``<key>.csv``, among them ``conflicts.csv``: one row per SSM conflict
+  (SUMO envs are evaluated with their SSM device on, ``ssm=True``, unless the
+  overrides say otherwise);
 - ``attention.npz``: IMANet's attention weights of every step (see
   :func:`collect_attention`).
 
@@ -29,7 +31,7 @@ import torch
 from gridworld.core import check_int
 from imanet_sumo import runs
 from imanet_sumo.agents import BaseAgent
-from imanet_sumo.registry import make_batch_env
+from imanet_sumo.registry import SUMO_FAMILIES, env_spec, make_batch_env
 from imanet_sumo.train import derive_seed, load_model, run_round
 
 #: The per-episode extra whose events go to ``collisions.csv``.
@@ -106,6 +108,8 @@ def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_
     if overrides is None:
         # The run's own env overrides apply only to the env it was trained on.
         overrides = run_config["overrides"] if env_id == run_config["env_id"] else {}
+    if env_spec(env_id).family in SUMO_FAMILIES and "ssm" not in overrides:
+        overrides = {**overrides, "ssm": True}  # near misses are part of every SUMO evaluation
     env = make_batch_env(env_id, num_envs=num_envs, **overrides)
     try:
         _check_compatible(env, run_config, env_id)
