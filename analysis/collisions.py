@@ -9,7 +9,7 @@ NA where the file lacks them, and extra columns are kept):
 ==============  ==========================================================
 episode         evaluation episode (as in episodes.csv)
 step            decision step of the episode (0-based)
-sumo_time       SUMO simulation time of the report, seconds
+sumo_time       SUMO seconds since the episode started, at the report
 junction        SUMO junction id; empty on a plain lane (derived from an
                 internal lane id ``:<junction>_<link>_<lane>`` when absent)
 lane            SUMO lane id where it happened

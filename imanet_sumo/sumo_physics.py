@@ -399,7 +399,8 @@ class JunctionPhysics:
     def _event(self, c, a: int, b: int, step: int) -> dict[str, Any]:
         lane = self._unprefix(c.lane)
         return {
-            "episode": self.episode, "step": step, "sumo_time": c.time, "junction": _junction_of(lane), "lane": lane,
+            "episode": self.episode, "step": step, "sumo_time": c.time - self.t0,  # seconds into the episode
+            "junction": _junction_of(lane), "lane": lane,
             "x": c.x - self.x_offset, "y": c.y, "car_a": a, "car_b": b,
             "route_a": self._route_names[self.route[a]], "route_b": self._route_names[self.route[b]],
             "speed_a": c.collider_speed, "speed_b": c.victim_speed, "type": c.kind,
