@@ -30,6 +30,15 @@ The names of the SUMO env's event dicts (``car_a/car_b``, ``route_a/route_b``,
 Added here: ``location`` (the junction id, or ``lane <id>`` off junctions),
 ``location_kind`` (``junction`` / ``lane``) and ``route_pair`` (the two routes,
 sorted, joined by `` + ``).
+
+Near misses: SUMO evaluations with the SSM device also write
+``eval/<env_id>/conflicts.csv``, one row per SSM conflict (columns of
+:meth:`imanet_sumo.sumo_physics.JunctionPhysics.conflict_records`: ``episode,
+step, end_step, begin, end, car_a, car_b, route_a, route_b, junction, kind,
+min_ttc, pet, max_drac, x, y``). :func:`read_conflicts` / :func:`load_conflicts`
+read them with the same ``location``, ``location_kind`` (``junction`` /
+``road``) and ``route_pair`` columns, and :func:`conflict_stats` gives the same
+aggregates as for collisions (per episode, junction, route pair and step).
 """
 
 from __future__ import annotations
@@ -45,6 +54,11 @@ from analysis._io import new_figure, save_figure, write_table
 from analysis.runs import EVAL_DIR, BrokenRunWarning, _prepend, _run_columns, read_runs, split_env_id
 
 COLLISIONS_FILE = "collisions.csv"
+CONFLICTS_FILE = "conflicts.csv"
+CONFLICT_COLUMNS = ("episode", "step", "end_step", "begin", "end", "car_a", "car_b", "route_a", "route_b",
+                    "junction", "kind", "min_ttc", "pet", "max_drac", "x", "y")
+_CONFLICT_NUMERIC = ("episode", "step", "end_step", "begin", "end", "car_a", "car_b", "min_ttc", "pet",
+                     "max_drac", "x", "y")
 EVENT_COLUMNS = (
     "episode", "step", "sumo_time", "junction", "lane", "x", "y", "collider", "victim",
     "collider_route", "victim_route", "collider_speed", "victim_speed", "sumo_type",
@@ -95,10 +109,27 @@ def normalise_events(events: pd.DataFrame) -> pd.DataFrame:
     on_junction = out["junction"].notna()
     out["location_kind"] = np.where(on_junction, "junction", "lane")
     out["location"] = np.where(on_junction, out["junction"].astype(str), "lane " + out["lane"].astype(str))
-    a = out["collider_route"].astype(object).fillna("?").astype(str)
-    b = out["victim_route"].astype(object).fillna("?").astype(str)
-    out["route_pair"] = np.where(a <= b, a + " + " + b, b + " + " + a)
+    out["route_pair"] = _route_pair(out["collider_route"], out["victim_route"])
     return out
+
+
+def _load_tables(paths, file_name: str, reader, empty) -> pd.DataFrame:
+    """Every ``eval/*/<file_name>`` of the runs at ``paths``, read by ``reader``, with the run columns."""
+    frames = []
+    for info in read_runs(paths):
+        for path in sorted((info.path / EVAL_DIR).glob(f"*/{file_name}")):
+            eval_env = path.parent.name
+            try:
+                events = reader(path)
+            except ValueError as err:
+                warnings.warn(f"skipping {str(path)!r}: {err}", BrokenRunWarning, stacklevel=2)
+                continue
+            cols = _run_columns(info)
+            cols.update(train_env=info.env_id, eval_env=eval_env, eval_level=split_env_id(eval_env)[1])
+            frames.append(_prepend(events, cols))
+    if not frames:
+        return empty().assign(run=None, eval_env=None)
+    return pd.concat(frames, ignore_index=True).sort_values(["run", "eval_env", "episode", "step"], kind="stable", ignore_index=True)
 
 
 def load_collisions(paths) -> pd.DataFrame:
@@ -111,21 +142,27 @@ def load_collisions(paths) -> pd.DataFrame:
         collisions; an empty, truncated or corrupt one is skipped with a
         :class:`~analysis.runs.BrokenRunWarning`.
     """
-    frames = []
-    for info in read_runs(paths):
-        for path in sorted((info.path / EVAL_DIR).glob(f"*/{COLLISIONS_FILE}")):
-            eval_env = path.parent.name
-            try:
-                events = read_events(path)
-            except ValueError as err:
-                warnings.warn(f"skipping {str(path)!r}: {err}", BrokenRunWarning, stacklevel=2)
-                continue
-            cols = _run_columns(info)
-            cols.update(train_env=info.env_id, eval_env=eval_env, eval_level=split_env_id(eval_env)[1])
-            frames.append(_prepend(events, cols))
-    if not frames:
-        return normalise_events(pd.DataFrame(columns=list(REQUIRED_EVENTS))).assign(run=None, eval_env=None)
-    return pd.concat(frames, ignore_index=True).sort_values(["run", "eval_env", "episode", "step"], kind="stable", ignore_index=True)
+    return _load_tables(paths, COLLISIONS_FILE, read_events,
+                        lambda: normalise_events(pd.DataFrame(columns=list(REQUIRED_EVENTS))))
+
+
+def load_conflicts(paths) -> pd.DataFrame:
+    """Every SSM conflict in ``eval/*/conflicts.csv`` of the runs at ``paths`` (as :func:`load_collisions`)."""
+    return _load_tables(paths, CONFLICTS_FILE, read_conflicts,
+                        lambda: normalise_conflicts(pd.DataFrame(columns=list(REQUIRED_EVENTS))))
+
+
+def _read_csv(path: Path) -> pd.DataFrame:
+    """A CSV this project wrote, refusing an empty, truncated or corrupt one with a clear ValueError."""
+    text = path.read_text(encoding="utf-8", errors="replace")
+    if not text.strip():
+        raise ValueError(f"{path.name} is empty (not even a header)")
+    if not text.endswith("\n"):
+        raise ValueError(f"{path.name} is truncated (last line has no newline)")
+    try:
+        return pd.read_csv(path)
+    except pd.errors.ParserError as err:
+        raise ValueError(f"{path.name} is corrupt ({err})") from None
 
 
 def read_events(path: str | os.PathLike) -> pd.DataFrame:
@@ -135,20 +172,46 @@ def read_events(path: str | os.PathLike) -> pd.DataFrame:
         ValueError: the file is empty, truncated (no final newline), or lacks
             ``episode``/``step``.
     """
-    path = Path(path)
-    text = path.read_text(encoding="utf-8", errors="replace")
-    if not text.strip():
-        raise ValueError(f"{path.name} is empty (not even a header)")
-    if not text.endswith("\n"):
-        raise ValueError(f"{path.name} is truncated (last line has no newline)")
-    try:
-        frame = pd.read_csv(path)
-    except pd.errors.ParserError as err:
-        raise ValueError(f"{path.name} is corrupt ({err})") from None
-    return normalise_events(frame)
+    return normalise_events(_read_csv(Path(path)))
 
 
-def collisions_per_episode(events: pd.DataFrame, episodes: pd.DataFrame | None = None) -> pd.DataFrame:
+def _route_pair(a: pd.Series, b: pd.Series) -> np.ndarray:
+    a = a.astype(object).fillna("?").astype(str)
+    b = b.astype(object).fillna("?").astype(str)
+    return np.where(a <= b, a + " + " + b, b + " + " + a)
+
+
+def normalise_conflicts(conflicts: pd.DataFrame) -> pd.DataFrame:
+    """Give a conflict table every column of :data:`CONFLICT_COLUMNS` plus ``location``
+    (the junction, or ``road``), ``location_kind`` (``junction`` / ``road``) and ``route_pair``.
+
+    Raises:
+        ValueError: ``episode`` or ``step`` is missing.
+    """
+    missing = [c for c in REQUIRED_EVENTS if c not in conflicts.columns]
+    if missing:
+        raise ValueError(f"conflicts lack column(s) {', '.join(missing)}; required: {', '.join(REQUIRED_EVENTS)}")
+    out = conflicts.copy()
+    for col in CONFLICT_COLUMNS:
+        if col not in out.columns:
+            out[col] = np.nan if col in _CONFLICT_NUMERIC else None
+    for col in _CONFLICT_NUMERIC:
+        out[col] = pd.to_numeric(out[col], errors="coerce")
+    junction = out["junction"].astype(object)
+    on_junction = junction.notna() & (junction.astype(str) != "")
+    out["location_kind"] = np.where(on_junction, "junction", "road")
+    out["location"] = np.where(on_junction, junction.astype(str), "road")
+    out["route_pair"] = _route_pair(out["route_a"], out["route_b"])
+    return out
+
+
+def read_conflicts(path: str | os.PathLike) -> pd.DataFrame:
+    """One conflicts.csv, normalised (:func:`normalise_conflicts`); errors as :func:`read_events`."""
+    return normalise_conflicts(_read_csv(Path(path)))
+
+
+def collisions_per_episode(events: pd.DataFrame, episodes: pd.DataFrame | None = None,
+                           count: str = "collisions") -> pd.DataFrame:
     """Collision events of each episode: columns ``episode, collisions``.
 
     Args:
@@ -157,38 +220,40 @@ def collisions_per_episode(events: pd.DataFrame, episodes: pd.DataFrame | None =
             that episodes without collisions count 0; without it only episodes with
             collisions appear. When it has the env's ``collisions`` metric, that is
             added as ``metric_collisions``, so missing events show up.
+        count: the name of the counted things (``conflicts`` for SSM conflicts:
+            columns ``conflicts`` and ``metric_conflicts``), also in the functions below.
     """
     counts = events.groupby("episode").size()
     if episodes is not None:
         counts = counts.reindex(sorted(set(pd.to_numeric(episodes["episode"])) | set(counts.index)), fill_value=0)
-    out = counts.rename("collisions").rename_axis("episode").reset_index()
-    out["collisions"] = out["collisions"].astype(int)
-    if episodes is not None and "collisions" in episodes.columns:
-        metric = pd.to_numeric(episodes["collisions"], errors="coerce").groupby(pd.to_numeric(episodes["episode"])).sum()
-        out["metric_collisions"] = out["episode"].map(metric)
+    out = counts.rename(count).rename_axis("episode").reset_index()
+    out[count] = out[count].astype(int)
+    if episodes is not None and count in episodes.columns:
+        metric = pd.to_numeric(episodes[count], errors="coerce").groupby(pd.to_numeric(episodes["episode"])).sum()
+        out[f"metric_{count}"] = out["episode"].map(metric)
     return out
 
 
-def collisions_per_location(events: pd.DataFrame) -> pd.DataFrame:
+def collisions_per_location(events: pd.DataFrame, count: str = "collisions") -> pd.DataFrame:
     """Collisions per junction (or lane): ``location, location_kind, collisions, episodes, share``.
 
     ``episodes`` counts the episodes with a collision there, ``share`` the fraction
     of all collisions; sorted by collisions, most first.
     """
     g = events.groupby(["location", "location_kind"], sort=True)
-    out = pd.DataFrame({"collisions": g.size(), "episodes": g["episode"].nunique()}).reset_index()
-    out["share"] = out["collisions"] / max(len(events), 1)
-    return out.sort_values(["collisions", "location"], ascending=[False, True], kind="stable", ignore_index=True)
+    out = pd.DataFrame({count: g.size(), "episodes": g["episode"].nunique()}).reset_index()
+    out["share"] = out[count] / max(len(events), 1)
+    return out.sort_values([count, "location"], ascending=[False, True], kind="stable", ignore_index=True)
 
 
-def collisions_per_route_pair(events: pd.DataFrame) -> pd.DataFrame:
+def collisions_per_route_pair(events: pd.DataFrame, count: str = "collisions") -> pd.DataFrame:
     """Collisions per unordered pair of routes: ``route_pair, collisions, share``, most first."""
-    out = events.groupby("route_pair", sort=True).size().rename("collisions").reset_index()
-    out["share"] = out["collisions"] / max(len(events), 1)
-    return out.sort_values(["collisions", "route_pair"], ascending=[False, True], kind="stable", ignore_index=True)
+    out = events.groupby("route_pair", sort=True).size().rename(count).reset_index()
+    out["share"] = out[count] / max(len(events), 1)
+    return out.sort_values([count, "route_pair"], ascending=[False, True], kind="stable", ignore_index=True)
 
 
-def collisions_per_step(events: pd.DataFrame, n_episodes: int | None = None) -> pd.DataFrame:
+def collisions_per_step(events: pd.DataFrame, n_episodes: int | None = None, count: str = "collisions") -> pd.DataFrame:
     """Collisions per decision step of the episode: ``step, collisions, per_episode``.
 
     Args:
@@ -204,52 +269,97 @@ def collisions_per_step(events: pd.DataFrame, n_episodes: int | None = None) -> 
     counts = events.groupby("step").size()
     if len(counts):
         counts = counts.reindex(range(int(counts.index.min()), int(counts.index.max()) + 1), fill_value=0)
-    out = counts.rename("collisions").rename_axis("step").reset_index()
-    out["collisions"] = out["collisions"].astype(int)
-    out["per_episode"] = out["collisions"] / n_episodes if n_episodes else np.nan
+    out = counts.rename(count).rename_axis("step").reset_index()
+    out[count] = out[count].astype(int)
+    out["per_episode"] = out[count] / n_episodes if n_episodes else np.nan
     return out
 
 
-def collision_stats(events: pd.DataFrame, episodes: pd.DataFrame | None = None) -> dict[str, pd.DataFrame]:
+def collision_stats(events: pd.DataFrame, episodes: pd.DataFrame | None = None,
+                    count: str = "collisions") -> dict[str, pd.DataFrame]:
     """The event table and every aggregate of one evaluation, keyed by table name.
 
     Keys: ``events``, ``per_episode``, ``per_location``, ``per_route_pair``,
-    ``per_step``.
+    ``per_step``. ``count="conflicts"`` for a conflict table (:func:`conflict_stats`).
     """
     n_ep = int(pd.to_numeric(episodes["episode"]).nunique()) if episodes is not None and len(episodes) else None
     return {
         "events": events,
-        "per_episode": collisions_per_episode(events, episodes),
-        "per_location": collisions_per_location(events),
-        "per_route_pair": collisions_per_route_pair(events),
-        "per_step": collisions_per_step(events, n_ep),
+        "per_episode": collisions_per_episode(events, episodes, count),
+        "per_location": collisions_per_location(events, count),
+        "per_route_pair": collisions_per_route_pair(events, count),
+        "per_step": collisions_per_step(events, n_ep, count),
     }
 
 
-def export_collision_stats(stats: dict[str, pd.DataFrame], out_dir: str | os.PathLike, formats=(".csv", ".parquet")) -> dict[str, list[Path]]:
-    """Write each table of :func:`collision_stats` as ``collisions_<name><ext>`` per format."""
+def conflict_stats(conflicts: pd.DataFrame, episodes: pd.DataFrame | None = None) -> dict[str, pd.DataFrame]:
+    """:func:`collision_stats` of a conflict table (columns named ``conflicts``)."""
+    return collision_stats(conflicts, episodes, count="conflicts")
+
+
+def export_collision_stats(stats: dict[str, pd.DataFrame], out_dir: str | os.PathLike, formats=(".csv", ".parquet"),
+                           prefix: str = "collisions") -> dict[str, list[Path]]:
+    """Write each table of :func:`collision_stats` as ``<prefix>_<name><ext>`` per format."""
     out = Path(out_dir)
     written: dict[str, list[Path]] = {}
     for name, frame in stats.items():
-        written[name] = [write_table(frame, out / f"collisions_{name}{ext}") for ext in formats]
+        written[name] = [write_table(frame, out / f"{prefix}_{name}{ext}") for ext in formats]
     return written
 
 
-def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, eval_env: str | None = None) -> Path:
-    """Write every collision event of ``run_dir`` to ``out_file`` (CSV or Parquet by extension).
+def conflicts_path(out_file: str | os.PathLike) -> Path:
+    """Where :func:`export_collisions` puts the conflicts beside ``out_file``: ``<stem>_conflicts<ext>``."""
+    out_file = Path(out_file)
+    return out_file.with_name(f"{out_file.stem}_conflicts{out_file.suffix}")
+
+
+def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, eval_env: str | None = None,
+                      stats_dir: str | os.PathLike | None = None) -> list[Path]:
+    """Write every collision event of ``run_dir`` to ``out_file`` (CSV or Parquet by extension),
+    and its SSM conflicts, where it has any, to :func:`conflicts_path` of it.
 
     Args:
         eval_env: keep only this evaluation env (default: all of the run's).
+        stats_dir: also write the aggregates of collisions and conflicts per
+            episode, location, route pair and step there
+            (``collisions_<table>`` / ``conflicts_<table>``, CSV and Parquet).
+
+    Returns:
+        The files written.
 
     Raises:
-        ValueError: bad extension, or ``eval_env`` has no collisions.csv in the run.
+        ValueError: bad extension, a run without SUMO evaluations, or
+            ``eval_env`` not among them.
     """
-    events = load_collisions(run_dir)
+    infos = read_runs([run_dir])
+    sumo_evals = sorted(p.name for info in infos for p in (info.path / EVAL_DIR).glob("*")
+                        if p.is_dir() and split_env_id(p.name)[0] in ("sumo-junction", "sumo-kinematic"))
+    if not sumo_evals:
+        raise ValueError(f"{str(run_dir)!r} has no SUMO evaluation (eval/sumo-*): nothing to export; "
+                         "run 'imanet-sumo evaluate RUN --env sumo-junction-<level>' first")
+    if eval_env is not None and eval_env not in sumo_evals:
+        raise ValueError(f"eval_env {eval_env!r}: not a SUMO evaluation of {str(run_dir)!r}; "
+                         f"it has {', '.join(sumo_evals)}")
+    suffix = Path(out_file).suffix
+    if suffix not in (".csv", ".parquet"):
+        raise ValueError(f"out file {str(out_file)!r}: extension {suffix!r}, must be .csv or .parquet")
+    events, conflicts = load_collisions(run_dir), load_conflicts(run_dir)
     if eval_env is not None:
-        if eval_env not in set(events["eval_env"]):
-            raise ValueError(f"eval_env {eval_env!r} has no {COLLISIONS_FILE} under {str(run_dir)!r}")
         events = events[events["eval_env"] == eval_env]
-    return write_table(events.reset_index(drop=True), out_file)
+        conflicts = conflicts[conflicts["eval_env"] == eval_env]
+    written = [write_table(events.reset_index(drop=True), out_file)]
+    if len(conflicts):
+        written.append(write_table(conflicts.reset_index(drop=True), conflicts_path(out_file)))
+    if stats_dir is not None:
+        for env in [eval_env] if eval_env else sumo_evals:
+            folder = Path(run_dir) / EVAL_DIR / env
+            eps = pd.read_csv(folder / "episodes.csv") if (folder / "episodes.csv").is_file() else None
+            for table, prefix, stats in ((events, "collisions", collision_stats),
+                                         (conflicts, "conflicts", conflict_stats)):
+                for paths in export_collision_stats(stats(table[table["eval_env"] == env], eps),
+                                                    Path(stats_dir) / env, prefix=prefix).values():
+                    written += paths
+    return written
 
 
 def plot_collision_map(
@@ -258,8 +368,10 @@ def plot_collision_map(
     path: str | os.PathLike,
     bin_m: float = 4.0,
     title: str | None = None,
+    count: str = "collisions",
 ) -> Path:
-    """Draw the SUMO network (lane shapes from ``net_file``) with a heatmap of collision places.
+    """Draw the SUMO network (lane shapes from ``net_file``) with a heatmap of collision places
+    (``count="conflicts"``: of SSM conflicts).
 
     Args:
         net_file: a ``.net.xml`` (read with sumolib, internal lanes included).
@@ -296,7 +408,7 @@ def plot_collision_map(
         gridsize = (max(1, round((xmax - xmin) / bin_m)), max(1, round((ymax - ymin) / bin_m)))
         hb = ax.hexbin(pts["x"], pts["y"], gridsize=gridsize, extent=(xmin, xmax, ymin, ymax), mincnt=1,
                        cmap="inferno_r", alpha=0.85, zorder=3)
-        fig.colorbar(hb, ax=ax, label="collisions per hexagon", shrink=0.8)
+        fig.colorbar(hb, ax=ax, label=f"{count} per hexagon", shrink=0.8)
         if len(pts) <= 100:  # a few events: mark each; many would hide the heatmap
             ax.scatter(pts["x"], pts["y"], s=8, marker="x", color="k", lw=0.8, zorder=4)
     ax.set_aspect("equal")
@@ -306,5 +418,5 @@ def plot_collision_map(
     ax.set_ylabel("y (m)")
     dropped = len(events) - len(pts)
     note = f", {dropped} without position" if dropped else ""
-    ax.set_title(title or f"{Path(net_file).name}: {len(pts)} collisions{note}")
+    ax.set_title(title or f"{Path(net_file).name}: {len(pts)} {count}{note}")
     return save_figure(fig, path)

@@ -8,8 +8,9 @@
     evaluation_matrix.csv          success, train env x eval env (when several eval envs)
     tables/table{1,3,4,5}.{md,tex,csv}
     figures/curves_<env_id>.png    learning curves per training env
-    figures/collisions_<run>_<env>.png, figures/attention_<run>_<env>.png
-    collisions/<run>/<env>/collisions_<table>.{csv,parquet}
+    figures/collisions_<run>_<env>.png, figures/conflicts_<run>_<env>.png,
+    figures/attention_<run>_<env>.png
+    collisions/<run>/<env>/{collisions,conflicts}_<table>.{csv,parquet}
     attention/<run>/<env>/attention_by_{distance,junction}.csv
 
 Every table carries each run's trainer ``setting`` (:mod:`analysis.runs`), and
@@ -36,7 +37,9 @@ from analysis.runs import EVAL_DIR, BrokenRunWarning, load_episodes, load_runs, 
 from analysis.tables import AGENT_NAMES, _check_k, final_metrics, paper_tables
 
 #: episodes.csv columns summarised in the evaluation table, when present.
-EVAL_METRICS = ("success", "steps", "avg_reward", "collisions", "grid_collisions", "cars_completed", "travel_steps")
+EVAL_METRICS = ("success", "steps", "avg_reward", "collisions", "grid_collisions", "conflicts", "cars_completed",
+                "travel_steps", "mean_speed", "hard_brakes")
+_SUMO_FAMILIES = ("sumo-junction", "sumo-kinematic")
 
 
 def markdown_table(frame: pd.DataFrame, digits: int = 3) -> str:
@@ -218,7 +221,7 @@ def _collision_section(episodes, labels, out: Path, net_files) -> list[str]:
                     ev = col.read_events(path)
                 except ValueError:
                     continue  # load_collisions has already warned about it
-            elif split_env_id(eval_env)[0] == "sumo-junction" and (folder / "episodes.csv").is_file():
+            elif split_env_id(eval_env)[0] in _SUMO_FAMILIES and (folder / "episodes.csv").is_file():
                 # the evaluator writes no collisions.csv for an evaluation without collision events
                 ev = col.normalise_events(pd.DataFrame(columns=list(col.REQUIRED_EVENTS)))
             else:
@@ -250,6 +253,34 @@ def _collision_section(episodes, labels, out: Path, net_files) -> list[str]:
                 png = col.plot_collision_map(net, ev, out / "figures" / f"collisions_{label}_{eval_env}.png",
                                              title=f"{label} on {eval_env}: {len(ev)} collisions")
                 md += [f"![collision map of {label} on {eval_env}](figures/{png.name})", ""]
+            md += _conflicts_part(folder, label, eval_env, eps, out, rel, net)
+    return md
+
+
+def _conflicts_part(folder: Path, label: str, eval_env: str, eps, out: Path, rel: Path, net) -> list[str]:
+    """The SSM conflicts of one evaluation: per episode, per junction, a heatmap beside the collision map."""
+    path = folder / col.CONFLICTS_FILE
+    if not path.is_file():
+        return []
+    try:
+        conflicts = col.read_conflicts(path)
+    except ValueError as err:
+        warnings.warn(f"skipping {str(path)!r}: {err}", BrokenRunWarning, stacklevel=2)
+        return [f"SSM conflicts not read: {err}", ""]
+    stats = col.conflict_stats(conflicts, eps if eps is not None and len(eps) else None)
+    col.export_collision_stats(stats, out / rel, prefix="conflicts")
+    n_ep = len(stats["per_episode"])
+    md = [f"SSM conflicts (near misses): {len(conflicts)} in {n_ep} episodes"
+          + (f" ({len(conflicts) / n_ep:.3g} per episode)." if n_ep else "."), ""]
+    if len(conflicts):
+        md += ["Conflicts per junction / road:", "", markdown_table(stats["per_location"])]
+    md.append("Tables (CSV and Parquet): " + ", ".join(
+        f"[{name}]({(rel / f'conflicts_{name}.csv').as_posix()})" for name in stats) + ".")
+    md.append("")
+    if net is not None and net.is_file() and len(conflicts) and importlib.util.find_spec("sumolib") is not None:
+        png = col.plot_collision_map(net, conflicts, out / "figures" / f"conflicts_{label}_{eval_env}.png",
+                                     title=f"{label} on {eval_env}: {len(conflicts)} SSM conflicts", count="conflicts")
+        md += [f"![conflict map of {label} on {eval_env}](figures/{png.name})", ""]
     return md
 
 

@@ -520,8 +520,8 @@ def test_sumo_sim_column_names_are_accepted():
 def test_collision_export_csv_and_parquet(tmp_path):
     run = make_run(tmp_path / "runs", "r", "sumo-junction-easy", "imanet", 0, [(0.5, 20, -1.0)])
     write_eval(run, "sumo-junction-easy", [(0, 20, -3.0, 2), (1, 20, -1.0, 0)], EVENTS[:2])
-    csv_path = col.export_collisions(run, tmp_path / "c.csv")
-    pq_path = col.export_collisions(run, tmp_path / "c.parquet")
+    csv_path, = col.export_collisions(run, tmp_path / "c.csv")
+    pq_path, = col.export_collisions(run, tmp_path / "c.parquet")
     from_csv, from_pq = pd.read_csv(csv_path), pd.read_parquet(pq_path)
     assert len(from_csv) == len(from_pq) == 2
     assert from_pq["collider"].tolist() == ["c1", "c1"] and from_pq["sumo_time"].tolist() == [5.25, 6.0]
@@ -533,6 +533,40 @@ def test_collision_export_csv_and_parquet(tmp_path):
     written = col.export_collision_stats(col.collision_stats(col.load_collisions(run)), tmp_path / "stats")
     assert sorted(p.name for paths in written.values() for p in paths)[:2] == [
         "collisions_events.csv", "collisions_events.parquet"]
+
+
+CONFLICTS = [  # episode, step, end_step, begin, end, car_a, car_b, route_a, route_b, junction, kind, ttc, pet, drac, x, y
+    (0, 3, 5, 2.0, 4.5, 0, 1, "E3-straight", "S3-straight", "J3_3", "crossing", 0.4, 0.2, 6.0, 35.0, 35.5),
+    (0, 6, 8, 5.0, 7.5, 0, 2, "E3-straight", "E3-straight", "", "following", 1.2, float("nan"), 2.0, 50.0, 35.0),
+    (1, 2, 3, 1.0, 2.5, 1, 2, "S3-straight", "E3-straight", "J3_3", "crossing", 2.5, 1.0, 0.5, 34.0, 35.0),
+]
+
+
+def test_conflicts_are_exported_beside_the_collisions_with_their_aggregates(tmp_path):
+    run = make_run(tmp_path / "runs", "r", "sumo-kinematic-easy", "imanet", 0, [(0.5, 20, -1.0)])
+    write_eval(run, "sumo-kinematic-easy", [(0, 20, -3.0, 2), (1, 20, -1.0, 0)], EVENTS[:2])
+    cols = ["episode", "step", "end_step", "begin", "end", "car_a", "car_b", "route_a", "route_b", "junction",
+            "kind", "min_ttc", "pet", "max_drac", "x", "y"]
+    pd.DataFrame(CONFLICTS, columns=cols).to_csv(run / "eval" / "sumo-kinematic-easy" / "conflicts.csv", index=False)
+    written = col.export_collisions(run, tmp_path / "c.parquet", stats_dir=tmp_path / "stats")
+    assert written[:2] == [tmp_path / "c.parquet", tmp_path / "c_conflicts.parquet"]
+    conflicts = pd.read_parquet(written[1])
+    assert conflicts["location"].tolist() == ["J3_3", "road", "J3_3"]
+    assert conflicts["route_pair"].tolist() == ["E3-straight + S3-straight", "E3-straight + E3-straight",
+                                                "E3-straight + S3-straight"]
+    per_location = pd.read_csv(tmp_path / "stats" / "sumo-kinematic-easy" / "conflicts_per_location.csv")
+    assert per_location[["location", "conflicts", "episodes"]].values.tolist() == [["J3_3", 2, 2], ["road", 1, 1]]
+    per_step = pd.read_csv(tmp_path / "stats" / "sumo-kinematic-easy" / "conflicts_per_step.csv")
+    assert per_step["conflicts"].tolist() == [1, 1, 0, 0, 1] and per_step["per_episode"].tolist()[0] == 0.5
+    assert (tmp_path / "stats" / "sumo-kinematic-easy" / "collisions_per_route_pair.parquet").is_file()
+
+
+def test_export_of_a_run_without_sumo_evaluations_is_an_error_not_an_empty_file(tmp_path):
+    run = make_run(tmp_path / "runs", "r", "grid-junction-easy", "nc", 0, [(0.5, 20, -1.0)])
+    write_eval(run, "grid-junction-easy", [(0, 20, -3.0, 2)], [])
+    with pytest.raises(ValueError, match="no SUMO evaluation"):
+        col.export_collisions(run, tmp_path / "c.csv")
+    assert not (tmp_path / "c.csv").exists()
 
 
 def test_load_collisions_empty_and_truncated_files(tmp_path):

@@ -57,5 +57,6 @@ def run(args: argparse.Namespace) -> int:
         if not (Path(args.run_dir) / "eval" / summary["env_id"] / COLLISIONS_FILE).is_file():
             print(f"no collision event in this evaluation: {args.collisions} not written")
         else:
-            print(f"collision events written: {export_collisions(args.run_dir, args.collisions, summary['env_id'])}")
+            written = export_collisions(args.run_dir, args.collisions, summary["env_id"])
+            print("collision events (and SSM conflicts) written: " + ", ".join(map(str, written)))
     return 0
