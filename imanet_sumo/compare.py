@@ -1,17 +1,21 @@
-"""Grid vs SUMO: one trained policy evaluated on both versions of a junction level.
+"""Grid vs SUMO: one trained policy evaluated on every version of a junction level.
 
-:func:`compare` evaluates every run on ``grid-junction-<level>`` and
-``sumo-junction-<level>`` with the same env seeds (through
+:func:`compare` evaluates every run on ``grid-junction-<level>``,
+``sumo-junction-<level>`` (SUMO, cell dynamics) and ``sumo-kinematic-<level>``
+(SUMO's vehicle dynamics) with the same env seeds (through
 :func:`imanet_sumo.evaluate.evaluate`, so the episodes land in each run's
-``eval/`` folder like any evaluation), then reads those files back and builds:
+``eval/`` folder like any evaluation; SUMO with its SSM device on), then reads
+those files back and builds:
 
 - ``side_by_side``: per run, success rate, collisions per episode, cars completed
-  and mean travel steps on each env;
-- ``agreement``: per run, on the SUMO episodes, how SUMO's collision pairs and the
+  and mean travel steps on each env, and on the SUMO envs SSM conflicts per
+  episode and hard brakes per episode (a policy trained with ``obs_speed`` has a
+  larger observation than the grid's: its grid cells are NaN);
+- ``agreement``: per run and SUMO env, how SUMO's collision pairs and the
   grid-rule (same cell) pairs computed from SUMO positions match, step by step:
   pairs both report, pairs only SUMO reports, pairs only the grid rule reports;
 - ``matrix``: train env x eval env success rate, one row per agent and train env
-  (it shows the full matrix when runs trained on grid and on SUMO are given).
+  (the full 3 x 3 matrix when runs trained on each version are given).
 
 :func:`disagreements` (``compare --trace EPISODES``) replays SUMO episodes one at
 a time and records, for every pair on which SUMO and the grid rule disagree,
@@ -32,9 +36,9 @@ from gridworld.junction_layout import LEVELS
 from imanet_sumo import runs
 from imanet_sumo.evaluate import _open_env, evaluate, play_episodes
 
-#: Columns of the side-by-side table, from episodes.csv.
-METRICS = {"success": "success", "collisions": "collisions/ep", "cars_completed": "cars completed",
-           "travel_steps": "travel steps"}
+#: Columns of the side-by-side table, from episodes.csv (NaN where an env has no such metric).
+METRICS = {"success": "success", "collisions": "collisions/ep", "conflicts": "conflicts/ep",
+           "hard_brakes": "hard brakes/ep", "cars_completed": "cars completed", "travel_steps": "travel steps"}
 _TASK_FIELDS = {f.name for f in fields(TrafficJunctionConfig)}
 
 
@@ -44,11 +48,21 @@ def _task_overrides(config: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in config.get("overrides", {}).items() if k in _TASK_FIELDS}
 
 
-def eval_envs(level: str) -> tuple[str, str]:
-    """The grid and SUMO env ids of ``level``."""
+def eval_envs(level: str) -> tuple[str, str, str]:
+    """The grid, SUMO (cell dynamics) and SUMO (kinematic) env ids of ``level``."""
     if level not in LEVELS:
         raise ValueError(f"level={level!r}: must be one of {', '.join(LEVELS)}")
-    return f"grid-junction-{level}", f"sumo-junction-{level}"
+    return f"grid-junction-{level}", f"sumo-junction-{level}", f"sumo-kinematic-{level}"
+
+
+def _env_overrides(config: dict[str, Any], env_id: str) -> dict[str, Any] | None:
+    """The overrides that play ``config``'s task on ``env_id``; None where its policy cannot run there."""
+    task = _task_overrides(config)
+    if config.get("overrides", {}).get("obs_speed"):
+        if env_id.startswith("grid-"):
+            return None  # the grid has no speeds to observe
+        task["obs_speed"] = True
+    return task
 
 
 def _label(config: dict[str, Any]) -> str:
@@ -189,7 +203,7 @@ def disagreements(
     from gridworld.core import check_int
     from imanet_sumo.train import load_model
 
-    _, sumo_id = eval_envs(level)
+    sumo_id = eval_envs(level)[1]
     episodes, seed = check_int("episodes", episodes, 1), check_int("seed", seed, 0)
     model, config = load_model(run_dir, checkpoint)
     core, _, _ = _open_env(config, sumo_id, _task_overrides(config), num_envs=1)
@@ -227,32 +241,36 @@ def compare(
         ValueError: unknown level, a run whose observation size does not fit the level.
         FileNotFoundError: a folder that is not a run.
     """
-    grid_id, sumo_id = eval_envs(level)
+    env_ids = eval_envs(level)
     if not run_dirs:
         raise ValueError("no run folder given")
     side, agree = [], []
     for run_dir in map(Path, run_dirs):
         config = runs.load_config(run_dir)
-        task = _task_overrides(config)
         row: dict[str, Any] = {"run": _label(config), "agent": config["agent"], "train_env": config["env_id"],
                                "seed": config["seed"]}
-        for env_id in (grid_id, sumo_id):
+        for env_id in env_ids:
+            overrides = _env_overrides(config, env_id)
+            if overrides is None:
+                row.update({(env_id, name): float("nan") for name in METRICS.values()})
+                continue
             evaluate(run_dir, env_id=env_id, episodes=episodes, seed=seed, greedy=greedy, checkpoint=checkpoint,
-                     overrides=task, num_envs=min(num_envs, episodes), save_attention=save_attention)
+                     overrides=overrides, num_envs=min(num_envs, episodes), save_attention=save_attention)
             frame = pd.read_csv(run_dir / "eval" / env_id / "episodes.csv")
             for column, name in METRICS.items():
                 row[(env_id, name)] = float(frame[column].mean()) if column in frame else float("nan")
+            if not env_id.startswith("grid-"):
+                agree.append({"run": row["run"], "env": env_id, **agreement(run_dir / "eval" / env_id)})
         side.append(row)
-        agree.append({"run": row["run"], **agreement(run_dir / "eval" / sumo_id)})
     side_by_side = pd.DataFrame(side).set_index("run")
     from analysis import load_episodes
     from analysis.report import evaluation_matrix
 
     episodes_frame = load_episodes([str(p) for p in run_dirs])
-    episodes_frame = episodes_frame[episodes_frame["eval_env"].isin([grid_id, sumo_id])]
+    episodes_frame = episodes_frame[episodes_frame["eval_env"].isin(env_ids)]
     return {
         "side_by_side": side_by_side,
-        "agreement": pd.DataFrame(agree).set_index("run"),
+        "agreement": pd.DataFrame(agree).set_index(["run", "env"]),
         "matrix": evaluation_matrix(episodes_frame, "success"),
     }
 
@@ -265,7 +283,8 @@ def format_tables(tables: dict[str, pd.DataFrame]) -> str:
     side.columns = pd.MultiIndex.from_tuples(side.columns)
     fmt = lambda v: f"{v:.3f}"  # noqa: E731
     return (
-        "Grid vs SUMO, same policy, same env seeds\n" + side.to_string(float_format=fmt)
+        "Grid vs SUMO (cell and kinematic dynamics), same policy, same env seeds\n"
+        + side.to_string(float_format=fmt)
         + "\n\nSUMO collisions vs grid-rule collisions on SUMO positions (pairs per decision step)\n"
         + tables["agreement"].to_string()
         + "\n\nSuccess rate, train env x eval env\n" + tables["matrix"].to_string(float_format=fmt) + "\n"

@@ -58,9 +58,13 @@ def test_compare_export_and_report_on_a_tiny_run(tiny_sumo_run, tmp_path, capsys
     assert main(["compare", str(run), "--level", "easy", "--episodes", "8", "--out", str(tmp_path / "cmp")]) == 0
     out = capsys.readouterr().out
     assert "grid-junction-easy" in out and "sumo-junction-easy" in out and "sumo_only" in out
+    assert "sumo-kinematic-easy" in out
     side = pd.read_csv(tmp_path / "cmp" / "side_by_side.csv")
     assert len(side) == 1 and "sumo-junction-easy success" in side.columns
-    agreement = pd.read_csv(tmp_path / "cmp" / "agreement.csv").iloc[0]
+    assert side["sumo-kinematic-easy conflicts/ep"].notna().all() and side["grid-junction-easy conflicts/ep"].isna().all()
+    agreements = pd.read_csv(tmp_path / "cmp" / "agreement.csv")
+    assert agreements["env"].tolist() == ["sumo-junction-easy", "sumo-kinematic-easy"]
+    agreement = agreements.iloc[0]
     assert agreement["both"] + agreement["sumo_only"] == agreement["sumo"]
     assert agreement["both"] + agreement["grid_only"] == agreement["grid"]
     episodes = pd.read_csv(run / "eval" / "sumo-junction-easy" / "episodes.csv")
@@ -70,9 +74,12 @@ def test_compare_export_and_report_on_a_tiny_run(tiny_sumo_run, tmp_path, capsys
     assert agreement["sumo"] > 0  # a barely trained policy collides on easy, so there is something to export
     for suffix in (".csv", ".parquet"):
         target = tmp_path / f"events{suffix}"
-        assert main(["export-collisions", str(run), "--out", str(target)]) == 0
+        assert main(["export-collisions", str(run), "--out", str(target), "--env", "sumo-junction-easy"]) == 0
         events = pd.read_csv(target) if suffix == ".csv" else pd.read_parquet(target)
         assert len(events) == agreement["sumo"]
+        conflicts_file = target.with_name(f"events_conflicts{suffix}")
+        conflicts = pd.read_csv(conflicts_file) if suffix == ".csv" else pd.read_parquet(conflicts_file)
+        assert len(conflicts) == episodes["conflicts"].sum() > 0
         assert {"episode", "step", "sumo_time", "junction", "x", "y", "collider", "victim",
                 "collider_route", "victim_route", "collider_speed", "sumo_type"} <= set(events.columns)
     assert main(["export-collisions", str(run), "--out", str(tmp_path / "events.txt")]) == 2

@@ -8,12 +8,14 @@ import argparse
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "compare",
-        help="evaluate trained runs on grid-junction-LEVEL and sumo-junction-LEVEL side by side",
-        description="Evaluate each RUN_DIR on grid-junction-LEVEL and sumo-junction-LEVEL with the "
-        "same env seeds, then print and write: success rate, collisions per episode, cars "
+        help="evaluate trained runs on the grid, SUMO cell and SUMO kinematic versions of a level side by side",
+        description="Evaluate each RUN_DIR on grid-junction-LEVEL, sumo-junction-LEVEL (SUMO, one cell "
+        "per step) and sumo-kinematic-LEVEL (SUMO's vehicle dynamics) with the same env seeds, then "
+        "print and write: success rate, collisions, SSM conflicts and hard brakes per episode, cars "
         "completed and mean travel steps side by side; how SUMO's collisions and the grid-rule "
         "(same cell) collisions on SUMO positions agree; and the train env x eval env success "
-        "matrix. The evaluations are also kept in each run's eval/ folder.",
+        "matrix. A run trained with obs_speed is not played on the grid (no speeds there). The "
+        "evaluations are also kept in each run's eval/ folder.",
     )
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders trained on a junction env")
     p.add_argument("--level", default="easy", choices=("easy", "medium", "hard"), help="junction level (default: easy)")
