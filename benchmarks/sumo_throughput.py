@@ -1,6 +1,8 @@
 """Decision steps and agent-steps per second of the SUMO Traffic Junction envs.
 
-For each ``sumo-junction-*`` level, with a random policy (pre-drawn actions):
+For each level and each dynamics (``sumo-junction-*``: one cell per step;
+``sumo-kinematic-*``: SUMO's vehicle dynamics), with a random policy (pre-drawn
+actions):
 
 1. the env, B = 1 (libsumo in this process), for ``--steps`` decision steps;
 2. the *bare loop*: the very same SUMO work, replayed straight into libsumo with
@@ -15,11 +17,17 @@ simulation of B network copies; ``"workers"``: one SUMO per worker process),
 and the bare SUMO work of B envs in one simulation of B copies (``--copies``),
 the floor of the copies way, with the batched env's ratio to it (easy).
 
+Then two costs, each as a ratio in the same run: the SSM device (``ssm=True``:
+its devices, and the reload at each episode's end that completes its conflict
+file) against the same env without it, and a seeded reset that reloads SUMO (what
+every seeded reset did before) against one that keeps it running (what it does
+now where SUMO draws no random numbers), over whole seeded episodes.
+
 An agent-step is one slot of one running env for one decision step (dead slots
 count, as in ``benchmarks/env_throughput.py``).
 
     .venv/bin/python benchmarks/sumo_throughput.py
-    .venv/bin/python benchmarks/sumo_throughput.py --levels easy --steps 1000 --batch 2 4
+    .venv/bin/python benchmarks/sumo_throughput.py --levels easy --steps 1000 --batch 2 4 --dynamics kinematic
 """
 
 from __future__ import annotations
@@ -37,8 +45,9 @@ import numpy as np  # noqa: E402
 
 from imanet_sumo import make_batch_env  # noqa: E402
 
-RECORDED = ("start", "insert", "set_speeds", "advance", "distances", "remove", "lane_order",
-            "reseat_out", "reseat_in")
+RECORDED = ("start", "insert", "set_speeds", "advance", "distances", "speeds", "set_previous_speeds", "remove",
+            "lane_order", "reseat_out", "reseat_in")
+FAMILIES = {"cell": "sumo-junction", "kinematic": "sumo-kinematic"}
 
 
 def _actions(core, steps: int, seed: int) -> np.ndarray:
@@ -60,8 +69,9 @@ def run_env(core, actions: np.ndarray, seed: int) -> tuple[float, int]:
     return time.perf_counter() - start, agent_steps
 
 
-def record(env_id: str, actions: np.ndarray, seed: int) -> tuple[list, list[str]]:
-    """The SUMO calls the env makes for ``actions``, and the SUMO options it started with."""
+def record(env_id: str, actions: np.ndarray, seed: int) -> tuple[list, list[str], dict]:
+    """The SUMO calls the env makes for ``actions``, the SUMO options it started with,
+    and the vehicle types it defines on each start."""
     core = make_batch_env(env_id, 1)
     sim = core._physics.envs[0].sim
     ops: list = []
@@ -69,29 +79,31 @@ def record(env_id: str, actions: np.ndarray, seed: int) -> tuple[list, list[str]
         method = getattr(sim, name)
 
         def wrapper(*args, _name=name, _method=method, **kwargs):
-            ops.append((_name, args))  # keyword arguments (an insert's GUI colour) change no SUMO work here
+            kwargs.pop("color", None)  # a GUI colour changes no SUMO work here
+            ops.append((_name, args, kwargs))
             return _method(*args, **kwargs)
 
         setattr(sim, name, wrapper)
     try:
         run_env(core, actions, seed)
-        return ops, sim.options(0)
+        return ops, sim.options(0), dict(sim._types)
     finally:
         core.close()
 
 
-def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None) -> float:
+def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None, types: dict | None = None) -> float:
     """Replay recorded SUMO calls straight into libsumo; return the seconds taken.
 
-    With ``prefixes``, ``ops`` holds several envs' calls as ``(name, args, b)``
-    and env b's vehicle, route and lane ids are prefixed with ``prefixes[b]``
-    (its copy of the network in one simulation).
+    ``ops`` holds ``(name, args, kwargs)``; with ``prefixes``, ``(name, args,
+    kwargs, b)`` of several envs, and env b's vehicle, route and lane ids are
+    prefixed with ``prefixes[b]`` (its copy of the network in one simulation).
+    ``types``: vehicle types to create after each start, as the env does.
     """
     import libsumo as ls
 
     from imanet_sumo.sumo_sim import LANE_CHANGE_MODE, SPEED_MODE, sumo_binary
 
-    veh, sim, lane_api = ls.vehicle, ls.simulation, ls.lane
+    veh, sim, lane_api, vtype = ls.vehicle, ls.simulation, ls.lane, ls.vehicletype
     raw_step = getattr(ls, "_libsumo_step", ls.simulationStep)  # as the env: no step listeners
     seed_at = options.index("--seed") + 1
     started = False
@@ -102,9 +114,9 @@ def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None) 
 
     start = time.perf_counter()
     for op in ops:
-        name, args = op[0], op[1]
+        name, args, kwargs = op[0], op[1], op[2]
         if prefixes is not None:
-            p = prefixes[op[2]]
+            p = prefixes[op[3]]
         if name == "start":
             opts = list(options)
             opts[seed_at] = str(args[0])
@@ -113,13 +125,21 @@ def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None) 
             else:
                 ls.start([sumo_binary(), *opts])
                 started = True
+            for type_id, (base, accel, decel) in (types or {}).items():
+                vtype.copy(base, type_id)
+                vtype.setAccel(type_id, accel)
+                vtype.setDecel(type_id, decel)
+                vtype.setEmergencyDecel(type_id, decel)
         elif name == "insert":
             vid, route, lane, pos = rn(args[0]), rn(args[1]), rn(args[2]), args[3]
-            veh.add(vid, route, typeID="car", depart="now", departSpeed="0")
+            speed = kwargs.get("speed", 0.0)
+            veh.add(vid, route, typeID=kwargs.get("type_id", "car"), depart="now", departSpeed="0")
             veh.moveTo(vid, lane, pos)
-            veh.setSpeedMode(vid, SPEED_MODE)
+            veh.setSpeedMode(vid, kwargs.get("speed_mode", SPEED_MODE))
             veh.setLaneChangeMode(vid, LANE_CHANGE_MODE)
-            veh.setSpeed(vid, 0.0)
+            if speed:
+                veh.setPreviousSpeed(vid, speed)
+            veh.setSpeed(vid, speed)
         elif name == "set_speeds":
             for v, speed in zip(*args):
                 veh.setSpeed(rn(v), speed)
@@ -131,6 +151,12 @@ def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None) 
         elif name == "distances":
             for v in args[0]:
                 veh.getDistance(rn(v))
+        elif name == "speeds":
+            for v in args[0]:
+                veh.getSpeed(rn(v))
+        elif name == "set_previous_speeds":
+            for v, speed in zip(*args):
+                veh.setPreviousSpeed(rn(v), speed)
         elif name == "remove":
             present = set(veh.getIDList())
             for v in args[0]:
@@ -152,13 +178,13 @@ def single(env_id: str, steps: int, seed: int) -> dict:
     actions = _actions(probe, steps, seed)
     n_agents = probe.n_agents
     probe.close()
-    ops, options = record(env_id, actions, seed)
+    ops, options, types = record(env_id, actions, seed)
     core = make_batch_env(env_id, 1)
     try:
         env_s, agent_steps = run_env(core, actions, seed)
     finally:
         core.close()
-    bare_s = bare_loop(ops, options)
+    bare_s = bare_loop(ops, options, types=types)
     return {"env": env_id, "n_agents": n_agents, "env_steps_s": steps / env_s, "env_agent_steps_s": agent_steps / env_s,
             "bare_steps_s": steps / bare_s, "ratio": bare_s / env_s}
 
@@ -198,7 +224,7 @@ def copies(env_id: str, num_envs: int, steps: int, seed: int) -> dict:
         probe = make_batch_env(env_id, 1)
         actions = _actions(probe, steps, seed + b)
         probe.close()
-        ops, options = record(env_id, actions, seed + b)
+        ops, options, types = record(env_id, actions, seed + b)
         chunks, chunk = [], []
         for op in ops:
             chunk.append(op)
@@ -208,14 +234,39 @@ def copies(env_id: str, num_envs: int, steps: int, seed: int) -> dict:
         per_step.append(chunks)
     options[options.index("--net-file") + 1] = str(net)
     options[options.index("--route-files") + 1] = str(rou)
-    merged = [("start", (seed,), 0)]
+    merged = [("start", (seed,), {}, 0)]
     n_steps = min(len(c) for c in per_step)
     for t in range(n_steps):
         for b, chunks in enumerate(per_step):
-            merged += [(name, args, b) for name, args in chunks[t] if name not in ("start", "advance")]
-        merged.append(("advance", chunks[t][-1][1], 0))
-    secs = bare_loop(merged, options, prefixes)
+            merged += [(name, args, kw, b) for name, args, kw in chunks[t] if name not in ("start", "advance")]
+        merged.append(("advance", chunks[t][-1][1], {}, 0))
+    secs = bare_loop(merged, options, prefixes, types)
     return {"env": env_id, "B": num_envs, "copies_bare_batch_steps_s": n_steps / secs}
+
+
+def seeded_episodes(env_id: str, episodes: int, seed: int, reload: bool, **overrides) -> float:
+    """Seconds for ``episodes`` whole episodes, each after a seeded reset (as training and
+    evaluation play them); ``reload`` forces SUMO to reload on each seeded reset."""
+    import imanet_sumo.sumo_physics as physics
+
+    core = make_batch_env(env_id, 1, **overrides)
+    actions = _actions(core, core.max_steps, seed)
+    original = physics.prepare_sim
+    if reload:  # what every seeded reset did before: reload, whatever SUMO draws
+        def forced(sim, seed_, fresh, vehicles):
+            physics.start_sim(sim, seed_)
+        physics.prepare_sim = forced
+    try:
+        core.reset(seed=seed)  # start SUMO outside the timing
+        start = time.perf_counter()
+        for ep in range(episodes):
+            core.reset(seed=seed + ep)
+            for a in actions:
+                core.step(a)
+        return time.perf_counter() - start
+    finally:
+        physics.prepare_sim = original
+        core.close()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -226,33 +277,51 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--copies", type=int, nargs="*", default=[2, 4],
                         help="B for the one-simulation-with-B-network-copies floor (easy only)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--dynamics", nargs="+", choices=tuple(FAMILIES), default=list(FAMILIES),
+                        help="which SUMO envs: cell (sumo-junction-*), kinematic (sumo-kinematic-*)")
+    parser.add_argument("--episodes", type=int, default=30, help="seeded episodes for the SSM and reload costs")
     args = parser.parse_args(argv)
+    families = [FAMILIES[d] for d in args.dynamics]
 
     print(f"{'env':<22} {'env steps/s':>12} {'agent-steps/s':>14} {'bare steps/s':>13} {'env/bare':>9}")
-    for level in args.levels:
-        r = single(f"sumo-junction-{level}", args.steps, args.seed)
-        print(f"{r['env']:<22} {r['env_steps_s']:>12.0f} {r['env_agent_steps_s']:>14.0f} "
-              f"{r['bare_steps_s']:>13.0f} {r['ratio']:>9.2f}")
-    copies_env: dict[int, float] = {}  # easy, batching=copies: env-steps/s by B
+    for family in families:
+        for level in args.levels:
+            r = single(f"{family}-{level}", args.steps, args.seed)
+            print(f"{r['env']:<22} {r['env_steps_s']:>12.0f} {r['env_agent_steps_s']:>14.0f} "
+                  f"{r['bare_steps_s']:>13.0f} {r['ratio']:>9.2f}")
+    copies_env: dict[tuple[str, int], float] = {}  # easy, batching=copies: env-steps/s by (family, B)
     if args.batch:
         print(f"\n{'env':<22} {'B':>3} {'batching':>9} {'batch steps/s':>14} {'env-steps/s':>12} "
               f"{'agent-steps/s':>14} {'startup s':>10}")
-        for level in args.levels:
-            for b in args.batch:
-                for batching in ("copies", "workers"):
-                    r = batched(f"sumo-junction-{level}", b, max(args.steps // b, 50), args.seed, batching)
-                    if level == "easy" and batching == "copies":
-                        copies_env[b] = r["env_steps_s"]
-                    print(f"{r['env']:<22} {b:>3} {batching:>9} {r['batch_steps_s']:>14.0f} "
-                          f"{r['env_steps_s']:>12.0f} {r['agent_steps_s']:>14.0f} {r['startup_s']:>10.1f}")
+        for family in families:
+            for level in args.levels:
+                for b in args.batch:
+                    for batching in ("copies", "workers"):
+                        r = batched(f"{family}-{level}", b, max(args.steps // b, 50), args.seed, batching)
+                        if level == "easy" and batching == "copies":
+                            copies_env[family, b] = r["env_steps_s"]
+                        print(f"{r['env']:<22} {b:>3} {batching:>9} {r['batch_steps_s']:>14.0f} "
+                              f"{r['env_steps_s']:>12.0f} {r['agent_steps_s']:>14.0f} {r['startup_s']:>10.1f}")
     if args.copies:
         print("\none simulation, B network copies: bare SUMO work only (the floor of batching=copies)")
         print(f"{'env':<22} {'B':>3} {'batch steps/s':>14} {'env-steps/s':>12} {'env/bare':>9}")
-        for b in args.copies:
-            r = copies("sumo-junction-easy", b, max(args.steps // b, 50), args.seed)
-            bare = r["copies_bare_batch_steps_s"] * b
-            ratio = f"{copies_env[b] / bare:>9.2f}" if b in copies_env else f"{'-':>9}"
-            print(f"{r['env']:<22} {b:>3} {r['copies_bare_batch_steps_s']:>14.0f} {bare:>12.0f} {ratio}")
+        for family in families:
+            for b in args.copies:
+                r = copies(f"{family}-easy", b, max(args.steps // b, 50), args.seed)
+                bare = r["copies_bare_batch_steps_s"] * b
+                ratio = f"{copies_env[family, b] / bare:>9.2f}" if (family, b) in copies_env else f"{'-':>9}"
+                print(f"{r['env']:<22} {b:>3} {r['copies_bare_batch_steps_s']:>14.0f} {bare:>12.0f} {ratio}")
+    if args.episodes:
+        print(f"\n{args.episodes} seeded episodes, B = 1: seconds, and the cost as a ratio")
+        print(f"{'env':<22} {'no SSM':>8} {'SSM':>8} {'SSM/no':>7} {'kept':>8} {'reload':>8} {'reload/kept':>12}")
+        for family in families:
+            for level in args.levels:
+                env_id = f"{family}-{level}"
+                plain = seeded_episodes(env_id, args.episodes, args.seed, reload=False)
+                ssm = seeded_episodes(env_id, args.episodes, args.seed, reload=False, ssm=True)
+                reload = seeded_episodes(env_id, args.episodes, args.seed, reload=True)
+                print(f"{env_id:<22} {plain:>8.2f} {ssm:>8.2f} {ssm / plain:>7.2f} {plain:>8.2f} {reload:>8.2f} "
+                      f"{reload / plain:>12.2f}")
     return 0
 
 
