@@ -57,7 +57,8 @@ class TableSpec:
     decimals: tuple[int, int] = (1, 1)
 
 
-# Numbers copied from shared/reference/imanet-paper.txt, Tables 1, 3, 4 and 5.
+# Numbers from the IMANet paper ("Cooperative Multi-agent Attentional Communication for
+# Large-scale Task Space"), Tables 1, 3, 4 and 5.
 TABLES: dict[str, TableSpec] = {
     "table1": TableSpec(
         "table1",
