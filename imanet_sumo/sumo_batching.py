@@ -304,8 +304,12 @@ class CopiesBatch:
             # A finished env's cars stop where they are while the others drive on.
             env.command(forward[b] if running[b] else np.zeros(forward.shape[1], dtype=bool))
         collisions, arrived = self.sim.advance(self.substeps)
+        per_env: dict[int, list] = {}
+        for c in collisions:  # each env reads only its own pairs (ids "c<b>_s<slot>.<n>")
+            b = int(c.collider[1:c.collider.index("_")]) if c.collider.startswith("c") else -1
+            per_env.setdefault(b, []).append(c)
         for b in np.flatnonzero(running):
-            _put(out, b, self.envs[b].settle(collisions, arrived, int(step[b])))
+            _put(out, b, self.envs[b].settle(per_env.get(int(b), []), arrived, int(step[b])))
         return out
 
     def finish(self, envs: np.ndarray) -> dict[int, list[dict]]:

@@ -469,11 +469,11 @@ class JunctionPhysics:
         for lane, group in by_lane.items():
             if len(group) < 2:
                 continue
+            group.sort()
             pos_of = {self.veh[i]: p for p, i in group}
             order = [v for v in self.sim.lane_order(lane) if v in pos_of]
             if all(pos_of[u] <= pos_of[v] + 1e-6 for u, v in zip(order[:-1], order[1:])):
                 continue
-            group.sort()
             for _, i in group:  # off the lane first, then back upstream-first into sorted places
                 lanes = self._lanes[self.route[i]]
                 self.sim.reseat_out(self.veh[i], lanes[0] if lanes[0] != lane else lanes[-1])

@@ -298,3 +298,4 @@ def test_ssm_records_of_both_sides_are_merged(tmp_path):
     path.write_text("<SSMLog><conflict begin=")
     with pytest.raises(ValueError, match="cannot be read"):
         read_conflicts(path)
+
