@@ -153,10 +153,33 @@ def save_checkpoint(run_dir: str | os.PathLike, which: str, payload: dict[str, A
 
 
 def load_checkpoint(run_dir: str | os.PathLike, which: str = "last") -> dict[str, Any]:
-    """Load checkpoint ``which``; FileNotFoundError naming the path if it is missing."""
+    """Load checkpoint ``which``: tensors and plain data only, never code.
+
+    ``weights_only=True`` refuses any pickled object but tensors, containers and
+    numbers, so a checkpoint from a shared run folder cannot execute code.
+
+    Raises:
+        FileNotFoundError: the checkpoint is missing (the path is named).
+        ValueError: it is empty, truncated, corrupt or holds anything but weights.
+    """
+    import pickle
+    import zipfile
+
     import torch
 
     path = checkpoint_path(run_dir, which)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint {str(path)!r}: the run has not finished an epoch yet")
-    return torch.load(path, map_location="cpu", weights_only=False)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except (RuntimeError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile, ValueError, AttributeError,
+            KeyError, TypeError) as err:
+        if isinstance(err, pickle.UnpicklingError) and "Weights only load failed" in str(err):
+            why = "it holds Python objects besides tensors and plain data, refused since loading them can run code"
+        else:
+            why = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        raise ValueError(f"checkpoint {str(path)!r} cannot be loaded (empty, truncated, corrupt, or not "
+                         f"plain weights): {why}") from None
+    if not isinstance(payload, dict) or "model" not in payload or "epoch" not in payload:
+        raise ValueError(f"checkpoint {str(path)!r} is not a checkpoint of this tool (no model weights and epoch)")
+    return payload

@@ -296,3 +296,35 @@ def test_checkpoint_that_does_not_fit_its_config_is_refused(tmp_path):
     with pytest.raises(ValueError, match="does not fit the nc model.*obs_dim 32"):
         evaluate(small, episodes=2)
     assert not (small / "eval").exists()
+
+
+class _RunsCode:
+    """A pickled object that would create a file when unpickled: what a hostile best.pt may hold."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_checkpoints_load_weights_only_and_bad_ones_are_clear_errors(tmp_path, capsys):
+    run = train("predator-prey-small", "nc", out=tmp_path / "run", config=TINY, progress=False)
+    best = run / "checkpoints" / "best.pt"
+    good = best.read_bytes()
+    marker = tmp_path / "code-ran"
+    torch.save({"epoch": 1, "model": _RunsCode(marker)}, best)
+    with pytest.raises(ValueError, match="can run code"):
+        evaluate(run, episodes=2)
+    assert not marker.exists()  # the object was never built
+    for bad, word in [(b"", "cannot be loaded"), (good[: len(good) // 2], "cannot be loaded"),
+                      (bytes(range(256)) * 8, "cannot be loaded")]:
+        best.write_bytes(bad)
+        assert main(["evaluate", str(run), "--episodes", "2"]) == 2
+        assert word in capsys.readouterr().err
+    assert not (run / "eval").exists()
+    last = run / "checkpoints" / "last.pt"
+    last.write_bytes(last.read_bytes()[:100])
+    assert main(["train", "--resume", str(run), "--epochs", "2", "--no-progress"]) == 2
+    assert "cannot be loaded" in capsys.readouterr().err
+    assert len(runs.read_progress(run)) == 1  # nothing lost
