@@ -180,6 +180,6 @@ def load_checkpoint(run_dir: str | os.PathLike, which: str = "last") -> dict[str
             why = (str(err).strip().splitlines() or [type(err).__name__])[0]
         raise ValueError(f"checkpoint {str(path)!r} cannot be loaded (empty, truncated, corrupt, or not "
                          f"plain weights): {why}") from None
-    if not isinstance(payload, dict) or "model" not in payload or "epoch" not in payload:
-        raise ValueError(f"checkpoint {str(path)!r} is not a checkpoint of this tool (no model weights and epoch)")
+    if not isinstance(payload, dict) or "epoch" not in payload:
+        raise ValueError(f"checkpoint {str(path)!r} is not a checkpoint of this tool (no epoch)")
     return payload
