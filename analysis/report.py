@@ -99,15 +99,17 @@ def evaluation_matrix(episodes: pd.DataFrame, metric: str = "success") -> pd.Dat
     """Train env x eval env: mean over runs of each run's mean ``metric``, one block per agent and setting.
 
     Returns:
-        Rows ``(agent, setting, train_env)``, columns the eval envs, NaN where a run
-        trained there was not evaluated there; plus a ``runs`` column (runs per row).
+        Rows ``(agent, setting, train_env, overrides)`` (the env overrides a run
+        was trained with, canonical JSON: runs with other overrides, such as
+        ``obs_speed``, are other experiments), columns the eval envs, NaN where a
+        run trained there was not evaluated there; plus a ``runs`` column (runs per row).
 
     Raises:
         ValueError: ``metric`` is not an episodes.csv column.
     """
     if metric not in episodes.columns:
         raise ValueError(f"metric {metric!r} is not an episodes column; columns: {', '.join(map(str, episodes.columns))}")
-    rows = ["agent", "setting", "train_env"]  # different settings are different rows, never averaged
+    rows = ["agent", "setting", "train_env", "overrides"]  # different settings are different rows, never averaged
     per_run = episodes.groupby([*rows, "eval_env", "run"], sort=True)[metric].mean().reset_index()
     matrix = per_run.pivot_table(index=rows, columns="eval_env", values=metric, aggfunc="mean")
     matrix.columns.name = None

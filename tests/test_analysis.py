@@ -198,10 +198,10 @@ def test_evaluation_matrix_train_by_eval_env(pp_runs):
     write_eval(pp_runs / "tj", "grid-junction-easy", [(1, 20, -1.0, 0)])
     m = evaluation_matrix(load_episodes(pp_runs))
     assert list(m.columns) == ["grid-junction-easy", "predator-prey-small", "sumo-junction-easy", "runs"]
-    assert m.loc[("imanet", "", "predator-prey-small"), "sumo-junction-easy"] == pytest.approx(0.75)  # (0.5 + 1) / 2
-    assert m.loc[("imanet", "", "predator-prey-small"), "predator-prey-small"] == pytest.approx(0.5)
-    assert m.loc[("imanet", "", "predator-prey-small"), "runs"] == 2
-    assert np.isnan(m.loc[("nc", "", "grid-junction-easy"), "sumo-junction-easy"])
+    assert m.loc[("imanet", "", "predator-prey-small", "{}"), "sumo-junction-easy"] == pytest.approx(0.75)  # (0.5 + 1) / 2
+    assert m.loc[("imanet", "", "predator-prey-small", "{}"), "predator-prey-small"] == pytest.approx(0.5)
+    assert m.loc[("imanet", "", "predator-prey-small", "{}"), "runs"] == 2
+    assert np.isnan(m.loc[("nc", "", "grid-junction-easy", '{"level": "easy", "n_max": 5}'), "sumo-junction-easy"])
     with pytest.raises(ValueError, match="metric 'speed'"):
         evaluation_matrix(load_episodes(pp_runs), "speed")
 
@@ -283,8 +283,8 @@ def test_curves_and_evaluation_keep_settings_apart(setting_runs):
     write_eval(setting_runs / "ind0", "predator-prey-small", [(0, 20, -1.0, 0)])
     eps = load_episodes(setting_runs)
     m = evaluation_matrix(eps)
-    assert m.loc[("commnet", "reward_mode=team", "predator-prey-small"), "predator-prey-small"] == 1.0
-    assert m.loc[("commnet", "reward_mode=individual", "predator-prey-small"), "predator-prey-small"] == 0.0
+    assert m.loc[("commnet", "reward_mode=team", "predator-prey-small", "{}"), "predator-prey-small"] == 1.0
+    assert m.loc[("commnet", "reward_mode=individual", "predator-prey-small", "{}"), "predator-prey-small"] == 0.0
     summary = evaluation_summary(eps).set_index("run")
     assert summary["setting"].tolist() == ["reward_mode=individual", "reward_mode=team"]
 
@@ -324,6 +324,17 @@ def test_setting_with_a_key_missing_from_an_old_config(tmp_path):
                       "older": "entropy_coef=0.1, scale_scores=True"}
     table = paper_table(final_metrics(load_runs(tmp_path)), "table5").wide()
     assert len(table.loc[table.index.str.startswith("IMANet")]) == 3  # three settings, three rows
+
+
+def test_evaluation_matrix_keeps_runs_with_other_env_overrides_apart(tmp_path):
+    """Runs of one agent and env with other env overrides (obs_speed) are other experiments."""
+    for seed, obs_speed in ((0, False), (1, True), (2, False)):
+        run = make_run(tmp_path, f"r{seed}", "sumo-kinematic-easy", "imanet", seed, [(0.5, 20, -1.0)],
+                       overrides={"obs_speed": obs_speed})
+        write_eval(run, "sumo-kinematic-easy", [(float(obs_speed), 20, -1.0, 0)])
+    matrix = evaluation_matrix(load_episodes(tmp_path), "success")
+    assert matrix["sumo-kinematic-easy"].tolist() == [0.0, 1.0] and matrix["runs"].tolist() == [2, 1]
+    assert matrix.index.get_level_values("overrides").tolist() == ['{"obs_speed": false}', '{"obs_speed": true}']
 
 
 # ---------------------------------------------------------------------- tables
