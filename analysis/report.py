@@ -36,6 +36,23 @@ from analysis.curves import _check_smooth, plot_learning_curves
 from analysis.runs import EVAL_DIR, BrokenRunWarning, load_episodes, load_runs, split_env_id
 from analysis.tables import AGENT_NAMES, _check_k, final_metrics, paper_tables
 
+#: A file every report folder holds: a folder with it was written by this tool and may be replaced.
+REPORT_MARKER = ".imanet-sumo-report"
+#: Everything a report folder may hold (reports older than the marker are told by this).
+REPORT_ENTRIES = frozenset({REPORT_MARKER, "index.md", "final.csv", "evaluation.csv", "evaluation_matrix.csv",
+                            "tables", "figures", "collisions", "attention"})
+
+
+def is_report_folder(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a report this tool wrote: it holds the marker, or (a report
+    from before the marker) an ``index.md`` and nothing a report does not write."""
+    path = Path(path)
+    if (path / REPORT_MARKER).is_file():
+        return True
+    names = {p.name for p in path.iterdir()}
+    return "index.md" in names and names <= REPORT_ENTRIES
+
+
 #: episodes.csv columns summarised in the evaluation table, when present.
 EVAL_METRICS = ("success", "steps", "avg_reward", "collisions", "grid_collisions", "conflicts", "cars_completed",
                 "travel_steps", "mean_speed", "hard_brakes")
@@ -210,6 +227,7 @@ def build_report(
 
     if skipped:
         md += ["## Skipped", "", *[f"- {s}" for s in skipped], ""]
+    write_text(out / REPORT_MARKER, "written by imanet-sumo report; this folder is replaced whole on the next run\n")
     return write_text(out / "index.md", "\n".join(md))
 
 

@@ -157,4 +157,9 @@ def test_report_replaces_a_previous_report_whole_and_refuses_other_folders(tmp_p
     assert main(["report", str(runs), "--out", str(other)]) == 2
     assert "is not a report folder" in capsys.readouterr().err
     assert (other / "notes.txt").read_text() == "keep me"
+    (other / "index.md").write_text("# my docs")  # a docs folder with an index.md is not a report either
+    assert main(["report", str(runs), "--out", str(other)]) == 2
+    assert "is not a report folder" in capsys.readouterr().err
+    assert (other / "notes.txt").read_text() == "keep me" and (other / "index.md").read_text() == "# my docs"
+    assert (out / ".imanet-sumo-report").is_file()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp folder left

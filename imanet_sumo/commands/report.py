@@ -17,7 +17,8 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("runs", nargs="+", metavar="RUNS", help="run folders or folders holding run folders")
     p.add_argument("--out", required=True,
-                   help="report folder: new, empty, or a previous report (replaced whole); anything else is refused")
+                   help="report folder: new, empty, or a previous report of this tool (replaced whole); "
+                   "anything else is refused and left untouched")
     p.add_argument("--last-k", type=int, default=10,
                    help="last epochs averaged for a run's final value when it has no evaluation (default: 10)")
     p.add_argument("--smooth", type=int, default=1, help="rolling window of the learning curves in epochs (default: 1)")
@@ -32,11 +33,13 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from analysis import build_report
+    from analysis.report import REPORT_MARKER, is_report_folder
 
     out = Path(args.out)
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "index.md").is_file())):
-        raise FileExistsError(f"--out {str(out)!r} exists and is not a report folder (no index.md): "
-                              "choose a new or empty folder, or a previous report")
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not is_report_folder(out))):
+        raise FileExistsError(f"--out {str(out)!r} exists and is not a report folder of this tool (no "
+                              f"{REPORT_MARKER}, and it holds files a report does not write): choose a new or "
+                              "empty folder, or a previous report")
     out.parent.mkdir(parents=True, exist_ok=True)
     # Build beside it, then swap: a previous report is replaced whole, so no figure
     # of a run that is gone stays behind, and a failed build leaves it untouched.
