@@ -183,12 +183,17 @@ def write_episode_tables(out_dir: str | Path, rows: list[dict], extras: list[dic
     return written
 
 
-def _stats(rows: list[dict]) -> dict[str, dict[str, float]]:
+def _stats(rows: list[dict]) -> dict[str, dict[str, float | None]]:
+    """Mean and std of each metric over the episodes that have a value for it (a
+    metric undefined in an episode, such as ``travel_steps`` when no car completed,
+    is NaN there); ``None`` where no episode has one (summary.json stays strict JSON)."""
     keys = [k for k in rows[0] if k not in ("episode", "seed")]
     out = {}
     for k in keys:
         values = np.array([float(r[k]) for r in rows if r.get(k) is not None], dtype=np.float64)
-        out[k] = {"mean": float(values.mean()), "std": float(values.std())}
+        values = values[np.isfinite(values)]
+        out[k] = ({"mean": float(values.mean()), "std": float(values.std())} if values.size
+                  else {"mean": None, "std": None})
     return out
 
 

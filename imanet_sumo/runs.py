@@ -40,8 +40,9 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
 
 
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
-    """Write ``obj`` as indented JSON to ``path`` atomically."""
-    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+    """Write ``obj`` as indented JSON to ``path`` atomically (strict JSON: a NaN or
+    infinity is an error, never the non-standard ``NaN`` that other readers reject)."""
+    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, allow_nan=False) + "\n")
 
 
 def atomic_write_csv(path: str | os.PathLike, rows: list[dict[str, Any]], columns: list[str] | tuple[str, ...]) -> None:

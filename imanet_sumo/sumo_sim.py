@@ -316,8 +316,9 @@ class SumoSim:
             raise SumoInstanceError(
                 "a libsumo simulation is already live in this process (network "
                 f"{owner.net_file.name}); libsumo runs one simulation per process and a second "
-                "start would silently reset the first. Close the other env first, use "
-                "make_batch_env(..., num_envs=B) (one SUMO per worker process), or backend='traci'."
+                "start would silently reset the first. Close the other env first, or run this one "
+                "outside this process: backend='traci' (a SUMO server of its own), or "
+                "make_batch_env(..., num_envs=B, batching='workers') with B >= 2 (one SUMO per worker process)."
             )
         if owner is None and _LIBSUMO_OWNER is not None:
             # Its owner was garbage-collected without close(): end that simulation.

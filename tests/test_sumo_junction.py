@@ -263,8 +263,12 @@ def test_second_live_libsumo_env_in_a_process_is_refused(envs):
     first = envs()
     first.reset(seed=0)
     second = envs()
-    with pytest.raises(SumoInstanceError, match="one simulation per process"):
+    with pytest.raises(SumoInstanceError, match="one simulation per process") as refused:
         second.reset(seed=0)
+    assert "batching='workers'" in str(refused.value)
+    workers = envs(num_envs=2, batching="workers")  # what the message offers does run beside the first
+    workers.reset(seed=0)
+    workers.step(np.zeros((2, 4), dtype=np.int64))
     first.step(np.zeros((1, 4), dtype=np.int64))  # the first one is untouched and still runs
     first.close()
     second.reset(seed=0)  # once it is closed, another may start

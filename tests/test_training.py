@@ -328,3 +328,14 @@ def test_checkpoints_load_weights_only_and_bad_ones_are_clear_errors(tmp_path, c
     assert main(["train", "--resume", str(run), "--epochs", "2", "--no-progress"]) == 2
     assert "cannot be loaded" in capsys.readouterr().err
     assert len(runs.read_progress(run)) == 1  # nothing lost
+
+
+def test_summary_is_strict_json_when_a_metric_is_undefined_in_every_episode(tmp_path):
+    """No car completes in 2-step episodes of the hard junction: travel_steps is NaN in
+    every episode, and summary.json says null (not NaN, which JSON readers reject)."""
+    run = train("grid-junction-hard", "nc", out=tmp_path / "run", config=TINY, progress=False)
+    evaluate(run, episodes=3, overrides={"max_steps": 2})
+    text = (run / "eval" / "grid-junction-hard" / "summary.json").read_text()
+    summary = json.loads(text, parse_constant=lambda c: pytest.fail(f"summary.json holds {c}"))
+    assert summary["metrics"]["travel_steps"] == {"mean": None, "std": None}
+    assert summary["metrics"]["success"]["mean"] is not None
