@@ -1,8 +1,8 @@
 """``imanet-sumo demo``: the main job that ``make demo`` runs.
 
-Train IMANet on the SUMO easy junction, evaluate it there and on the grid
-version of the same level, export the collision statistics, print the grid-vs-SUMO
-comparison and write a report. Rerunning continues where the last call stopped:
+Train IMANet on the SUMO easy junction, evaluate it there, on the grid version
+of the same level and with SUMO's vehicle dynamics, export the collision and
+near-miss statistics, print the comparison and write a report. Rerunning continues where the last call stopped:
 a finished training is reused, an interrupted one resumed.
 """
 
@@ -15,12 +15,13 @@ from pathlib import Path
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "demo",
-        help="the main job of 'make demo': train IMANet on sumo-junction-easy, compare with the grid",
+        help="the main job of 'make demo': train IMANet on sumo-junction-easy, compare with the grid "
+        "and with SUMO's vehicle dynamics",
         description="Train IMANet on sumo-junction-easy (real SUMO through libsumo), evaluate the "
-        "policy on sumo-junction-easy and grid-junction-easy with the same seeds, export SUMO's "
-        "collision events and their statistics (Parquet and CSV), print the grid-vs-SUMO "
-        "comparison and write a report with figures. About 10 minutes on 2 cores with the "
-        "defaults; rerunning reuses or resumes the training in OUT.",
+        "policy on grid-junction-easy, sumo-junction-easy and sumo-kinematic-easy (SUMO's vehicle "
+        "dynamics) with the same seeds, export SUMO's collision events, SSM near misses and their "
+        "statistics (Parquet and CSV), print the comparison and write a report with figures. "
+        "About 3 minutes on 2 cores with the defaults; rerunning reuses or resumes the training in OUT.",
     )
     p.add_argument("--out", default="demo-out", help="output folder (default: demo-out)")
     p.add_argument("--agent", default="imanet", choices=("nc", "commnet", "imanet"), help="agent (default: imanet)")
@@ -50,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from analysis import build_report
-    from analysis.collisions import collision_stats, export_collision_stats, export_collisions, read_events
+    from analysis.collisions import conflicts_path, export_collisions
     from gridworld.core import check_int
     from imanet_sumo import runs
     from imanet_sumo.compare import compare, format_tables, write_tables
@@ -76,28 +77,27 @@ def run(args: argparse.Namespace) -> int:
           f"{last['epoch']} {float(last['success']):.3f} (random policy: {random_success:.3f}); "
           f"collisions/episode {float(first['collisions']):.2f} -> {float(last['collisions']):.2f}")
 
-    print(f"[2/4] evaluating on sumo-junction-easy and grid-junction-easy, {episodes} episodes each, same seeds")
+    print(f"[2/4] evaluating on grid-junction-easy, sumo-junction-easy and sumo-kinematic-easy, {episodes} "
+          "episodes each, same seeds")
     tables = compare([run_dir], "easy", episodes=episodes, seed=eval_seed, save_attention=True)
     print(format_tables(tables))
     write_tables(tables, out / "compare")
 
-    print("[3/4] collision statistics of the SUMO evaluation")
-    sumo_eval = run_dir / "eval" / "sumo-junction-easy"
-    collisions = sumo_eval / "collisions.csv"
-    if collisions.is_file():
-        for suffix in (".parquet", ".csv"):
-            export_collisions(run_dir, out / f"collisions{suffix}", eval_env="sumo-junction-easy")
-        events = read_events(collisions)
-        export_collision_stats(collision_stats(events, pd.read_csv(sumo_eval / "episodes.csv")), out / "collision-stats")
-        print(f"      {len(events)} events -> {out}/collisions.parquet, {out}/collisions.csv, "
-              f"aggregates in {out}/collision-stats/")
-    else:
-        print("      no collision in the SUMO evaluation: nothing to export")
+    print("[3/4] collision and near-miss statistics of the SUMO evaluations")
+    for suffix in (".parquet", ".csv"):
+        written = export_collisions(run_dir, out / f"collisions{suffix}", stats_dir=out / "collision-stats")
+    events = pd.read_csv(out / "collisions.csv")
+    conflicts = pd.read_csv(conflicts_path(out / "collisions.csv")) if len(written) > 1 else events.iloc[:0]
+    for env in ("sumo-junction-easy", "sumo-kinematic-easy"):
+        print(f"      {env}: {int((events['eval_env'] == env).sum())} collision events, "
+              f"{int((conflicts['eval_env'] == env).sum()) if len(conflicts) else 0} SSM conflicts")
+    print(f"      -> {out}/collisions.{{parquet,csv}}, {out}/collisions_conflicts.{{parquet,csv}}, "
+          f"aggregates in {out}/collision-stats/<env>/")
 
     print("[4/4] report")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         index = build_report([run_dir], out / "report")
-    print(f"      {index} (tables, learning curves, collision map, attention figures)")
+    print(f"      {index} (tables, learning curves, collision and conflict maps, attention figures)")
     return 0
 
