@@ -31,7 +31,7 @@ import torch
 from gridworld.core import check_int
 from imanet_sumo import runs
 from imanet_sumo.agents import BaseAgent
-from imanet_sumo.registry import SUMO_FAMILIES, env_spec, make_batch_env
+from imanet_sumo.registry import JUNCTION_FAMILIES, SUMO_FAMILIES, env_spec, make_batch_env
 from imanet_sumo.train import derive_seed, load_model, run_round
 
 #: The per-episode extra whose events go to ``collisions.csv``.
@@ -232,20 +232,23 @@ def evaluate(
     finally:
         env.close()
     rows = [{"episode": i, "seed": seed + i, **m} for i, m in enumerate(played["metrics"])]
-    out_dir = Path(run_dir) / "eval" / env_id
-    write_episode_tables(out_dir, rows, played["extras"])
-    if save_attention and run_config["agent"] == "imanet":
-        buf = io.BytesIO()
-        # Junction cells let analysis find the junctions from the level's layout;
-        # other grids only give positions (distances in cells).
-        where = "cells" if env_id.split("-")[1:2] == ["junction"] else "positions"
-        np.savez_compressed(buf, attention=played["attention"], alive=played["alive"], length=played["length"],
-                            seed=np.arange(seed, seed + episodes, dtype=np.int64), **{where: played["cells"]})
-        runs.atomic_write_bytes(out_dir / "attention.npz", buf.getvalue())
     summary = {
         "run_dir": str(run_dir), "env_id": env_id, "trained_on": run_config["env_id"], "agent": run_config["agent"],
         "overrides": overrides, "episodes": episodes, "seed": seed, "greedy": greedy, "checkpoint": checkpoint,
         "checkpoint_epoch": int(runs.load_checkpoint(run_dir, checkpoint)["epoch"]), "metrics": _stats(rows),
     }
-    runs.atomic_write_json(out_dir / "summary.json", summary)
+    out_dir = Path(run_dir) / "eval" / env_id
+    with runs.replaced_folder(out_dir) as fresh:
+        # Every file goes into a fresh folder that replaces the old one in one rename:
+        # an interrupted evaluation leaves the previous one whole, never a mix of both.
+        write_episode_tables(fresh, rows, played["extras"])
+        if save_attention and run_config["agent"] == "imanet":
+            buf = io.BytesIO()
+            # Junction cells let analysis find the junctions from the level's layout;
+            # other grids only give positions (distances in cells).
+            where = "cells" if env_spec(env_id).family in JUNCTION_FAMILIES else "positions"
+            np.savez_compressed(buf, attention=played["attention"], alive=played["alive"], length=played["length"],
+                                seed=np.arange(seed, seed + episodes, dtype=np.int64), **{where: played["cells"]})
+            runs.atomic_write_bytes(fresh / "attention.npz", buf.getvalue())
+        runs.atomic_write_json(fresh / "summary.json", summary)
     return {**summary, "extras": played["extras"]}

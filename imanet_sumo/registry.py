@@ -105,6 +105,8 @@ SPECS: dict[str, EnvSpec] = _build_specs()
 ENV_IDS: tuple[str, ...] = tuple(SPECS)
 #: The env families that run SUMO.
 SUMO_FAMILIES = ("sumo-junction", "sumo-kinematic")
+#: The Traffic Junction families (a grid layout, cells per car).
+JUNCTION_FAMILIES = ("grid-junction", *SUMO_FAMILIES)
 
 
 def env_spec(env_id: str) -> EnvSpec:

@@ -9,10 +9,13 @@ checkpoint is dropped on resume (:func:`truncate_progress`).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import os
+import shutil
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +46,32 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
     """Write ``obj`` as indented JSON to ``path`` atomically (strict JSON: a NaN or
     infinity is an error, never the non-standard ``NaN`` that other readers reject)."""
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, allow_nan=False) + "\n")
+
+
+@contextlib.contextmanager
+def replaced_folder(path: str | os.PathLike):
+    """Fill a fresh folder beside ``path`` and put it in ``path``'s place at the end.
+
+    Yields the fresh folder. On a normal exit the old ``path`` (if any) is renamed
+    away, the fresh folder renamed to ``path``, and the old one deleted, so a
+    reader sees the old folder or the new one, whole. On an exception or an
+    interruption the fresh folder is deleted and ``path`` stays as it was.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fresh = Path(tempfile.mkdtemp(prefix=f".{path.name}.new-", dir=path.parent))
+    try:
+        yield fresh
+        if path.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.old-", dir=path.parent))
+            os.replace(path, old / path.name)
+            os.replace(fresh, path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(fresh, path)
+    finally:
+        if fresh.exists():
+            shutil.rmtree(fresh, ignore_errors=True)
 
 
 def atomic_write_csv(path: str | os.PathLike, rows: list[dict[str, Any]], columns: list[str] | tuple[str, ...]) -> None:

@@ -458,7 +458,8 @@ def run_state(run_dir: Path, epochs: int, eval_envs: Sequence[str]) -> str:
     # the trainer appends the epoch's row before it writes last.pt: a run stopped
     # in between has every row but must still redo its last epoch
     if progress_epochs(run_dir) >= epochs and checkpoint_epoch(run_dir) >= epochs:
-        if all((run_dir / "eval" / e / "episodes.csv").exists() for e in eval_envs):
+        # summary.json is an evaluation's last file: without it the folder is not a whole evaluation
+        if all((run_dir / "eval" / e / "summary.json").exists() for e in eval_envs):
             return "done"
         return "evaluate"
     if (run_dir / "config.json").exists():

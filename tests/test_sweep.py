@@ -310,6 +310,11 @@ def test_run_state_follows_the_checkpoint(tmp_path):
     runs.save_checkpoint(run_dir, "last", {"epoch": 3})
     assert sw.run_state(run_dir, 3, ()) == "done"
     assert sw.run_state(run_dir, 3, ("grid-junction-easy",)) == "evaluate"
+    (run_dir / "eval" / "grid-junction-easy").mkdir(parents=True)
+    (run_dir / "eval" / "grid-junction-easy" / "episodes.csv").write_text("episode,success\n0,1\n")
+    assert sw.run_state(run_dir, 3, ("grid-junction-easy",)) == "evaluate"  # a partial evaluation
+    (run_dir / "eval" / "grid-junction-easy" / "summary.json").write_text("{}")
+    assert sw.run_state(run_dir, 3, ("grid-junction-easy",)) == "done"
     (run_dir / "failed.json").write_text("{}")
     assert sw.run_state(run_dir, 3, ()) == "failed"
 

@@ -339,3 +339,24 @@ def test_summary_is_strict_json_when_a_metric_is_undefined_in_every_episode(tmp_
     summary = json.loads(text, parse_constant=lambda c: pytest.fail(f"summary.json holds {c}"))
     assert summary["metrics"]["travel_steps"] == {"mean": None, "std": None}
     assert summary["metrics"]["success"]["mean"] is not None
+
+
+def test_an_interrupted_evaluation_leaves_the_previous_one_whole(tmp_path, monkeypatch):
+    run = train("grid-junction-easy", "imanet", out=tmp_path / "run", config=TINY, progress=False)
+    folder = run / "eval" / "grid-junction-easy"
+    evaluate(run, episodes=4, seed=0)
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    assert {"episodes.csv", "summary.json", "attention.npz"} <= set(before)
+    real = runs.atomic_write_json
+
+    def interrupted(path, obj):  # Ctrl-C after episodes.csv and attention.npz are written
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runs, "atomic_write_json", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        evaluate(run, episodes=6, seed=50)
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before  # the old evaluation, untouched
+    assert [p.name for p in (run / "eval").iterdir()] == ["grid-junction-easy"]  # no leftover folder
+    monkeypatch.setattr(runs, "atomic_write_json", real)
+    evaluate(run, episodes=6, seed=50)
+    assert len((folder / "episodes.csv").read_text().splitlines()) == 7
