@@ -15,7 +15,9 @@ those files back and builds:
   grid-rule (same cell) pairs computed from SUMO positions match, step by step:
   pairs both report, pairs only SUMO reports, pairs only the grid rule reports;
 - ``matrix``: train env x eval env success rate, one row per agent and train env
-  (the full 3 x 3 matrix when runs trained on each version are given).
+  (the full 3 x 3 matrix when runs trained on each version are given);
+- ``over_seeds``: the side-by-side columns as mean and std over the seeds of
+  each agent, train env and ``obs_speed`` (std with ddof 1; one seed: NaN).
 
 :func:`disagreements` (``compare --trace EPISODES``) replays SUMO episodes one at
 a time and records, for every pair on which SUMO and the grid rule disagree,
@@ -248,6 +250,7 @@ def compare(
     for run_dir in map(Path, run_dirs):
         config = runs.load_config(run_dir)
         row: dict[str, Any] = {"run": _label(config), "agent": config["agent"], "train_env": config["env_id"],
+                               "obs_speed": bool(config.get("overrides", {}).get("obs_speed", False)),
                                "seed": config["seed"]}
         for env_id in env_ids:
             overrides = _env_overrides(config, env_id)
@@ -272,7 +275,21 @@ def compare(
         "side_by_side": side_by_side,
         "agreement": pd.DataFrame(agree).set_index(["run", "env"]),
         "matrix": evaluation_matrix(episodes_frame, "success"),
+        "over_seeds": over_seeds(side_by_side),
     }
+
+
+def over_seeds(side_by_side: pd.DataFrame) -> pd.DataFrame:
+    """Mean and std (ddof 1) over seeds of every (env, metric) column of ``side_by_side``,
+    per agent, train env and obs_speed; columns ``(env, metric, "mean" | "std")`` and ``seeds``."""
+    keys = ["agent", "train_env", "obs_speed"]
+    values = [c for c in side_by_side.columns if isinstance(c, tuple)]
+    groups = side_by_side.groupby(keys, sort=True)
+    out = pd.concat({"mean": groups[values].mean(), "std": groups[values].std(ddof=1)}, axis=1)
+    out.columns = pd.MultiIndex.from_tuples([(*c[1], c[0]) for c in out.columns])
+    out = out[sorted(out.columns, key=lambda c: (values.index(c[:2]), c[2]))]
+    out["seeds"] = groups.size()
+    return out
 
 
 def format_tables(tables: dict[str, pd.DataFrame]) -> str:
@@ -282,9 +299,12 @@ def format_tables(tables: dict[str, pd.DataFrame]) -> str:
     side = side.drop(columns=keys)
     side.columns = pd.MultiIndex.from_tuples(side.columns)
     fmt = lambda v: f"{v:.3f}"  # noqa: E731
+    seeds = tables.get("over_seeds")
+    several = seeds is not None and (seeds["seeds"] > 1).any()
     return (
         "Grid vs SUMO (cell and kinematic dynamics), same policy, same env seeds\n"
         + side.to_string(float_format=fmt)
+        + ("\n\nMean and std over seeds\n" + seeds.to_string(float_format=fmt) if several else "")
         + "\n\nSUMO collisions vs grid-rule collisions on SUMO positions (pairs per decision step)\n"
         + tables["agreement"].to_string()
         + "\n\nSuccess rate, train env x eval env\n" + tables["matrix"].to_string(float_format=fmt) + "\n"

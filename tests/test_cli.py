@@ -163,3 +163,17 @@ def test_report_replaces_a_previous_report_whole_and_refuses_other_folders(tmp_p
     assert (other / "notes.txt").read_text() == "keep me" and (other / "index.md").read_text() == "# my docs"
     assert (out / ".imanet-sumo-report").is_file()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp folder left
+
+
+def test_compare_over_seeds_keeps_agents_and_obs_speed_apart():
+    from imanet_sumo.compare import over_seeds
+
+    rows = [("nc", False, 1.0), ("nc", False, 0.5), ("nc", True, 0.2), ("imanet", False, 0.8)]
+    side = pd.DataFrame([{"run": f"r{i}", "agent": a, "train_env": "sumo-kinematic-easy", "obs_speed": o, "seed": i,
+                          ("grid-junction-easy", "success"): v, ("sumo-kinematic-easy", "success"): v / 2}
+                         for i, (a, o, v) in enumerate(rows)]).set_index("run")
+    table = over_seeds(side)
+    nc = table.loc[("nc", "sumo-kinematic-easy", False)]
+    assert nc[("grid-junction-easy", "success", "mean")] == pytest.approx(0.75)
+    assert nc[("sumo-kinematic-easy", "success", "std")] == pytest.approx(0.1767767, abs=1e-6)  # ddof 1
+    assert nc["seeds"].item() == 2 and table.loc[("nc", "sumo-kinematic-easy", True), "seeds"].item() == 1
