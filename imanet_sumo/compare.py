@@ -288,7 +288,7 @@ def over_seeds(side_by_side: pd.DataFrame) -> pd.DataFrame:
     out = pd.concat({"mean": groups[values].mean(), "std": groups[values].std(ddof=1)}, axis=1)
     out.columns = pd.MultiIndex.from_tuples([(*c[1], c[0]) for c in out.columns])
     out = out[sorted(out.columns, key=lambda c: (values.index(c[:2]), c[2]))]
-    out["seeds"] = groups.size()
+    out[("seeds", "", "")] = groups.size()
     return out
 
 
@@ -300,7 +300,7 @@ def format_tables(tables: dict[str, pd.DataFrame]) -> str:
     side.columns = pd.MultiIndex.from_tuples(side.columns)
     fmt = lambda v: f"{v:.3f}"  # noqa: E731
     seeds = tables.get("over_seeds")
-    several = seeds is not None and (seeds["seeds"] > 1).any()
+    several = seeds is not None and (seeds[("seeds", "", "")] > 1).any()
     return (
         "Grid vs SUMO (cell and kinematic dynamics), same policy, same env seeds\n"
         + side.to_string(float_format=fmt)

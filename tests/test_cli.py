@@ -176,4 +176,4 @@ def test_compare_over_seeds_keeps_agents_and_obs_speed_apart():
     nc = table.loc[("nc", "sumo-kinematic-easy", False)]
     assert nc[("grid-junction-easy", "success", "mean")] == pytest.approx(0.75)
     assert nc[("sumo-kinematic-easy", "success", "std")] == pytest.approx(0.1767767, abs=1e-6)  # ddof 1
-    assert nc["seeds"].item() == 2 and table.loc[("nc", "sumo-kinematic-easy", True), "seeds"].item() == 1
+    assert nc[("seeds", "", "")] == 2 and table.loc[("nc", "sumo-kinematic-easy", True), ("seeds", "", "")] == 1
