@@ -593,8 +593,7 @@ def test_load_collisions_empty_and_truncated_files(tmp_path):
 
 
 def test_collision_map_on_the_shipped_network(tmp_path):
-    pytest.importorskip("sumolib")
-    networks = pytest.importorskip("networks")
+    import networks
     net = networks.network_files("easy")["net"]
     events = col.normalise_events(pd.read_csv(pd.io.common.StringIO("\n".join([EVENT_HEADER, *EVENTS]) + "\n")))
     assert_sensible_png(col.plot_collision_map(net, events, tmp_path / "map.png"))

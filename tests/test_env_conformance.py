@@ -1,10 +1,8 @@
 """One conformance suite over every registered env id, grid and SUMO alike.
 
 Each id gets PettingZoo's ``parallel_api_test``, a seed test, both render modes
-and the batch-interface contract of docs/CONTRACTS.md. An id whose env module
-does not exist yet (the SUMO Traffic Junction while it is being written) is
-skipped with a reason saying so; the tests turn on by themselves once the module
-lands. A module that exists but fails to import is a failure, not a skip.
+and the batch-interface contract of docs/CONTRACTS.md. Every id's module must
+import: a renamed or missing module is a failure, never a skip.
 
 SUMO envs are run one at a time and always closed: libsumo allows a single live
 simulation per process.
@@ -12,23 +10,19 @@ simulation per process.
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
 from imanet_sumo import ENV_IDS, env_spec, make_batch_env, make_env
+from imanet_sumo.registry import SUMO_FAMILIES
 
 REQUIRED_METRICS = {"success", "steps", "steps_per_agent", "avg_reward"}
 JUNCTION_METRICS = {"collisions", "cars_entered", "cars_completed", "travel_steps"}
 
 
 def _param(env_id: str):
-    spec = env_spec(env_id)
-    marks = [pytest.mark.sumo] if spec.family == "sumo-junction" else []
-    if importlib.util.find_spec(spec.module) is None:
-        marks.append(pytest.mark.skip(reason=f"{spec.module} not written yet: runs once it exists"))
+    marks = [pytest.mark.sumo] if env_spec(env_id).family in SUMO_FAMILIES else []
     return pytest.param(env_id, marks=marks, id=env_id)
 
 
@@ -37,7 +31,7 @@ ALL_IDS = [_param(e) for e in ENV_IDS]
 
 def _short(env_id: str) -> dict:
     """Overrides that keep SUMO episodes short; grid envs run as registered."""
-    return {"max_steps": 12} if env_spec(env_id).family == "sumo-junction" else {}
+    return {"max_steps": 12} if env_spec(env_id).family in SUMO_FAMILIES else {}
 
 
 def _rollout(env_id: str, seed: int, n_steps: int) -> list:
@@ -62,7 +56,7 @@ def _rollout(env_id: str, seed: int, n_steps: int) -> list:
 def test_parallel_api(env_id):
     env = make_env(env_id, **_short(env_id))
     try:
-        parallel_api_test(env, num_cycles=30 if env_spec(env_id).family == "sumo-junction" else 200)
+        parallel_api_test(env, num_cycles=30 if env_spec(env_id).family in SUMO_FAMILIES else 200)
     finally:
         env.close()
 

@@ -8,8 +8,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-sumolib = pytest.importorskip("sumolib")
-pytest.importorskip("sumo")
+import sumolib  # noqa: E402 - the sumo extra that make test installs
 
 import networks  # noqa: E402
 from gridworld.junction_layout import build_layout  # noqa: E402

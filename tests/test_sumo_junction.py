@@ -17,7 +17,6 @@ import signal
 import numpy as np
 import pytest
 
-pytest.importorskip("libsumo")
 
 from imanet_sumo import make_batch_env  # noqa: E402
 from imanet_sumo.sumo_junction import SumoJunctionConfig, SumoJunctionCore  # noqa: E402

@@ -13,7 +13,6 @@ import math
 import numpy as np
 import pytest
 
-pytest.importorskip("libsumo")
 
 from gridworld.junction_layout import ObsLayout, build_layout, speed_features  # noqa: E402
 from imanet_sumo import make_batch_env  # noqa: E402

@@ -271,7 +271,6 @@ def test_learns_grid_junction_easy(tmp_path):
 
 @pytest.mark.sumo
 def test_grid_policy_on_sumo_junction_gathers_collision_events(tmp_path):
-    pytest.importorskip("libsumo")
     run = train("grid-junction-easy", "nc", out=tmp_path / "r", config=TrainConfig(
         epochs=1, updates_per_epoch=1, batch_size=20), progress=False)
     summary = evaluate(run, env_id="sumo-junction-easy", episodes=6, num_envs=3)
