@@ -208,7 +208,7 @@ def disagreements(
     sumo_id = eval_envs(level)[1]
     episodes, seed = check_int("episodes", episodes, 1), check_int("seed", seed, 0)
     model, config = load_model(run_dir, checkpoint)
-    core, _, _ = _open_env(config, sumo_id, _task_overrides(config), num_envs=1)
+    core, _, _ = _open_env(config, sumo_id, _env_overrides(config, sumo_id), num_envs=1)
     env = _TracedEnv(core)
     try:
         play_episodes(model, env, episodes, seed, greedy)  # evaluate's episodes, batch of one

@@ -242,6 +242,11 @@ def evaluate(
         # Every file goes into a fresh folder that replaces the old one in one rename:
         # an interrupted evaluation leaves the previous one whole, never a mix of both.
         write_episode_tables(fresh, rows, played["extras"])
+        if overrides.get("ssm") and not (fresh / "conflicts.csv").exists():
+            # The device was on and saw no near miss: an empty table, not a missing one.
+            from imanet_sumo.sumo_physics import CONFLICT_KEYS
+
+            runs.atomic_write_csv(fresh / "conflicts.csv", [], ["episode", "env_episode", *CONFLICT_KEYS[1:]])
         if save_attention and run_config["agent"] == "imanet":
             buf = io.BytesIO()
             # Junction cells let analysis find the junctions from the level's layout;

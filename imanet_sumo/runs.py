@@ -54,12 +54,16 @@ def replaced_folder(path: str | os.PathLike):
 
     Yields the fresh folder. On a normal exit the old ``path`` (if any) is renamed
     away, the fresh folder renamed to ``path``, and the old one deleted, so a
-    reader sees the old folder or the new one, whole. On an exception or an
+    reader sees the old folder whole, then (for an instant) none, then the new
+    one whole, never a mix. On an exception or an
     interruption the fresh folder is deleted and ``path`` stays as it was.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fresh = Path(tempfile.mkdtemp(prefix=f".{path.name}.new-", dir=path.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(fresh, 0o777 & ~umask)  # a folder's usual mode, not mkdtemp's private 0700
     try:
         yield fresh
         if path.exists():

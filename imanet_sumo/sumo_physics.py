@@ -65,6 +65,9 @@ from imanet_sumo.sumo_sim import KINEMATIC_SPEED_MODE, SPEED_MODE, SumoSim, pars
 CAR_PLACE = 0.5
 DYNAMICS = ("cell", "kinematic")
 KINEMATIC_TYPE = "car_kinematic"  # the routes file's "car" with the config's accel / decel
+#: The keys of a conflict record (:meth:`JunctionPhysics.conflict_records`).
+CONFLICT_KEYS = ("episode", "step", "end_step", "begin", "end", "car_a", "car_b", "route_a", "route_b",
+                 "junction", "kind", "min_ttc", "pet", "max_drac", "x", "y")
 
 
 @dataclass(frozen=True)
@@ -410,18 +413,19 @@ class JunctionPhysics:
         """The SSM conflicts (:class:`imanet_sumo.ssm.Conflict`) between this episode's cars, as records.
 
         ``step`` / ``end_step`` are the decision steps in which the conflict
-        began / ended (the first step runs SUMO from the episode's start to one
-        decision later); ``begin`` / ``end`` are SUMO seconds since the episode
-        started; ``junction`` is the SUMO junction whose crossing cell holds the
-        conflict's position ("" on a road); ``kind`` is the encounter
-        (following, merging, crossing, collision); a measure SUMO could not
-        compute is NaN.
+        began / ended, numbered as the collision events; ``begin`` / ``end`` are
+        on the collision events' clock too (SUMO seconds since the episode
+        started, at the end of the SUMO step: SSM stamps a step with the time at
+        its start, one step length earlier); ``junction`` is the SUMO junction
+        whose crossing cell holds the conflict's position ("" on a road);
+        ``kind`` is the encounter (following, merging, crossing, collision); a
+        measure SUMO could not compute is NaN.
         """
         out = []
-        dt, t0 = self.seconds, self.t0
+        dt, shift = self.seconds, self.spec.step_length - self.t0
 
         def step_of(t: float) -> int:
-            return max(1, math.ceil((t - t0) / dt - 1e-9))
+            return max(1, math.ceil(t / dt - 1e-9))
 
         for c in conflicts:
             a, b = self.history.get(c.ego), self.history.get(c.foe)
@@ -429,9 +433,10 @@ class JunctionPhysics:
                 continue  # another env's cars (network copies)
             (sa, ra), (sb, rb) = sorted((a, b))
             x = c.x - self.x_offset
+            begin, end = c.begin + shift, c.end + shift
             out.append({
-                "episode": self.episode, "step": step_of(c.begin), "end_step": step_of(c.end),
-                "begin": c.begin - t0, "end": c.end - t0, "car_a": sa, "car_b": sb,
+                "episode": self.episode, "step": step_of(begin), "end_step": step_of(end),
+                "begin": begin, "end": end, "car_a": sa, "car_b": sb,
                 "route_a": self._route_names[ra], "route_b": self._route_names[rb],
                 "junction": self._junction_at(x, c.y), "kind": c.kind,
                 "min_ttc": c.min_ttc, "pet": c.pet, "max_drac": c.max_drac, "x": x, "y": c.y,

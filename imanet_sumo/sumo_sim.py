@@ -227,12 +227,15 @@ class SumoSim:
         return self._api is not None and not self.crashed
 
     def ssm_file(self, index: int | None = None) -> Path:
-        """SSM output file ``index`` (0 or 1) of this simulation; None: the preflight's."""
-        if self._ssm_dir is None:
-            import tempfile
+        """SSM output file ``index`` (0 or 1) of this simulation; None: the preflight's
+        (one path for every simulation, so the preflight of one set of options runs once)."""
+        import tempfile
 
+        if index is None:
+            return Path(tempfile.gettempdir()) / f"imanet-sumo-ssm-preflight-{os.getuid()}.xml"
+        if self._ssm_dir is None:
             self._ssm_dir = tempfile.mkdtemp(prefix="imanet-sumo-ssm-")
-        return Path(self._ssm_dir) / ("preflight.xml" if index is None else f"ssm-{index}.xml")
+        return Path(self._ssm_dir) / f"ssm-{index}.xml"
 
     def options(self, seed: int, ssm_index: int | None = None) -> list[str]:
         """The SUMO command-line options (without the binary) for ``seed``
@@ -268,9 +271,9 @@ class SumoSim:
             SumoInstanceError: another libsumo simulation is live in this process.
         """
         seed = int(seed)
-        opts = self.options(seed, self._loads % 2)
         if self.crashed:
-            self.close()
+            self.close()  # before the options: closing removes the SSM folder they name
+        opts = self.options(seed, self._loads % 2)
         if self._api is None:
             _check_xml(self.net_file, "network")
             _check_xml(self.route_file, "routes")

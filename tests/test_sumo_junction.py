@@ -340,11 +340,11 @@ def test_insertion_refused_by_sumo_is_reported_not_dropped(envs, tmp_path):
     assert m["insert_failures"] == 1 and m["cars_entered"] == 2
 
 
-@pytest.mark.parametrize("num_envs", [1, 2])  # 2: one simulation of two network copies
-def test_crashed_libsumo_simulation_is_restarted_on_reset(envs, num_envs):
+@pytest.mark.parametrize("num_envs,ssm", [(1, False), (2, False), (1, True)])  # 2: two network copies
+def test_crashed_libsumo_simulation_is_restarted_on_reset(envs, num_envs, ssm):
     import libsumo
 
-    core = envs(num_envs=num_envs, max_steps=10)
+    core = envs(num_envs=num_envs, max_steps=10, ssm=ssm)
     zeros = np.zeros((num_envs, 4), dtype=np.int64)
     core.reset(seed=0)
     core.step(zeros)
@@ -355,6 +355,8 @@ def test_crashed_libsumo_simulation_is_restarted_on_reset(envs, num_envs):
     for _ in range(10):
         res = core.step(zeros)
     assert res.done.all()
+    if ssm:  # the restarted simulation writes its SSM file where the env reads it
+        assert res.infos[0]["metrics"]["conflicts"] == len(res.infos[0]["conflicts"])
 
 
 def test_killed_traci_server_is_restarted_on_reset(envs):

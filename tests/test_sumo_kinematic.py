@@ -136,6 +136,9 @@ def test_two_cars_driven_into_each_other_are_one_collision_and_one_ttc_zero_conf
     c = conflicts[0]
     assert (c["car_a"], c["car_b"]) == (0, 1) and {c["route_a"], c["route_b"]} == {"E3-straight", "S3-straight"}
     assert c["min_ttc"] < 0.1 and c["junction"] == "J3_3" and c["step"] <= 3 <= c["end_step"]
+    # Conflict times run on the collision events' clock: SUMO seconds since the start, at the end of a SUMO step.
+    assert c["begin"] <= events[0]["sumo_time"] <= c["end"] and c["begin"] > 0
+    assert math.ceil(c["begin"] - 1e-9) == c["step"] and math.ceil(c["end"] - 1e-9) == c["end_step"]
     assert abs(c["x"] - 35.0) < 5 and abs(c["y"] - 35.0) < 5
 
 

@@ -44,12 +44,12 @@ def add_parser(subparsers) -> None:
 
 def _env_overrides(args: argparse.Namespace, env_id: str, run_overrides: dict) -> dict:
     from imanet_sumo.cli import UsageError
-    from imanet_sumo.registry import env_spec
+    from imanet_sumo.registry import SUMO_FAMILIES, env_spec
 
     overrides = {**run_overrides, **parse_overrides(args.overrides)}
     if args.gui:
-        if env_spec(env_id).family != "sumo-junction":
-            raise UsageError(f"--gui: {env_id} is not a SUMO env (sumo-junction-*)")
+        if env_spec(env_id).family not in SUMO_FAMILIES:
+            raise UsageError(f"--gui: {env_id} is not a SUMO env (sumo-junction-*, sumo-kinematic-*)")
         overrides["backend"] = "traci"
         overrides["gui"] = True
         extra = overrides.get("sumo_options", "")
