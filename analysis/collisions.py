@@ -75,6 +75,24 @@ ALIASES = {
 _NUMERIC = ("episode", "step", "sumo_time", "x", "y", "collider_speed", "victim_speed")
 
 
+def _with_columns(frame: pd.DataFrame, what: str, columns, numeric) -> pd.DataFrame:
+    """A copy of ``frame`` with every one of ``columns`` (NA where absent) and ``numeric`` ones as numbers.
+
+    Raises:
+        ValueError: ``episode`` or ``step`` is missing.
+    """
+    missing = [c for c in REQUIRED_EVENTS if c not in frame.columns]
+    if missing:
+        raise ValueError(f"{what} lack column(s) {', '.join(missing)}; required: {', '.join(REQUIRED_EVENTS)}")
+    out = frame.copy()
+    for col in columns:
+        if col not in out.columns:
+            out[col] = np.nan if col in numeric else None
+    for col in numeric:
+        out[col] = pd.to_numeric(out[col], errors="coerce")
+    return out
+
+
 def junction_of_lane(lane) -> str | None:
     """The junction id of a SUMO internal lane id (``":J0_3_0"`` -> ``"J0"``), else None."""
     if not isinstance(lane, str) or not lane.startswith(":"):
@@ -93,16 +111,7 @@ def normalise_events(events: pd.DataFrame) -> pd.DataFrame:
     for alias, name in ALIASES.items():  # of two aliases of one column, the first wins
         if alias in events.columns and name not in events.columns and name not in renames.values():
             renames[alias] = name
-    events = events.rename(columns=renames)
-    missing = [c for c in REQUIRED_EVENTS if c not in events.columns]
-    if missing:
-        raise ValueError(f"collision events lack column(s) {', '.join(missing)}; required: {', '.join(REQUIRED_EVENTS)}")
-    out = events.copy()
-    for col in EVENT_COLUMNS:
-        if col not in out.columns:
-            out[col] = np.nan if col in _NUMERIC else None
-    for col in _NUMERIC:
-        out[col] = pd.to_numeric(out[col], errors="coerce")
+    out = _with_columns(events.rename(columns=renames), "collision events", EVENT_COLUMNS, _NUMERIC)
     junction = out["junction"].astype(object).where(out["junction"].notna() & (out["junction"].astype(str) != ""), None)
     derived = out["lane"].map(junction_of_lane)
     out["junction"] = junction.where(junction.notna(), derived)
@@ -188,15 +197,7 @@ def normalise_conflicts(conflicts: pd.DataFrame) -> pd.DataFrame:
     Raises:
         ValueError: ``episode`` or ``step`` is missing.
     """
-    missing = [c for c in REQUIRED_EVENTS if c not in conflicts.columns]
-    if missing:
-        raise ValueError(f"conflicts lack column(s) {', '.join(missing)}; required: {', '.join(REQUIRED_EVENTS)}")
-    out = conflicts.copy()
-    for col in CONFLICT_COLUMNS:
-        if col not in out.columns:
-            out[col] = np.nan if col in _CONFLICT_NUMERIC else None
-    for col in _CONFLICT_NUMERIC:
-        out[col] = pd.to_numeric(out[col], errors="coerce")
+    out = _with_columns(conflicts, "conflicts", CONFLICT_COLUMNS, _CONFLICT_NUMERIC)
     junction = out["junction"].astype(object)
     on_junction = junction.notna() & (junction.astype(str) != "")
     out["location_kind"] = np.where(on_junction, "junction", "road")

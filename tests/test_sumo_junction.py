@@ -29,18 +29,9 @@ EASY = "sumo-junction-easy"
 
 
 @pytest.fixture
-def envs():
-    """Cores made through ``make(...)`` are closed after the test, whatever happens."""
-    made = []
-
-    def make(env_id=EASY, num_envs=1, **overrides):
-        core = make_batch_env(env_id, num_envs, **overrides)
-        made.append(core)
-        return core
-
-    yield make
-    for core in made:
-        core.close()
+def envs(cores):
+    """Cores made through ``envs(...)`` (EASY by default) are closed after the test."""
+    return lambda env_id=EASY, num_envs=1, **overrides: cores(env_id, num_envs, **overrides)
 
 
 def _acts(core, *per_slot):

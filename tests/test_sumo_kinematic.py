@@ -26,17 +26,9 @@ DT, SUBSTEPS, ACCEL, DECEL, CRUISE = 0.25, 4, 2.6, 4.5, 10.0
 
 
 @pytest.fixture
-def envs():
-    made = []
-
-    def make(env_id=KIN, num_envs=1, **overrides):
-        core = make_batch_env(env_id, num_envs, **overrides)
-        made.append(core)
-        return core
-
-    yield make
-    for core in made:
-        core.close()
+def envs(cores):
+    """Cores made through ``envs(...)`` (KIN by default) are closed after the test."""
+    return lambda env_id=KIN, num_envs=1, **overrides: cores(env_id, num_envs, **overrides)
 
 
 def _acts(core, *per_slot):
