@@ -473,8 +473,15 @@ def _loop(
 
 
 def load_model(run_dir: str | Path, checkpoint: str = "best") -> tuple[BaseAgent, dict[str, Any]]:
-    """The trained model of a run (weights of ``checkpoint``) and the run's config."""
+    """The trained model of a run (weights of ``checkpoint``) and the run's config.
+
+    torch then runs with the run's thread count (``train.threads``, 1 by default),
+    as in training: with torch's default of one thread per core, small models on a
+    machine whose cores are busy spend most of their time waiting on each other
+    (measured: an LSTM step 150 ms instead of well under 1 ms beside two training runs).
+    """
     run_config = runs.load_config(run_dir)
+    torch.set_num_threads(int(run_config.get("train", {}).get("threads", 1) or 1))
     ckpt = runs.load_checkpoint(run_dir, checkpoint)
     model = build_agent(run_config["agent"], run_config["obs_dim"], run_config["n_actions"], **run_config["model"])
     try:
