@@ -21,7 +21,7 @@ def add_parser(subparsers) -> None:
         "policy on grid-junction-easy, sumo-junction-easy and sumo-kinematic-easy (SUMO's vehicle "
         "dynamics) with the same seeds, export SUMO's collision events, SSM near misses and their "
         "statistics (Parquet and CSV), print the comparison and write a report with figures. "
-        "About 3 minutes on 2 cores with the defaults; rerunning reuses or resumes the training in OUT.",
+        "About 2 minutes on 2 cores with the defaults; rerunning reuses or resumes the training in OUT.",
     )
     p.add_argument("--out", default="demo-out", help="output folder (default: demo-out)")
     p.add_argument("--agent", default="imanet", choices=("nc", "commnet", "imanet"), help="agent (default: imanet)")
