@@ -380,6 +380,13 @@ def resume(
     config = TrainConfig(**{f.name: train_cfg[f.name] for f in fields(TrainConfig) if f.name in train_cfg})
     _setup_torch(run_config["seed"], config.threads)
     has_ckpt = runs.checkpoint_path(run_dir, "last").is_file()
+    done_rows = len(runs.read_progress(run_dir))
+    if not has_ckpt and done_rows > 1:
+        # One row without a checkpoint is a run stopped between its first row and
+        # last.pt; more means the checkpoints were lost: restarting would drop them.
+        raise ValueError(f"{str(run_dir)!r}: progress.csv holds {done_rows} epochs but "
+                         f"{runs.checkpoint_path(run_dir, 'last')} is missing, so the run cannot be resumed "
+                         "exactly; nothing was changed (train into a new folder to start again)")
     ckpt = runs.load_checkpoint(run_dir, "last") if has_ckpt else None
     env = make_batch_env(run_config["env_id"], num_envs=train_cfg["num_envs"], **run_config["overrides"])
     try:

@@ -359,3 +359,15 @@ def test_an_interrupted_evaluation_leaves_the_previous_one_whole(tmp_path, monke
     monkeypatch.setattr(runs, "atomic_write_json", real)
     evaluate(run, episodes=6, seed=50)
     assert len((folder / "episodes.csv").read_text().splitlines()) == 7
+
+
+def test_resume_without_checkpoints_is_refused_and_keeps_the_rows(tmp_path):
+    cfg = TrainConfig(epochs=2, updates_per_epoch=1, batch_size=20)
+    run = train("predator-prey-small", "nc", out=tmp_path / "run", config=cfg, progress=False)
+    rows = (run / "progress.csv").read_text()
+    import shutil
+
+    shutil.rmtree(run / "checkpoints")
+    with pytest.raises(ValueError, match="holds 2 epochs but .*last.pt is missing"):
+        resume(run, epochs=3)
+    assert (run / "progress.csv").read_text() == rows
