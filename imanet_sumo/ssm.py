@@ -5,8 +5,8 @@ is on. SUMO logs an *encounter* as a conflict once one of its measures crosses
 its threshold: time to collision (TTC) below ``ttc`` s, post-encroachment time
 (PET) below ``pet`` s, or deceleration rate to avoid a crash (DRAC) above
 ``drac`` m/s^2 (SUMO's defaults 3 s, 2 s, 3 m/s^2). Each conflict has its two
-cars, begin and end time, and for each measure its extreme value with the time,
-position and lane where it occurred.
+cars, begin and end time, and for each measure its extreme value with the time
+and position where it occurred.
 
 SUMO writes the conflicts to an XML file that is complete only when the
 simulation ends, so an env reloads SUMO at the end of each episode and reads the
@@ -77,7 +77,6 @@ class SsmSettings:
             "--device.ssm.thresholds", f"{self.ttc!r} {self.drac!r} {self.pet!r}",
             "--device.ssm.range", repr(self.range),
             "--device.ssm.write-positions", "true",
-            "--device.ssm.write-lane-positions", "true",
             "--device.ssm.file", str(output_file),
         ]
 
@@ -87,7 +86,8 @@ class Conflict:
     """One conflict between two cars, as SUMO logged it (SUMO ids and times).
 
     Measures that SUMO could not compute (no crossing paths for PET, no closing
-    speed for TTC) are NaN, with empty lane and NaN positions.
+    speed for TTC) are NaN. ``x, y`` are where the conflict was most critical
+    (lowest TTC, else PET, else highest DRAC); ``kind`` SUMO's encounter type there.
     """
 
     ego: str
@@ -102,7 +102,6 @@ class Conflict:
     pet_time: float
     x: float
     y: float
-    lane: str
     kind: str = ""
 
 
@@ -113,28 +112,25 @@ def _num(text: str | None) -> float:
         return math.nan  # SUMO writes "NA"
 
 
-def _measure(el: ET.Element, tag: str) -> tuple[float, float, float, float, str, str]:
-    """``(value, time, x, y, lane, kind)`` of one measure element (NaN where absent)."""
+def _measure(el: ET.Element, tag: str) -> tuple[float, float, float, float, str]:
+    """``(value, time, x, y, kind)`` of one measure element (NaN where absent)."""
     m = el.find(tag)
     if m is None:
-        return math.nan, math.nan, math.nan, math.nan, "", ""
+        return math.nan, math.nan, math.nan, math.nan, ""
     pos = (m.get("position") or "").split(",")
     x, y = (_num(pos[0]), _num(pos[1])) if len(pos) == 2 else (math.nan, math.nan)
-    lane = m.get("lane") or ""
-    return (_num(m.get("value")), _num(m.get("time")), x, y, "" if lane == "NA" else lane,
-            encounter_kind(_num(m.get("type"))))
+    return _num(m.get("value")), _num(m.get("time")), x, y, encounter_kind(_num(m.get("type")))
 
 
 def _record(el: ET.Element) -> Conflict:
-    ttc, ttc_t, tx, ty, tl, tk = _measure(el, "minTTC")
-    drac, drac_t, dx, dy, dl, dk = _measure(el, "maxDRAC")
-    pet, pet_t, px, py, pl, pk = _measure(el, "PET")
+    ttc, ttc_t, tx, ty, tk = _measure(el, "minTTC")
+    drac, drac_t, dx, dy, dk = _measure(el, "maxDRAC")
+    pet, pet_t, px, py, pk = _measure(el, "PET")
     # Where the conflict was: at its lowest TTC, else where PET was measured, else at the highest DRAC.
-    x, y, lane, kind = next(((x, y, lane, k) for x, y, lane, k in ((tx, ty, tl, tk), (px, py, pl, pk),
-                                                                   (dx, dy, dl, dk)) if not math.isnan(x)),
-                            (math.nan, math.nan, "", ""))
+    x, y, kind = next(((x, y, k) for x, y, k in ((tx, ty, tk), (px, py, pk), (dx, dy, dk)) if not math.isnan(x)),
+                      (math.nan, math.nan, ""))
     return Conflict(el.get("ego", ""), el.get("foe", ""), _num(el.get("begin")), _num(el.get("end")),
-                    ttc, ttc_t, drac, drac_t, pet, pet_t, x, y, lane, kind)
+                    ttc, ttc_t, drac, drac_t, pet, pet_t, x, y, kind)
 
 
 def _lower(a: float, b: float) -> bool:
@@ -147,13 +143,13 @@ def _merge(a: Conflict, b: Conflict) -> Conflict:
     out = Conflict(**vars(a))
     out.begin, out.end = min(a.begin, b.begin), max(a.end, b.end)
     if _lower(b.min_ttc, a.min_ttc):
-        out.min_ttc, out.ttc_time, out.x, out.y, out.lane, out.kind = b.min_ttc, b.ttc_time, b.x, b.y, b.lane, b.kind
+        out.min_ttc, out.ttc_time, out.x, out.y, out.kind = b.min_ttc, b.ttc_time, b.x, b.y, b.kind
     if _lower(b.pet, a.pet):
         out.pet, out.pet_time = b.pet, b.pet_time
     if _lower(-b.max_drac, -a.max_drac):
         out.max_drac, out.drac_time = b.max_drac, b.drac_time
     if math.isnan(out.x) and not math.isnan(b.x):
-        out.x, out.y, out.lane, out.kind = b.x, b.y, b.lane, b.kind
+        out.x, out.y, out.kind = b.x, b.y, b.kind
     return out
 
 
