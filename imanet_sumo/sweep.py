@@ -468,9 +468,12 @@ def run_state(run_dir: Path, epochs: int, eval_envs: Sequence[str]) -> str:
 
 
 def _remove_empty_dirs(run_dir: Path) -> None:
-    """Remove the empty folders a run stopped before its config left (files stay)."""
+    """Remove what a run stopped before its config left: empty folders, and the temp
+    files of atomic writes a kill cut short (``.<name>.<random>.tmp``); other files stay."""
     for sub in sorted(run_dir.rglob("*"), key=lambda p: len(p.parts), reverse=True):
-        if sub.is_dir() and not any(sub.iterdir()):
+        if sub.is_file() and sub.name.startswith(".") and sub.name.endswith(".tmp"):
+            sub.unlink()
+        elif sub.is_dir() and not any(sub.iterdir()):
             sub.rmdir()
 
 

@@ -298,6 +298,7 @@ def test_run_state_follows_the_checkpoint(tmp_path):
     run_dir = tmp_path / "run"
     assert sw.run_state(run_dir, 3, ()) == "new"
     (run_dir / "checkpoints").mkdir(parents=True)
+    (run_dir / ".config.json.k3x9.tmp").write_text("{")  # a kill during the config's atomic write
     assert sw.run_state(run_dir, 3, ()) == "restart"
     sw._remove_empty_dirs(run_dir)
     assert not any(run_dir.iterdir())
