@@ -56,7 +56,7 @@ import numpy as np
 import networks
 from gridworld.junction_layout import build_layout
 from imanet_sumo.ssm import SsmSettings, read_conflicts
-from imanet_sumo.sumo_sim import KINEMATIC_SPEED_MODE, SPEED_MODE, SumoSim, parse_options
+from imanet_sumo.sumo_sim import KINEMATIC_SPEED_MODE, SumoSim, parse_options
 
 # Where a car sits in its cell at the end of a decision step: its centre at this
 # fraction of the cell's length along the route. The middle, so that two cars in
