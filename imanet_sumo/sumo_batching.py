@@ -47,8 +47,7 @@ from typing import Any
 import numpy as np
 
 from networks.cache import copies_network, copy_prefix
-from imanet_sumo.ssm import read_conflicts
-from imanet_sumo.sumo_physics import JunctionPhysics, PhysicsSpec, prepare_sim, start_sim
+from imanet_sumo.sumo_physics import JunctionPhysics, PhysicsSpec, end_ssm_run, prepare_sim
 from imanet_sumo.sumo_sim import SumoCrashError, SumoError, SumoInstanceError, SumoStartError
 
 # Exceptions a worker may send back, re-raised in the parent as the same type.
@@ -318,9 +317,8 @@ class CopiesBatch:
             return {b: [] for b in np.flatnonzero(envs).tolist()}
         if not envs.all():
             raise RuntimeError("network copies share one simulation: their episodes must end together")
-        start_sim(self.sim, self.sim.seed)
+        conflicts = end_ssm_run(self.sim)
         self._fresh = True
-        conflicts = read_conflicts(self.sim.finished_ssm_file)
         return {b: env.conflict_records(conflicts) for b, env in enumerate(self.envs)}
 
     def close(self) -> None:

@@ -166,6 +166,13 @@ def prepare_sim(sim: SumoSim, seed: int | None, fresh: bool, vehicles: list[str]
         sim.remove(vehicles)
 
 
+def end_ssm_run(sim: SumoSim) -> list:
+    """Reload ``sim`` so that its SSM file is complete, and return that file's conflicts
+    (:class:`imanet_sumo.ssm.Conflict`, SUMO ids): the end of an episode with SSM devices."""
+    start_sim(sim, sim.seed)
+    return read_conflicts(sim.finished_ssm_file)
+
+
 def _slot_color(slot: int, n_slots: int) -> tuple[int, int, int]:
     """A colour per slot on a hue wheel (for sumo-gui), away from red, SUMO's warning colour."""
     import colorsys
@@ -454,9 +461,9 @@ class JunctionPhysics:
         """End the episode's SUMO run: reload to complete the SSM file and return its conflicts."""
         if self.sim.ssm is None:
             return []
-        start_sim(self.sim, self.sim.seed)
+        conflicts = end_ssm_run(self.sim)
         self._fresh = True
-        return self.conflict_records(read_conflicts(self.sim.finished_ssm_file))
+        return self.conflict_records(conflicts)
 
     def _lane_of(self, i: int) -> tuple[str, float]:
         """``(lane id, lane position)`` of car ``i``'s front."""
