@@ -158,24 +158,33 @@ class TrafficJunctionCore(BatchCore):
     def __init__(self, config: TrafficJunctionConfig, num_envs: int = 1):
         if not isinstance(config, TrafficJunctionConfig):
             raise ValueError(f"config={config!r}: must be a TrafficJunctionConfig")
+        self.layout: Layout = build_layout(config.level, config.grid_size)
+        self.obs_layout = ObsLayout(config.n_max, self.layout.n_routes, self.layout.n_cells, config.vision)
+        self.obs_dim = self.obs_layout.dim
+        self._init_slots(config, num_envs, [self.layout.routes_from(e) for e in self.layout.entries],
+                         self.layout.route_length)
+
+    def _init_slots(self, config, num_envs: int, per_entry: list[list[int]], route_length: np.ndarray) -> None:
+        """The state of B envs' car slots, and the arrival table.
+
+        A task with another road model (a user's SUMO network) calls this instead
+        of ``__init__``: it needs only ``config.n_max``, ``p_arrive`` and
+        ``max_steps``, the route ids of each arrival point (``per_entry``) and
+        each route's length in progress units (a car leaves at that progress).
+        """
         self.config = config
         self.num_envs = check_int("num_envs", num_envs, 1)
         self.n_agents = config.n_max
         self.max_steps = config.max_steps
-        self.layout: Layout = build_layout(config.level, config.grid_size)
-        self.obs_layout = ObsLayout(config.n_max, self.layout.n_routes, self.layout.n_cells, config.vision)
-        self.obs_dim = self.obs_layout.dim
         self.rng = CounterRNG(self.num_envs)
         self._draws: np.ndarray | None = None  # arrival draws taken ahead, [B, _DRAW_AHEAD, 2, E]
         self._draw_next = 0
 
         # Arrival table: per arrival point, its route ids (padded with its first one).
-        entries = self.layout.entries
-        per_entry = [self.layout.routes_from(e) for e in entries]
         width = max(len(r) for r in per_entry)
         self._entry_routes = np.array([r + [r[0]] * (width - len(r)) for r in per_entry], dtype=np.int64)
         self._entry_n_routes = np.array([len(r) for r in per_entry], dtype=np.int64)
-        self._route_length = self.layout.route_length
+        self._route_length = np.asarray(route_length, dtype=np.int64)
 
         b, n = self.num_envs, self.n_agents
         self.alive = np.zeros((b, n), dtype=bool)

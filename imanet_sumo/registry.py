@@ -23,7 +23,8 @@ class EnvSpec:
     Attributes:
         env_id: e.g. ``"grid-junction-easy"``.
         family: ``predator-prey``, ``grid-junction``, ``sumo-junction`` (SUMO,
-            cell dynamics) or ``sumo-kinematic`` (SUMO's vehicle dynamics).
+            cell dynamics), ``sumo-kinematic`` (SUMO's vehicle dynamics) or
+            ``sumo-intersection`` (a user's network).
         module: module holding ``config_cls`` and ``core_cls`` (imported lazily, so
             the grid envs work without SUMO installed).
         config_cls: name of the frozen config dataclass in ``module``.
@@ -98,15 +99,21 @@ def _build_specs() -> dict[str, EnvSpec]:
             f"SUMO Traffic Junction {level}: {g}x{g} layout, N_max {n}, p_arrive {p}, T_max {t}; "
             "SUMO's vehicle dynamics (accel 2.6, decel 4.5 m/s^2)",
         )
+    specs["sumo-intersection"] = EnvSpec(
+        "sumo-intersection", "sumo-intersection", "imanet_sumo.sumo_intersection",
+        "SumoIntersectionConfig", "SumoIntersectionCore", {},
+        "any SUMO network you bring (--set net_file=NET.net.xml): routes from its fringe edges, SUMO's "
+        "vehicle dynamics; imanet-sumo networks inspect NET shows what it uses",
+    )
     return specs
 
 
 SPECS: dict[str, EnvSpec] = _build_specs()
 ENV_IDS: tuple[str, ...] = tuple(SPECS)
 #: The env families that run SUMO.
-SUMO_FAMILIES = ("sumo-junction", "sumo-kinematic")
-#: The Traffic Junction families (a grid layout, cells per car).
-JUNCTION_FAMILIES = ("grid-junction", *SUMO_FAMILIES)
+SUMO_FAMILIES = ("sumo-junction", "sumo-kinematic", "sumo-intersection")
+#: The Traffic Junction families on a grid layout (cells per car).
+JUNCTION_FAMILIES = ("grid-junction", "sumo-junction", "sumo-kinematic")
 
 
 def env_spec(env_id: str) -> EnvSpec:

@@ -1,7 +1,8 @@
 """Batches of SUMO Traffic Junction physics behind one small interface.
 
-A batch of B envs' physics (:class:`imanet_sumo.sumo_physics.JunctionPhysics`)
-offers ``reset(seeds, episode)``, ``enter(per_env, step)``, ``move(forward,
+A batch of B envs' physics (:class:`imanet_sumo.sumo_physics.JunctionPhysics`
+for the grid layouts, :class:`imanet_sumo.sumo_intersection.IntersectionPhysics`
+for a user's network; each spec's ``make_physics`` builds one) offers ``reset(seeds, episode)``, ``enter(per_env, step)``, ``move(forward,
 running, step) -> (progress, d, events, speed)``, ``finish(envs) -> {b:
 conflicts}`` and ``close()``. Three ways, chosen by :func:`make_batch`:
 
@@ -46,8 +47,8 @@ from typing import Any
 
 import numpy as np
 
-from networks.cache import copies_network, copy_prefix
-from imanet_sumo.sumo_physics import JunctionPhysics, PhysicsSpec, end_ssm_run, prepare_sim
+from networks.cache import copy_prefix
+from imanet_sumo.sumo_physics import BATCHINGS, end_ssm_run, prepare_sim
 from imanet_sumo.sumo_sim import SumoCrashError, SumoError, SumoInstanceError, SumoStartError
 
 # Exceptions a worker may send back, re-raised in the parent as the same type.
@@ -56,9 +57,9 @@ _ERRORS = {cls.__name__: cls for cls in (ValueError, FileNotFoundError, SumoErro
 _POLL_S = 1.0  # how often a waiting parent checks that the worker is still alive
 
 
-def _empty_moves(shape) -> tuple:
+def _empty_moves(spec, shape) -> tuple:
     """``move``'s result for B envs of which none moved."""
-    return (np.zeros(shape, dtype=np.int64), np.zeros(shape, dtype=np.int64), [[] for _ in range(shape[0])],
+    return (spec.empty_state(shape[0]), np.zeros(shape, dtype=np.int64), [[] for _ in range(shape[0])],
             np.zeros(shape, dtype=np.float64))
 
 
@@ -70,8 +71,9 @@ def _put(out: tuple, b: int, res: tuple) -> None:
 class LocalBatch:
     """B envs' physics in this process, each its own simulation (B = 1 with libsumo; any B with TraCI)."""
 
-    def __init__(self, spec: PhysicsSpec, num_envs: int):
-        self.envs = [JunctionPhysics(spec) for _ in range(num_envs)]
+    def __init__(self, spec, num_envs: int):
+        self.spec = spec
+        self.envs = [spec.make_physics() for _ in range(num_envs)]
 
     def reset(self, seeds: list[int | None], episode: np.ndarray) -> None:
         for env, seed, ep in zip(self.envs, seeds, episode):
@@ -83,10 +85,10 @@ class LocalBatch:
     def move(self, forward: np.ndarray, running: np.ndarray, step: np.ndarray):
         if len(self.envs) == 1:  # the common case, without the batch bookkeeping
             if not running[0]:
-                return _empty_moves(forward.shape)
+                return _empty_moves(self.spec, forward.shape)
             progress, d, events, speed = self.envs[0].move(forward[0], int(step[0]))
             return progress[None], d[None], [events], speed[None]
-        out = _empty_moves(forward.shape)
+        out = _empty_moves(self.spec, forward.shape)
         for b in np.flatnonzero(running):
             _put(out, b, self.envs[b].move(forward[b], int(step[b])))
         return out
@@ -101,7 +103,7 @@ class LocalBatch:
 
 def _worker_main(conn: Connection) -> None:
     """Serve commands for one env's physics until told to close."""
-    physics = JunctionPhysics(conn.recv())
+    physics = conn.recv().make_physics()
     try:
         while True:
             try:
@@ -256,7 +258,7 @@ class WorkerBatch:
 
     def move(self, forward: np.ndarray, running: np.ndarray, step: np.ndarray):
         args = [(forward[b], int(step[b])) if running[b] else None for b in range(len(self.workers))]
-        out = _empty_moves(forward.shape)
+        out = _empty_moves(self.spec, forward.shape)
         for b, res in enumerate(self._all("move", args)):
             if res is not None:
                 _put(out, b, res)
@@ -276,15 +278,16 @@ class CopiesBatch:
     The SUMO seed of the batch is env 0's (``seed``); nothing here depends on it.
 
     Args:
-        spec: the :class:`~imanet_sumo.sumo_physics.PhysicsSpec` of one env.
+        spec: the physics spec of one env (its ``copies`` builds the network).
         num_envs: B.
     """
 
-    def __init__(self, spec: PhysicsSpec, num_envs: int):
-        net, rou, span = copies_network(spec.level, spec.net_file, spec.route_file, spec.cells_file, num_envs)
+    def __init__(self, spec, num_envs: int):
+        net, rou, span = spec.copies(num_envs)
+        self.spec = spec
         self.sim = spec.make_sim(str(net), str(rou))
         self.substeps = spec.substeps
-        self.envs = [JunctionPhysics(spec, sim=self.sim, prefix=copy_prefix(b), x_offset=b * span)
+        self.envs = [spec.make_physics(sim=self.sim, prefix=copy_prefix(b), x_offset=b * span)
                      for b in range(num_envs)]
         self._fresh = False
 
@@ -298,7 +301,7 @@ class CopiesBatch:
         return {b: self.envs[b].enter(slots, routes, int(step[b])) for b, (slots, routes) in per_env.items()}
 
     def move(self, forward: np.ndarray, running: np.ndarray, step: np.ndarray):
-        out = _empty_moves(forward.shape)
+        out = _empty_moves(self.spec, forward.shape)
         for b, env in enumerate(self.envs):
             # A finished env's cars stop where they are while the others drive on.
             env.command(forward[b] if running[b] else np.zeros(forward.shape[1], dtype=bool))
@@ -325,10 +328,7 @@ class CopiesBatch:
         self.sim.close()
 
 
-BATCHINGS = ("copies", "workers")
-
-
-def make_batch(spec: PhysicsSpec, num_envs: int, batching: str, copies_allowed: bool = True):
+def make_batch(spec, num_envs: int, batching: str, copies_allowed: bool = True):
     """The physics of ``num_envs`` envs of ``spec``, run the ``batching`` way where it applies.
 
     B = 1, or any B over TraCI (a SUMO server per env), is a :class:`LocalBatch`;

@@ -61,77 +61,40 @@ from typing import Any
 import numpy as np
 
 import networks
-from gridworld.core import check_float, check_int
 from gridworld.junction_layout import same_cell_collisions, speed_features
 from gridworld.traffic_junction import TrafficJunctionConfig, TrafficJunctionCore
-from imanet_sumo.ssm import SsmSettings
-from imanet_sumo.sumo_batching import BATCHINGS, LocalBatch, make_batch
-from imanet_sumo.sumo_physics import DYNAMICS, JunctionPhysics, PhysicsSpec, car_length
-from imanet_sumo.sumo_sim import BACKENDS, SumoCrashError, parse_options
+from imanet_sumo.sumo_batching import LocalBatch, make_batch
+from imanet_sumo.sumo_physics import DYNAMICS, JunctionPhysics, PhysicsSpec, SumoSettings, car_length, check_bool
+from imanet_sumo.sumo_sim import SumoCrashError
 from networks.cache import level_files
 
 #: Grid size per level: the SUMO networks are generated for these only.
 DEFAULT_GRID = {"easy": 7, "medium": 14, "hard": 15}
 
 
-def _check_bool(name: str, value: Any) -> bool:
-    if not isinstance(value, bool):
-        raise ValueError(f"{name}={value!r}: must be True or False")
-    return value
-
-
 @dataclass(frozen=True)
-class SumoJunctionConfig(TrafficJunctionConfig):
-    """The grid Traffic Junction parameters plus the SUMO ones.
+class SumoJunctionConfig(SumoSettings, TrafficJunctionConfig):
+    """The grid Traffic Junction parameters, the SUMO ones (:class:`SumoSettings`) and these.
 
     Attributes:
         cell_length: L, metres of lane per grid cell (networks are generated for
             it; the shipped ones are for 10 m).
-        step_length: SUMO's step length in seconds.
-        substeps: SUMO steps per decision step.
-        backend: ``"libsumo"`` (fast, in-process) or ``"traci"`` (a SUMO
-            server; needed for the GUI).
-        gui: show the simulation in ``sumo-gui`` (TraCI backend).
-        sumo_options: extra SUMO command-line options, as one string.
         net_dir: folder holding ``<level>/<level>.{net,rou,cells}.xml``; empty
-            for the shipped networks (or ones generated for ``cell_length``).
-        batching: how B > 1 envs run (:mod:`imanet_sumo.sumo_batching`):
-            ``"copies"`` (one simulation of B network copies; not with
-            ``net_dir``, which uses workers) or ``"workers"`` (one SUMO process each).
+            for the shipped networks (or ones generated for ``cell_length``);
+            with it, B > 1 envs run in workers.
         dynamics: ``"cell"`` (one cell per decision step, stop at once) or
             ``"kinematic"`` (SUMO integrates the motion within ``accel`` /
             ``decel``), see :mod:`imanet_sumo.sumo_physics`.
-        accel, decel: the kinematic cars' acceleration and deceleration limits
-            (m/s^2; SUMO's passenger car 2.6 and 4.5).
-        depart_speed: a new kinematic car's speed (m/s); None for the lane
-            speed (cell length / decision seconds: it arrives from outside).
         obs_speed: append the speed features to the observation (a model of
             another size).
-        hard_brake: a car-step counts as a hard brake when the car's speed fell
-            by more than this (m/s^2) times the decision seconds.
-        ssm: put SUMO's SSM device on every car and report its conflicts
-            (:mod:`imanet_sumo.ssm`; each episode's end then reloads SUMO).
-        ssm_ttc, ssm_pet, ssm_drac: conflict thresholds (s, s, m/s^2).
+
+    ``depart_speed`` None means the lane speed (cell length / decision seconds).
     """
 
     cell_length: float = 10.0
-    step_length: float = 0.25
-    substeps: int = 4
-    backend: str = "libsumo"
-    gui: bool = False
-    sumo_options: str = ""
     net_dir: str = ""
-    batching: str = "copies"
     dynamics: str = "cell"
-    accel: float = 2.6
-    decel: float = 4.5
-    depart_speed: float | None = None
     obs_speed: bool = False
-    hard_brake: float = 4.0
-    ssm: bool = False
-    ssm_ttc: float = 3.0
-    ssm_pet: float = 2.0
-    ssm_drac: float = 3.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -141,43 +104,16 @@ class SumoJunctionConfig(TrafficJunctionConfig):
                 f"grid_size={DEFAULT_GRID[self.level]} only"
             )
         object.__setattr__(self, "cell_length", networks.check_cell_length(self.cell_length))
-        object.__setattr__(self, "step_length", check_float("step_length", self.step_length, 0.001, 10.0))
-        object.__setattr__(self, "substeps", check_int("substeps", self.substeps, 1, 1000))
-        if self.backend not in BACKENDS:
-            raise ValueError(f"backend={self.backend!r}: must be one of {', '.join(BACKENDS)}")
-        _check_bool("gui", self.gui)
-        if self.gui and self.backend != "traci":
-            raise ValueError("gui=True: sumo-gui needs backend='traci'")
-        if not isinstance(self.sumo_options, str):
-            raise ValueError(f"sumo_options={self.sumo_options!r}: must be a string of SUMO options")
-        parse_options(self.sumo_options)
-        if self.batching not in BATCHINGS:
-            raise ValueError(f"batching={self.batching!r}: must be one of {', '.join(BATCHINGS)}")
         if not isinstance(self.net_dir, str):
             raise ValueError(f"net_dir={self.net_dir!r}: must be a folder path (or '' for the shipped networks)")
         if self.dynamics not in DYNAMICS:
             raise ValueError(f"dynamics={self.dynamics!r}: must be one of {', '.join(DYNAMICS)}")
-        object.__setattr__(self, "accel", check_float("accel", self.accel, 0.1, 50.0))
-        object.__setattr__(self, "decel", check_float("decel", self.decel, 0.1, 50.0))
-        if self.depart_speed is not None:
-            object.__setattr__(self, "depart_speed", check_float("depart_speed", self.depart_speed, 0.0, 100.0))
-        _check_bool("obs_speed", self.obs_speed)
-        object.__setattr__(self, "hard_brake", check_float("hard_brake", self.hard_brake, 0.0, 100.0))
-        _check_bool("ssm", self.ssm)
-        self.ssm_settings()  # validates the thresholds
-
-    @property
-    def decision_seconds(self) -> float:
-        """SUMO seconds per decision step."""
-        return self.step_length * self.substeps
+        check_bool("obs_speed", self.obs_speed)
 
     @property
     def cruise_speed(self) -> float:
         """The lane speed of the generated networks: one cell per decision step (m/s)."""
         return self.cell_length / self.decision_seconds
-
-    def ssm_settings(self) -> SsmSettings:
-        return SsmSettings(ttc=self.ssm_ttc, pet=self.ssm_pet, drac=self.ssm_drac)
 
 
 def physics_spec(config: SumoJunctionConfig) -> PhysicsSpec:

@@ -55,8 +55,9 @@ import numpy as np
 
 import networks
 from gridworld.junction_layout import build_layout
+from gridworld.core import check_float, check_int
 from imanet_sumo.ssm import SsmSettings, read_conflicts
-from imanet_sumo.sumo_sim import KINEMATIC_SPEED_MODE, SumoSim, parse_options
+from imanet_sumo.sumo_sim import BACKENDS, KINEMATIC_SPEED_MODE, SumoSim, parse_options
 
 # Where a car sits in its cell at the end of a decision step: its centre at this
 # fraction of the cell's length along the route. The middle, so that two cars in
@@ -64,10 +65,90 @@ from imanet_sumo.sumo_sim import KINEMATIC_SPEED_MODE, SumoSim, parse_options
 # before the route's end in the last one).
 CAR_PLACE = 0.5
 DYNAMICS = ("cell", "kinematic")
+BATCHINGS = ("copies", "workers")
 KINEMATIC_TYPE = "car_kinematic"  # the routes file's "car" with the config's accel / decel
 #: The keys of a conflict record (:meth:`JunctionPhysics.conflict_records`).
 CONFLICT_KEYS = ("episode", "step", "end_step", "begin", "end", "car_a", "car_b", "route_a", "route_b",
                  "junction", "kind", "min_ttc", "pet", "max_drac", "x", "y")
+
+
+def check_bool(name: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError(f"{name}={value!r}: must be True or False")
+    return value
+
+
+@dataclass(frozen=True)
+class SumoSettings:
+    """How SUMO runs and moves the cars: the parameters every SUMO env shares.
+
+    Attributes:
+        step_length: SUMO's step length in seconds.
+        substeps: SUMO steps per decision step.
+        backend: ``"libsumo"`` (fast, in-process) or ``"traci"`` (a SUMO
+            server; needed for the GUI).
+        gui: show the simulation in ``sumo-gui`` (TraCI backend).
+        sumo_options: extra SUMO command-line options, as one string.
+        batching: how B > 1 envs run (:mod:`imanet_sumo.sumo_batching`):
+            ``"copies"`` (one simulation of B network copies) or ``"workers"``
+            (one SUMO process each).
+        accel, decel: the kinematic cars' acceleration and deceleration limits
+            (m/s^2; SUMO's passenger car 2.6 and 4.5).
+        depart_speed: a new kinematic car's speed (m/s); None for the env's
+            default (the lane speed: it arrives from outside).
+        hard_brake: a car-step counts as a hard brake when the car's speed fell
+            by more than this (m/s^2) times the decision seconds.
+        ssm: put SUMO's SSM device on every car and report its conflicts
+            (:mod:`imanet_sumo.ssm`; each episode's end then reloads SUMO).
+        ssm_ttc, ssm_pet, ssm_drac: conflict thresholds (s, s, m/s^2).
+    """
+
+    step_length: float = 0.25
+    substeps: int = 4
+    backend: str = "libsumo"
+    gui: bool = False
+    sumo_options: str = ""
+    batching: str = "copies"
+    accel: float = 2.6
+    decel: float = 4.5
+    depart_speed: float | None = None
+    hard_brake: float = 4.0
+    ssm: bool = False
+    ssm_ttc: float = 3.0
+    ssm_pet: float = 2.0
+    ssm_drac: float = 3.0
+
+    def __post_init__(self) -> None:
+        parent = getattr(super(), "__post_init__", None)
+        if parent is not None:  # the task's own checks first (a config that is also a task config)
+            parent()
+        object.__setattr__(self, "step_length", check_float("step_length", self.step_length, 0.001, 10.0))
+        object.__setattr__(self, "substeps", check_int("substeps", self.substeps, 1, 1000))
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend={self.backend!r}: must be one of {', '.join(BACKENDS)}")
+        check_bool("gui", self.gui)
+        if self.gui and self.backend != "traci":
+            raise ValueError("gui=True: sumo-gui needs backend='traci'")
+        if not isinstance(self.sumo_options, str):
+            raise ValueError(f"sumo_options={self.sumo_options!r}: must be a string of SUMO options")
+        parse_options(self.sumo_options)
+        if self.batching not in BATCHINGS:
+            raise ValueError(f"batching={self.batching!r}: must be one of {', '.join(BATCHINGS)}")
+        object.__setattr__(self, "accel", check_float("accel", self.accel, 0.1, 50.0))
+        object.__setattr__(self, "decel", check_float("decel", self.decel, 0.1, 50.0))
+        if self.depart_speed is not None:
+            object.__setattr__(self, "depart_speed", check_float("depart_speed", self.depart_speed, 0.0, 100.0))
+        object.__setattr__(self, "hard_brake", check_float("hard_brake", self.hard_brake, 0.0, 100.0))
+        check_bool("ssm", self.ssm)
+        self.ssm_settings()  # validates the thresholds
+
+    @property
+    def decision_seconds(self) -> float:
+        """SUMO seconds per decision step."""
+        return self.step_length * self.substeps
+
+    def ssm_settings(self) -> SsmSettings:
+        return SsmSettings(ttc=self.ssm_ttc, pet=self.ssm_pet, drac=self.ssm_drac)
 
 
 @dataclass(frozen=True)
@@ -118,6 +199,20 @@ class PhysicsSpec:
         if self.dynamics == "kinematic":
             sim.define_type(KINEMATIC_TYPE, "car", self.accel, self.decel)
         return sim
+
+    def make_physics(self, sim: SumoSim | None = None, prefix: str = "", x_offset: float = 0.0) -> JunctionPhysics:
+        """One env's physics (on its own simulation, or on copy ``prefix`` of a shared one)."""
+        return JunctionPhysics(self, sim, prefix, x_offset)
+
+    def copies(self, num_envs: int):
+        """``(net_file, route_file, span)`` of ``num_envs`` copies of the network side by side."""
+        from networks.cache import copies_network
+
+        return copies_network(self.level, self.net_file, self.route_file, self.cells_file, num_envs)
+
+    def empty_state(self, num_envs: int) -> np.ndarray:
+        """What ``move`` returns per car for envs that did not move: [B, N] cell indices."""
+        return np.zeros((num_envs, self.n_slots), dtype=np.int64)
 
 
 def car_length(route_file) -> float:
@@ -173,6 +268,47 @@ def end_ssm_run(sim: SumoSim) -> list:
     return read_conflicts(sim.finished_ssm_file)
 
 
+def repair_lane_order(sim: SumoSim, cars, after=None) -> int:
+    """Re-seat the cars of any lane where SUMO's order disagrees with their positions.
+
+    SUMO keeps each lane's cars in an order it never re-sorts, and cars that
+    ignore safety can pass through each other; SUMO would then report the pair
+    as colliding until one of them left the lane. Each such lane's cars are taken
+    off it and put back upstream-first (:meth:`SumoSim.reseat_out` / ``reseat_in``).
+
+    Args:
+        cars: ``(lane, pos, key, vid, via_lanes)`` per car on the road: its lane,
+            position on it (m), a sort key for equal positions (the slot), SUMO
+            id, and two lanes of its route to step out onto (the first that is
+            not ``lane`` is used).
+        after: called with each re-seated lane's ``[(pos, key, vid), ...]``
+            (sorted), to put back what the re-seat changed (speeds, odometers).
+
+    Returns:
+        The number of cars re-seated.
+    """
+    by_lane: dict[str, list[tuple]] = {}
+    for lane, pos, key, vid, via in cars:
+        by_lane.setdefault(lane, []).append((pos, key, vid, via))
+    moved = 0
+    for lane, group in by_lane.items():
+        if len(group) < 2:
+            continue
+        group.sort(key=lambda g: (g[0], g[1]))
+        pos_of = {vid: p for p, _, vid, _ in group}
+        order = [v for v in sim.lane_order(lane) if v in pos_of]
+        if all(pos_of[u] <= pos_of[v] + 1e-6 for u, v in zip(order[:-1], order[1:])):
+            continue
+        for _, _, vid, via in group:  # off the lane first, then back upstream-first into sorted places
+            sim.reseat_out(vid, via[0] if via[0] != lane else via[1])
+        for pos, _, vid, _ in group:
+            sim.reseat_in(vid, lane, pos)
+        moved += len(group)
+        if after is not None:
+            after([(p, k, v) for p, k, v, _ in group])
+    return moved
+
+
 def _slot_color(slot: int, n_slots: int) -> tuple[int, int, int]:
     """A colour per slot on a hue wheel (for sumo-gui), away from red, SUMO's warning colour."""
     import colorsys
@@ -193,7 +329,109 @@ def _junction_of(lane: str) -> str:
     return lane[1:].rsplit("_", 2)[0] if lane.startswith(":") else ""
 
 
-class JunctionPhysics:
+class SlotCars:
+    """What every env's cars in SUMO share, addressed by slot: episodes, events, conflicts.
+
+    A subclass sets ``spec`` (with ``substeps``, ``step_length``), ``sim``,
+    ``prefix``, ``x_offset``, ``seconds``, ``_route_names`` and, per episode,
+    ``veh`` (SUMO id per slot), ``route``, ``slot_of``, ``history`` and ``t0``;
+    it implements ``begin``, ``enter``, ``command``, ``settle`` and
+    ``_junction_at`` (the junction at a point, for conflicts).
+    """
+
+    def reset(self, seed: int | None, episode: int) -> None:
+        """Start an episode: (re)load SUMO where needed (module docstring), else clear the cars."""
+        prepare_sim(self.sim, seed, self._fresh, self.vehicles())
+        self.begin(episode)
+
+    _fresh = False  # the simulation was (re)loaded at the end of the last episode and is untouched since
+
+    def vehicles(self) -> list[str]:
+        """SUMO ids of this env's cars on the road."""
+        return [v for v in self.veh if v is not None]
+
+    def move(self, forward, step: int):
+        """Drive one decision step.
+
+        Args:
+            forward: [N] bool, cars that go forward (the others brake).
+            step: the decision step number (for the event records).
+
+        Returns:
+            ``(progress, d, events, speed)``: [N] cell index of each car along its
+            route (its route length once it left), [N] SUMO collisions per car,
+            one event record per colliding pair, and [N] speed (m/s) of each car
+            at the end of the step (0 for empty slots and cars that left).
+        """
+        self.command(forward)
+        collisions, arrived = self.sim.advance(self.spec.substeps)
+        return self.settle(collisions, arrived, step)
+
+    def _unprefix(self, lane: str) -> str:
+        """A lane id as in a single env (network copies carry a prefix)."""
+        if not self.prefix or not lane:
+            return lane
+        return ":" + lane[1 + len(self.prefix):] if lane.startswith(":") else lane[len(self.prefix):]
+
+    def _event(self, c, a: int, b: int, step: int) -> dict[str, Any]:
+        lane = self._unprefix(c.lane)
+        return {
+            "episode": self.episode, "step": step, "sumo_time": c.time - self.t0,  # seconds into the episode
+            "junction": _junction_of(lane), "lane": lane,
+            "x": c.x - self.x_offset, "y": c.y, "car_a": a, "car_b": b,
+            "route_a": self._route_names[self.route[a]], "route_b": self._route_names[self.route[b]],
+            "speed_a": c.collider_speed, "speed_b": c.victim_speed, "type": c.kind,
+        }
+
+    def conflict_records(self, conflicts) -> list[dict[str, Any]]:
+        """The SSM conflicts (:class:`imanet_sumo.ssm.Conflict`) between this episode's cars, as records.
+
+        ``step`` / ``end_step`` are the decision steps in which the conflict
+        began / ended, numbered as the collision events; ``begin`` / ``end`` are
+        on the collision events' clock too (SUMO seconds since the episode
+        started, at the end of the SUMO step: SSM stamps a step with the time at
+        its start, one step length earlier); ``junction`` is the SUMO junction
+        whose crossing cell holds the conflict's position ("" on a road);
+        ``kind`` is the encounter (following, merging, crossing, collision); a
+        measure SUMO could not compute is NaN.
+        """
+        out = []
+        dt, shift = self.seconds, self.spec.step_length - self.t0
+
+        def step_of(t: float) -> int:
+            return max(1, math.ceil(t / dt - 1e-9))
+
+        for c in conflicts:
+            a, b = self.history.get(c.ego), self.history.get(c.foe)
+            if a is None or b is None:
+                continue  # another env's cars (network copies)
+            (sa, ra), (sb, rb) = sorted((a, b))
+            x = c.x - self.x_offset
+            begin, end = c.begin + shift, c.end + shift
+            out.append({
+                "episode": self.episode, "step": step_of(begin), "end_step": step_of(end),
+                "begin": begin, "end": end, "car_a": sa, "car_b": sb,
+                "route_a": self._route_names[ra], "route_b": self._route_names[rb],
+                "junction": self._junction_at(x, c.y), "kind": c.kind,
+                "min_ttc": c.min_ttc, "pet": c.pet, "max_drac": c.max_drac, "x": x, "y": c.y,
+            })
+        return out
+
+    def finish(self) -> list[dict[str, Any]]:
+        """End the episode's SUMO run: reload to complete the SSM file and return its conflicts."""
+        if self.sim.ssm is None:
+            return []
+        conflicts = end_ssm_run(self.sim)
+        self._fresh = True
+        return self.conflict_records(conflicts)
+
+    def close(self) -> None:
+        """End the simulation (a shared one is closed by its owner)."""
+        if not self.prefix:
+            self.sim.close()
+
+
+class JunctionPhysics(SlotCars):
     """One env's cars in one SUMO simulation, addressed by slot.
 
     Args:
@@ -256,17 +494,6 @@ class JunctionPhysics:
         self.slot_of: dict[str, int] = {}
         self.history: dict[str, tuple[int, int]] = {}  # every car of the episode: vid -> (slot, route)
 
-    def reset(self, seed: int | None, episode: int) -> None:
-        """Start an episode: (re)load SUMO where needed (module docstring), else clear the cars."""
-        prepare_sim(self.sim, seed, self._fresh, self.vehicles())
-        self.begin(episode)
-
-    _fresh = False  # the simulation was (re)loaded at the end of the last episode and is untouched since
-
-    def vehicles(self) -> list[str]:
-        """SUMO ids of this env's cars on the road."""
-        return [v for v in self.veh if v is not None]
-
     def car_places(self, slots: list[int]) -> list[dict[str, Any]]:
         """Where SUMO has each slot's car now: ``lane`` (SUMO id, with this copy's
         prefix), ``lane_pos`` (m), ``x``, ``y`` (m, as in a single env), ``route``
@@ -319,23 +546,6 @@ class JunctionPhysics:
             self.slot_of[vid] = slot
             self.history[vid] = (slot, route)
         return failures
-
-    def move(self, forward, step: int):
-        """Drive one decision step.
-
-        Args:
-            forward: [N] bool, cars that go forward (the others brake).
-            step: the decision step number (for the event records).
-
-        Returns:
-            ``(progress, d, events, speed)``: [N] cell index of each car along its
-            route (its route length once it left), [N] SUMO collisions per car,
-            one event record per colliding pair, and [N] speed (m/s) of each car
-            at the end of the step (0 for empty slots and cars that left).
-        """
-        self.command(forward)
-        collisions, arrived = self.sim.advance(self.spec.substeps)
-        return self.settle(collisions, arrived, step)
 
     def command(self, forward) -> None:
         """Give every car its speed for the coming decision step (forward or brake)."""
@@ -400,70 +610,12 @@ class JunctionPhysics:
             self._repair_lane_order([i for i in on_road if veh[i] is not None])
         return np.array(cell, dtype=np.int64), d, events, np.array(speed, dtype=np.float64)
 
-    def _unprefix(self, lane: str) -> str:
-        """A lane id as in a single env (network copies carry a prefix)."""
-        if not self.prefix or not lane:
-            return lane
-        return ":" + lane[1 + len(self.prefix):] if lane.startswith(":") else lane[len(self.prefix):]
-
-    def _event(self, c, a: int, b: int, step: int) -> dict[str, Any]:
-        lane = self._unprefix(c.lane)
-        return {
-            "episode": self.episode, "step": step, "sumo_time": c.time - self.t0,  # seconds into the episode
-            "junction": _junction_of(lane), "lane": lane,
-            "x": c.x - self.x_offset, "y": c.y, "car_a": a, "car_b": b,
-            "route_a": self._route_names[self.route[a]], "route_b": self._route_names[self.route[b]],
-            "speed_a": c.collider_speed, "speed_b": c.victim_speed, "type": c.kind,
-        }
-
-    def conflict_records(self, conflicts) -> list[dict[str, Any]]:
-        """The SSM conflicts (:class:`imanet_sumo.ssm.Conflict`) between this episode's cars, as records.
-
-        ``step`` / ``end_step`` are the decision steps in which the conflict
-        began / ended, numbered as the collision events; ``begin`` / ``end`` are
-        on the collision events' clock too (SUMO seconds since the episode
-        started, at the end of the SUMO step: SSM stamps a step with the time at
-        its start, one step length earlier); ``junction`` is the SUMO junction
-        whose crossing cell holds the conflict's position ("" on a road);
-        ``kind`` is the encounter (following, merging, crossing, collision); a
-        measure SUMO could not compute is NaN.
-        """
-        out = []
-        dt, shift = self.seconds, self.spec.step_length - self.t0
-
-        def step_of(t: float) -> int:
-            return max(1, math.ceil(t / dt - 1e-9))
-
-        for c in conflicts:
-            a, b = self.history.get(c.ego), self.history.get(c.foe)
-            if a is None or b is None:
-                continue  # another env's cars (network copies)
-            (sa, ra), (sb, rb) = sorted((a, b))
-            x = c.x - self.x_offset
-            begin, end = c.begin + shift, c.end + shift
-            out.append({
-                "episode": self.episode, "step": step_of(begin), "end_step": step_of(end),
-                "begin": begin, "end": end, "car_a": sa, "car_b": sb,
-                "route_a": self._route_names[ra], "route_b": self._route_names[rb],
-                "junction": self._junction_at(x, c.y), "kind": c.kind,
-                "min_ttc": c.min_ttc, "pet": c.pet, "max_drac": c.max_drac, "x": x, "y": c.y,
-            })
-        return out
-
     def _junction_at(self, x: float, y: float) -> str:
         """The junction node whose crossing cell holds ``(x, y)``, "" if none."""
         for node, cx, cy, half in self._crossings:
             if abs(x - cx) <= half and abs(y - cy) <= half:
                 return node
         return ""
-
-    def finish(self) -> list[dict[str, Any]]:
-        """End the episode's SUMO run: reload to complete the SSM file and return its conflicts."""
-        if self.sim.ssm is None:
-            return []
-        conflicts = end_ssm_run(self.sim)
-        self._fresh = True
-        return self.conflict_records(conflicts)
 
     def _lane_of(self, i: int) -> tuple[str, float]:
         """``(lane id, lane position)`` of car ``i``'s front."""
@@ -473,32 +625,18 @@ class JunctionPhysics:
         return self._lanes[r][k], self.front[i] - starts[k]
 
     def _repair_lane_order(self, cars: list[int]) -> None:
-        """Re-seat the cars of any lane where SUMO's order disagrees with their positions."""
-        by_lane: dict[str, list[tuple[float, int]]] = {}
+        """Mend SUMO's lane order (:func:`repair_lane_order`), keeping speeds and odometers."""
+        entries = []
         for i in cars:
             lane, pos = self._lane_of(i)
-            by_lane.setdefault(lane, []).append((pos, i))
-        for lane, group in by_lane.items():
-            if len(group) < 2:
-                continue
-            group.sort()
-            pos_of = {self.veh[i]: p for p, i in group}
-            order = [v for v in self.sim.lane_order(lane) if v in pos_of]
-            if all(pos_of[u] <= pos_of[v] + 1e-6 for u, v in zip(order[:-1], order[1:])):
-                continue
-            for _, i in group:  # off the lane first, then back upstream-first into sorted places
-                lanes = self._lanes[self.route[i]]
-                self.sim.reseat_out(self.veh[i], lanes[0] if lanes[0] != lane else lanes[-1])
-            for pos, i in group:
-                self.sim.reseat_in(self.veh[i], lane, pos)
-            self.reseats += len(group)
-            ids = [self.veh[i] for _, i in group]
+            lanes = self._lanes[self.route[i]]
+            entries.append((lane, pos, i, self.veh[i], (lanes[0], lanes[-1])))
+
+        def restore(group) -> None:
+            ids = [vid for _, _, vid in group]
             if self.kinematic:  # a re-seat must not change how fast the cars go
-                self.sim.set_previous_speeds(ids, [self.speed[i] for _, i in group])
-            for (_, i), dist in zip(group, self.sim.distances(ids)):
+                self.sim.set_previous_speeds(ids, [self.speed[i] for _, i, _ in group])
+            for (_, i, _), dist in zip(group, self.sim.distances(ids)):
                 self.odo0[i] = self.front[i] - dist
 
-    def close(self) -> None:
-        """End the simulation (a shared one is closed by its owner)."""
-        if not self.prefix:
-            self.sim.close()
+        self.reseats += repair_lane_order(self.sim, entries, restore)

@@ -218,6 +218,9 @@ class SumoSim:
         self._loads = 0  # (re)loads so far: which of the two SSM files is being written
         self.finished_ssm_file: Path | None = None
         self._types: dict[str, tuple[str, float, float]] = {}  # vehicle types to create on each load
+        self.signals_off: tuple[str, ...] = ()  # traffic lights switched off on each load
+        self._steps = 0  # SUMO steps run: the key of the cached subscription results
+        self._states: tuple[int, dict] | None = None
 
     # ------------------------------------------------------------- lifecycle
 
@@ -294,6 +297,12 @@ class SumoSim:
         self._serial = 0
         for type_id, (base, accel, decel) in self._types.items():
             self._create_type(type_id, base, accel, decel)
+        if self.signals_off:
+            def switch_off(api):
+                for tls in self.signals_off:
+                    api.trafficlight.setProgram(tls, "off")
+            self._call("trafficlight.setProgram", switch_off)
+        self._states = None
 
     def define_type(self, type_id: str, base: str, accel: float, decel: float) -> None:
         """A vehicle type ``type_id``: ``base`` with these acceleration and deceleration
@@ -514,7 +523,31 @@ class SumoSim:
                                                  c.victimSpeed, sim.getTime(), x, y)
                 arrived.update(get_arrived())
             return list(collisions.values()), arrived
+        self._steps += 1
         return self._call("simulationStep", run)
+
+    #: What :meth:`subscribe` asks of each vehicle, in the order of :meth:`states`' tuples.
+    STATE_VARS = ("VAR_POSITION", "VAR_ANGLE", "VAR_SPEED", "VAR_LANE_ID", "VAR_LANEPOSITION", "VAR_DISTANCE")
+
+    def _state_codes(self) -> list[int]:
+        constants = getattr(self._api, "constants", None)
+        if constants is None:  # a TraCI connection: the codes live in the traci package
+            import traci.constants as constants
+        return [getattr(constants, name) for name in self.STATE_VARS]
+
+    def subscribe(self, veh_id: str) -> None:
+        """Have SUMO report the vehicle's :data:`STATE_VARS` after every step (one call for all, :meth:`states`)."""
+        self._call("subscribe", lambda api: api.vehicle.subscribe(veh_id, self._state_codes()))
+
+    def states(self) -> dict[str, tuple]:
+        """``{vehicle id: ((x, y), angle, speed, lane id, lane position, odometer)}`` of the
+        subscribed vehicles after the last step (read once per step, shared by the envs of a
+        simulation of network copies)."""
+        if self._states is None or self._states[0] != self._steps:
+            codes = self._state_codes()
+            raw = self._call("getAllSubscriptionResults", lambda api: api.vehicle.getAllSubscriptionResults())
+            self._states = (self._steps, {v: tuple(r[c] for c in codes) for v, r in raw.items()})
+        return self._states[1]
 
     def speeds(self, veh_ids: Sequence[str]) -> list[float]:
         """Current speeds (m/s)."""
