@@ -184,6 +184,11 @@ class BatchCore(abc.ABC):
         slots), for analyses of who listens to whom; None where a task has no grid."""
         return None
 
+    def agent_positions(self) -> np.ndarray | None:
+        """(x, y) metres of every slot now, [B, N, 2] float, where a task has no grid
+        (a SUMO network); None elsewhere."""
+        return None
+
     def close(self) -> None:
         """Release resources (SUMO processes); grid cores hold none."""
 

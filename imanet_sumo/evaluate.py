@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import io
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -65,20 +66,25 @@ def play_episodes(
         other keys of each episode's final info; and with ``record_attention``
         ``attention`` [E, T, N, N] float32 (0 after an episode ends or where the
         model has none), ``alive`` [E, T, N] bool, ``cells`` [E, T, N, 2] int
-        (grid cell of each slot, :meth:`BatchCore.agent_cells`), ``length`` [E] int.
+        (grid cell of each slot, :meth:`BatchCore.agent_cells`; on a network
+        without a grid float (x, y) metres, :meth:`BatchCore.agent_positions`),
+        ``length`` [E] int.
     """
     batch, n_agents, t_max = env.num_envs, env.n_agents, env.max_steps
     metrics: list[dict] = []
     extras: list[dict] = []
     att_chunks, alive_chunks, cell_chunks = [], [], []
+    # Where each car is: a grid cell (row, col), or (x, y) metres on a network without a grid.
+    gridless = env.agent_cells() is None and env.agent_positions() is not None
     for k in range(math.ceil(episodes / batch)):
         attention = np.zeros((batch, t_max, n_agents, n_agents), dtype=np.float32)
         alive_rec = np.zeros((batch, t_max, n_agents), dtype=bool)
-        cells_rec = np.zeros((batch, t_max, n_agents, 2), dtype=np.int64)
+        cells_rec = np.zeros((batch, t_max, n_agents, 2), dtype=np.float64 if gridless else np.int64)
 
         def record(t: int, info: dict, alive: np.ndarray) -> None:
             alive_rec[:, t] = alive
-            cells = env.agent_cells()  # the env has not stepped yet: cells at step t
+            # the env has not stepped yet: places at step t
+            cells = env.agent_positions() if gridless else env.agent_cells()
             if cells is not None:
                 cells_rec[:, t] = cells
             if info.get("attention") is not None:
@@ -103,6 +109,18 @@ def play_episodes(
     return out
 
 
+def eval_folder_name(run_config: dict, env_id: str, overrides: dict) -> str:
+    """The folder under ``RUN/eval/`` of an evaluation: the env id, and on a user's
+    network other than the run's own ``<env id>@<network file stem>`` (a transfer)."""
+    if env_spec(env_id).family != "sumo-intersection":
+        return env_id
+    net = overrides.get("net_file", "")
+    own = run_config["overrides"].get("net_file", "") if run_config["env_id"] == env_id else None
+    if own is not None and os.path.abspath(net) == os.path.abspath(own):
+        return env_id
+    return f"{env_id}@{Path(net).name.split('.')[0]}"
+
+
 def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_envs: int):
     env_id = env_id or run_config["env_id"]
     if overrides is None:
@@ -110,6 +128,7 @@ def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_
         overrides = run_config["overrides"] if env_id == run_config["env_id"] else {}
     if env_spec(env_id).family in SUMO_FAMILIES and "ssm" not in overrides:
         overrides = {**overrides, "ssm": True}  # near misses are part of every SUMO evaluation
+    overrides = env_spec(env_id).resolved(overrides)
     env = make_batch_env(env_id, num_envs=num_envs, **overrides)
     try:
         _check_compatible(env, run_config, env_id)
@@ -237,7 +256,9 @@ def evaluate(
         "overrides": overrides, "episodes": episodes, "seed": seed, "greedy": greedy, "checkpoint": checkpoint,
         "checkpoint_epoch": int(runs.load_checkpoint(run_dir, checkpoint)["epoch"]), "metrics": _stats(rows),
     }
-    out_dir = Path(run_dir) / "eval" / env_id
+    out_dir = Path(run_dir) / "eval" / eval_folder_name(run_config, env_id, overrides)
+    if out_dir.name != env_id:
+        summary["folder"] = out_dir.name  # a transfer to another network
     with runs.replaced_folder(out_dir) as fresh:
         # Every file goes into a fresh folder that replaces the old one in one rename:
         # an interrupted evaluation leaves the previous one whole, never a mix of both.
@@ -250,7 +271,7 @@ def evaluate(
         if save_attention and run_config["agent"] == "imanet":
             buf = io.BytesIO()
             # Junction cells let analysis find the junctions from the level's layout;
-            # other grids only give positions (distances in cells).
+            # other tasks give positions (grid cells, or SUMO metres on a user's network).
             where = "cells" if env_spec(env_id).family in JUNCTION_FAMILIES else "positions"
             np.savez_compressed(buf, attention=played["attention"], alive=played["alive"], length=played["length"],
                                 seed=np.arange(seed, seed + episodes, dtype=np.int64), **{where: played["cells"]})

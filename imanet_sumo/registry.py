@@ -48,6 +48,13 @@ class EnvSpec:
         """The validated config of this id with ``overrides`` applied."""
         return config_from_overrides(self._attr(self.config_cls), self.defaults, overrides, self.env_id)
 
+    def resolved(self, overrides: dict[str, Any]) -> dict[str, Any]:
+        """``overrides`` with the file parameters (``net_file``, ``route_file``) as the
+        absolute paths the config made of them, so a run folder names its network wherever it is read."""
+        config = self.config(**overrides)
+        paths = getattr(config, "PATHS", ())
+        return {k: (getattr(config, k) if k in paths and v else v) for k, v in overrides.items()}
+
     def parameters(self) -> dict[str, Any]:
         """Every parameter of this id with its default (for ``imanet-sumo envs``)."""
         cls = self._attr(self.config_cls)

@@ -88,6 +88,8 @@ class SumoIntersectionConfig(SumoSettings):
         keep_signals: keep the network's traffic lights and obey them.
     """
 
+    PATHS = ("net_file", "route_file")  # file parameters, stored as absolute paths (EnvSpec.resolved)
+
     net_file: str = ""
     route_file: str = ""
     n_max: int = 10
@@ -451,6 +453,10 @@ class SumoIntersectionCore(TrafficJunctionCore):
 
     def agent_cells(self) -> None:
         return None
+
+    def agent_positions(self) -> np.ndarray:
+        """[B, N, 2] (x, y) metres of every car (its last place once it left)."""
+        return self.state[..., [X, Y]].copy()
 
     def render_text(self, env_index: int = 0) -> str:
         """One line per car: slot, route, progress, speed (there is no grid to draw)."""

@@ -221,6 +221,7 @@ class SumoSim:
         self.signals_off: tuple[str, ...] = ()  # traffic lights switched off on each load
         self._steps = 0  # SUMO steps run: the key of the cached subscription results
         self._states: tuple[int, dict] | None = None
+        self._subscribed: set[str] = set()  # vehicles with a state subscription
 
     # ------------------------------------------------------------- lifecycle
 
@@ -303,6 +304,7 @@ class SumoSim:
                     api.trafficlight.setProgram(tls, "off")
             self._call("trafficlight.setProgram", switch_off)
         self._states = None
+        self._subscribed = set()
 
     def define_type(self, type_id: str, base: str, accel: float, decel: float) -> None:
         """A vehicle type ``type_id``: ``base`` with these acceleration and deceleration
@@ -483,6 +485,10 @@ class SumoSim:
         def run(api):
             present = set(api.vehicle.getIDList())
             for v in veh_ids:
+                if v in self._subscribed:  # SUMO's next step would fail on a removed car's subscription
+                    self._subscribed.discard(v)
+                    if v in present:
+                        api.vehicle.unsubscribe(v)
                 if v in present:
                     api.vehicle.remove(v)
         self._call("remove", run)
@@ -522,6 +528,7 @@ class SumoSim:
                     collisions[pair] = Collision(c.collider, c.victim, c.type, c.lane, c.pos, c.colliderSpeed,
                                                  c.victimSpeed, sim.getTime(), x, y)
                 arrived.update(get_arrived())
+            self._subscribed.difference_update(arrived)
             return list(collisions.values()), arrived
         self._steps += 1
         return self._call("simulationStep", run)
@@ -538,6 +545,7 @@ class SumoSim:
     def subscribe(self, veh_id: str) -> None:
         """Have SUMO report the vehicle's :data:`STATE_VARS` after every step (one call for all, :meth:`states`)."""
         self._call("subscribe", lambda api: api.vehicle.subscribe(veh_id, self._state_codes()))
+        self._subscribed.add(veh_id)
 
     def states(self) -> dict[str, tuple]:
         """``{vehicle id: ((x, y), angle, speed, lane id, lane position, odometer)}`` of the

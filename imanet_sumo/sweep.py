@@ -167,9 +167,18 @@ def override_tag(overrides: dict[str, Any]) -> str:
     """
     if not overrides:
         return ""
-    raw = "".join(f"+{k}={json.dumps(v) if not isinstance(v, str) else v}" for k, v in sorted(overrides.items()))
+
+    def shown(key: str, value: Any) -> str:
+        if not isinstance(value, str):
+            return json.dumps(value)
+        if key.endswith("_file"):  # a network by its file name; the hash below tells paths apart
+            return Path(value).name.split(".")[0]
+        return value
+
+    raw = "".join(f"+{k}={shown(k, v)}" for k, v in sorted(overrides.items()))
     safe = re.sub(r"[^A-Za-z0-9._=+-]", "-", raw)
-    if safe != raw or len(safe) > 48:
+    # A file is always hashed: two files of one name in different folders.
+    if safe != raw or len(safe) > 48 or any(k.endswith("_file") for k in overrides):
         digest = hashlib.sha1(json.dumps(overrides, sort_keys=True).encode()).hexdigest()[:8]
         safe = safe[:40] + "+" + digest
     return safe

@@ -335,6 +335,7 @@ def train(
     check_int("seed", seed, 0)
     agent_class(agent)
     spec = env_spec(env_id)
+    overrides = spec.resolved(overrides)
     max_steps = spec.config(**overrides).max_steps
     run_dir = Path(out) if out is not None else default_run_dir(env_id, agent, seed)
     runs.check_new_run_dir(run_dir)  # before any work, so a clash fails fast
