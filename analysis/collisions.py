@@ -51,7 +51,7 @@ import numpy as np
 import pandas as pd
 
 from analysis._io import new_figure, save_figure, write_table
-from analysis.runs import EVAL_DIR, BrokenRunWarning, _prepend, _run_columns, read_runs, split_env_id
+from analysis.runs import EVAL_DIR, SUMO_FAMILIES, BrokenRunWarning, _prepend, _run_columns, read_runs, split_env_id
 
 COLLISIONS_FILE = "collisions.csv"
 CONFLICTS_FILE = "conflicts.csv"
@@ -334,7 +334,7 @@ def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, e
     """
     infos = read_runs([run_dir])
     sumo_evals = sorted(p.name for info in infos for p in (info.path / EVAL_DIR).glob("*")
-                        if p.is_dir() and split_env_id(p.name)[0] in ("sumo-junction", "sumo-kinematic"))
+                        if p.is_dir() and split_env_id(p.name)[0] in SUMO_FAMILIES)
     if not sumo_evals:
         raise ValueError(f"{str(run_dir)!r} has no SUMO evaluation (eval/sumo-*): nothing to export; "
                          "run 'imanet-sumo evaluate RUN --env sumo-junction-<level>' first")

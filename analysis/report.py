@@ -22,6 +22,7 @@ in the index. Every file is written atomically; index.md last.
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import warnings
 from pathlib import Path
@@ -33,7 +34,7 @@ from analysis import attention as att
 from analysis import collisions as col
 from analysis._io import write_table, write_text
 from analysis.curves import _check_smooth, plot_learning_curves
-from analysis.runs import EVAL_DIR, BrokenRunWarning, load_episodes, load_runs, split_env_id
+from analysis.runs import EVAL_DIR, NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, load_episodes, load_runs, split_env_id
 from analysis.tables import AGENT_NAMES, _check_k, final_metrics, paper_tables
 
 #: A file every report folder holds: a folder with it was written by this tool and may be replaced.
@@ -56,7 +57,6 @@ def is_report_folder(path: str | os.PathLike) -> bool:
 #: episodes.csv columns summarised in the evaluation table, when present.
 EVAL_METRICS = ("success", "steps", "avg_reward", "collisions", "grid_collisions", "conflicts", "cars_completed",
                 "travel_steps", "mean_speed", "hard_brakes")
-_SUMO_FAMILIES = ("sumo-junction", "sumo-kinematic")
 
 
 def markdown_table(frame: pd.DataFrame, digits: int = 3) -> str:
@@ -231,6 +231,15 @@ def build_report(
     return write_text(out / "index.md", "\n".join(md))
 
 
+def _evaluated_network(folder: Path) -> Path | None:
+    """The user's network an evaluation ran on (its summary's ``net_file``), None if unknown."""
+    try:
+        net = json.loads((folder / "summary.json").read_text()).get("overrides", {}).get("net_file")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return Path(net) if isinstance(net, str) and net else None
+
+
 def _collision_section(episodes, labels, out: Path, net_files) -> list[str]:
     md: list[str] = []
     for run, label in labels.items():
@@ -241,7 +250,7 @@ def _collision_section(episodes, labels, out: Path, net_files) -> list[str]:
                     ev = col.read_events(path)
                 except ValueError:
                     continue  # load_collisions has already warned about it
-            elif split_env_id(eval_env)[0] in _SUMO_FAMILIES and (folder / "episodes.csv").is_file():
+            elif split_env_id(eval_env)[0] in SUMO_FAMILIES and (folder / "episodes.csv").is_file():
                 # the evaluator writes no collisions.csv for an evaluation without collision events
                 ev = col.normalise_events(pd.DataFrame(columns=list(col.REQUIRED_EVENTS)))
             else:
@@ -267,6 +276,8 @@ def _collision_section(episodes, labels, out: Path, net_files) -> list[str]:
                 f"[{name}]({(rel / f'collisions_{name}.csv').as_posix()})" for name in stats) + ".")
             md.append("")
             net = _net_file(split_env_id(eval_env)[1], net_files)
+            if split_env_id(eval_env)[0] == NETWORK_FAMILY:
+                net = _evaluated_network(folder)
             if net is not None and len(ev) and importlib.util.find_spec("sumolib") is None:
                 md += ["No collision map: sumolib (the `sumo` extra) is not installed.", ""]
             elif net is not None and net.is_file() and len(ev):

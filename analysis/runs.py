@@ -43,7 +43,11 @@ REQUIRED_PROGRESS = ("epoch", "success", "steps", "reward")
 #: episodes.csv columns an evaluation must have to be usable.
 REQUIRED_EPISODES = ("episode", "success", "steps")
 #: env families, by the prefix of their env ids (imanet_sumo/registry.py).
-FAMILIES = ("predator-prey", "grid-junction", "sumo-junction", "sumo-kinematic")
+FAMILIES = ("predator-prey", "grid-junction", "sumo-junction", "sumo-kinematic", "sumo-intersection")
+#: The families that run SUMO (their evaluations have collision events and SSM conflicts).
+SUMO_FAMILIES = ("sumo-junction", "sumo-kinematic", "sumo-intersection")
+#: The family whose id names no scenario: a user's network (``@<network>`` in an eval folder's name).
+NETWORK_FAMILY = "sumo-intersection"
 #: columns describing a run, first in every frame this module returns.
 RUN_COLUMNS = ("run", "run_name", "env_id", "family", "level", "scenario", "agent", "setting", "seed", "overrides")
 #: config["train"] keys that are not part of a run's setting: threads changes speed, not
@@ -90,7 +94,11 @@ def split_env_id(env_id: str) -> tuple[str | None, str | None, str | None]:
 
     >>> split_env_id("sumo-junction-hard")
     ('sumo-junction', 'hard', 'hard')
+    >>> split_env_id("sumo-intersection@star5")
+    ('sumo-intersection', None, 'star5')
     """
+    if env_id == NETWORK_FAMILY or env_id.startswith(NETWORK_FAMILY + "@"):
+        return NETWORK_FAMILY, None, env_id.partition("@")[2] or None
     for family in FAMILIES:
         if env_id.startswith(family + "-"):
             scenario = env_id[len(family) + 1 :]
@@ -197,8 +205,15 @@ def read_csv_checked(path: Path, required: Iterable[str]) -> pd.DataFrame:
     return frame
 
 
+def network_name(net_file: str) -> str:
+    """A user's network by its file name: ``/x/star5.net.xml`` -> ``star5``."""
+    return Path(net_file).name.split(".")[0]
+
+
 def _run_columns(info: RunInfo) -> dict[str, Any]:
     family, level, scenario = split_env_id(info.env_id)
+    if family == NETWORK_FAMILY and scenario is None and info.overrides.get("net_file"):
+        scenario = network_name(str(info.overrides["net_file"]))
     cols: dict[str, Any] = {
         "run": str(info.path),
         "run_name": info.path.name,
@@ -331,6 +346,8 @@ def load_episodes(paths) -> pd.DataFrame:
                 continue
             cols = _run_columns(info)
             e_family, e_level, e_scenario = split_env_id(eval_env)
+            if e_family == NETWORK_FAMILY and e_scenario is None:  # evaluated on its own network
+                e_scenario = cols["scenario"]
             cols.update(
                 train_env=info.env_id,
                 eval_env=eval_env,

@@ -509,7 +509,7 @@ def encode_intersection(state: np.ndarray, alive: np.ndarray, last_action: np.nd
         left = -dx * cos_h + dy * sin_h
         dist = np.hypot(dx, dy)
         valid = alive[:, :, None] & alive[:, None, :] & ~np.eye(n, dtype=bool)[None] & (dist <= radius)
-        order = np.argsort(np.where(valid, dist, np.inf), axis=2, kind="stable")[:, :, :k]
+        order = np.argsort(np.where(valid, dist, np.inf), axis=2, kind="stable")[:, :, :k]  # k > N: N columns
         present = np.take_along_axis(valid, order, axis=2)
         dh = heading[:, None, :] - heading[:, :, None]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -517,7 +517,7 @@ def encode_intersection(state: np.ndarray, alive: np.ndarray, last_action: np.nd
         feats = np.stack([np.ones_like(dist), ahead / radius, left / radius, np.cos(dh), np.sin(dh),
                           np.broadcast_to(other_speed, dist.shape)], axis=-1)  # [B, i, j, 6]
         picked = np.take_along_axis(feats, order[..., None], axis=2) * present[..., None]
-        obs[:, :, n + 3:n + 3 + OTHER_FEATURES * k] = picked.reshape(b, n, -1)
+        obs[:, :, n + 3:n + 3 + OTHER_FEATURES * order.shape[2]] = picked.reshape(b, n, -1)
     act = last_action
     obs[:, :, -2] = act == 0
     obs[:, :, -1] = act == 1

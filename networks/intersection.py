@@ -213,7 +213,7 @@ def _read(net_path: Path, route_path: Path | None) -> IntersectionNetwork:
         junctions.append(Junction(node.getID(), kind, float(x), float(y), float(radius), bool(node.getTLSID())))
         if kind in NO_COLLISION_TYPES:
             unchecked.append(f"{node.getID()} (type {kind})")
-        elif not node.getInternal() and node.getConnections():
+        elif not any(node.getInternal()) and node.getConnections():
             unchecked.append(f"{node.getID()} (no internal lanes)")
     if not junctions:
         _fail(net_path, "it has no junction (no node that roads both enter and leave): nothing to cross")

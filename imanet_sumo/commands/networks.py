@@ -1,4 +1,5 @@
-"""``imanet-sumo networks build``: regenerate the SUMO networks of the Traffic Junction levels."""
+"""``imanet-sumo networks build`` (the Traffic Junction levels' SUMO networks) and
+``imanet-sumo networks inspect NET_FILE`` (what ``sumo-intersection`` uses of a network)."""
 
 from __future__ import annotations
 
@@ -8,9 +9,10 @@ import argparse
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "networks",
-        help="generate the SUMO networks of the Traffic Junction levels",
-        description="Generate the SUMO networks (netconvert, from the eclipse-sumo wheel) of the "
-        "Traffic Junction levels from the grid layout and route table.",
+        help="build the Traffic Junction levels' SUMO networks, or inspect a network of your own",
+        description="build: generate the SUMO networks (netconvert, from the eclipse-sumo wheel) of the "
+        "Traffic Junction levels from the grid layout and route table. inspect: show what the "
+        "sumo-intersection env will use of a network you bring, or why it cannot use it.",
     )
     actions = p.add_subparsers(dest="action", metavar="ACTION", required=True)
     b = actions.add_parser(
@@ -26,6 +28,27 @@ def add_parser(subparsers) -> None:
     b.add_argument("--levels", metavar="LIST", default="easy,medium,hard",
                    help="comma-separated levels to build (default easy,medium,hard)")
     b.set_defaults(func=run_build)
+    i = actions.add_parser(
+        "inspect",
+        help="show what sumo-intersection uses of a network (junctions, entries, exits, routes, signals)",
+        description="Read NET_FILE as the sumo-intersection env does and print its junctions (id, type; "
+        "SUMO must be able to detect collisions on each), entries, exits, routes (count, lengths), "
+        "speed limits and signals (and what happens to them). A network the env cannot use is an "
+        "error that names the reason (exit status 2).",
+    )
+    i.add_argument("net_file", metavar="NET_FILE", help="a SUMO network (.net.xml)")
+    i.add_argument("--route-file", metavar="FILE", default="",
+                   help="a routes file whose <route> elements replace the routes derived from the network")
+    i.add_argument("--keep-signals", action="store_true",
+                   help="report the traffic lights as kept and obeyed (the env's keep_signals=True)")
+    i.set_defaults(func=run_inspect)
+
+
+def run_inspect(args: argparse.Namespace) -> int:
+    from networks.intersection import read_network
+
+    print(read_network(args.net_file, args.route_file).describe(keep_signals=args.keep_signals))
+    return 0
 
 
 def run_build(args: argparse.Namespace) -> int:
