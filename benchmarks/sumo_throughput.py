@@ -17,6 +17,10 @@ simulation of B network copies; ``"workers"``: one SUMO per worker process),
 and the bare SUMO work of B envs in one simulation of B copies (``--copies``),
 the floor of the copies way, with the batched env's ratio to it (easy).
 
+Then ``sumo-intersection`` on a network from netgenerate (or ``--network``): B = 1
+against its bare loop (its subscriptions and state reads replayed too), and
+batches of copies and of workers.
+
 Then two costs, each as a ratio in the same run: the SSM device (``ssm=True``:
 its devices, and the reload at each episode's end that completes its conflict
 file) against the same env without it, and a seeded reset that reloads SUMO (what
@@ -28,6 +32,7 @@ count, as in ``benchmarks/env_throughput.py``).
 
     .venv/bin/python benchmarks/sumo_throughput.py
     .venv/bin/python benchmarks/sumo_throughput.py --levels easy --steps 1000 --batch 2 4 --dynamics kinematic
+    .venv/bin/python benchmarks/sumo_throughput.py --only-intersection [--network NET_FILE]
 """
 
 from __future__ import annotations
@@ -46,7 +51,7 @@ import numpy as np  # noqa: E402
 from imanet_sumo import make_batch_env  # noqa: E402
 
 RECORDED = ("start", "insert", "set_speeds", "advance", "distances", "speeds", "set_previous_speeds", "remove",
-            "lane_order", "reseat_out", "reseat_in")
+            "lane_order", "reseat_out", "reseat_in", "subscribe", "states")
 FAMILIES = {"cell": "sumo-junction", "kinematic": "sumo-kinematic"}
 
 
@@ -69,11 +74,12 @@ def run_env(core, actions: np.ndarray, seed: int) -> tuple[float, int]:
     return time.perf_counter() - start, agent_steps
 
 
-def record(env_id: str, actions: np.ndarray, seed: int) -> tuple[list, list[str], dict]:
+def record(env_id: str, actions: np.ndarray, seed: int, **overrides) -> tuple[list, list[str], dict]:
     """The SUMO calls the env makes for ``actions``, the SUMO options it started with,
     and the vehicle types it defines on each start."""
-    core = make_batch_env(env_id, 1)
+    core = make_batch_env(env_id, 1, **overrides)
     sim = core._physics.envs[0].sim
+    sim.states = sim.states.__func__.__get__(sim)  # a plain bound method, so the wrapper below sees every read
     ops: list = []
     for name in RECORDED:
         method = getattr(sim, name)
@@ -103,7 +109,11 @@ def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None, 
 
     from imanet_sumo.sumo_sim import LANE_CHANGE_MODE, SPEED_MODE, sumo_binary
 
+    from imanet_sumo.sumo_sim import SumoSim
+
     veh, sim, lane_api, vtype = ls.vehicle, ls.simulation, ls.lane, ls.vehicletype
+    state_codes = [getattr(ls.constants, name) for name in SumoSim.STATE_VARS]
+    subscribed: set[str] = set()
     raw_step = getattr(ls, "_libsumo_step", ls.simulationStep)  # as the env: no step listeners
     seed_at = options.index("--seed") + 1
     started = False
@@ -120,6 +130,7 @@ def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None, 
         if name == "start":
             opts = list(options)
             opts[seed_at] = str(args[0])
+            subscribed.clear()
             if started:
                 sim.load(opts)
             else:
@@ -147,7 +158,7 @@ def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None, 
             for _ in range(args[0]):
                 raw_step()
                 sim.getCollisions()
-                sim.getArrivedIDList()
+                subscribed.difference_update(sim.getArrivedIDList())
         elif name == "distances":
             for v in args[0]:
                 veh.getDistance(rn(v))
@@ -160,6 +171,10 @@ def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None, 
         elif name == "remove":
             present = set(veh.getIDList())
             for v in args[0]:
+                if rn(v) in subscribed:  # as SumoSim.remove: SUMO's next step fails on a removed car's subscription
+                    subscribed.discard(rn(v))
+                    if rn(v) in present:
+                        veh.unsubscribe(rn(v))
                 if rn(v) in present:
                     veh.remove(rn(v))
         elif name == "lane_order":
@@ -168,18 +183,23 @@ def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None, 
             veh.moveTo(rn(args[0]), rn(args[1]), 0.0)
         elif name == "reseat_in":
             veh.moveTo(rn(args[0]), rn(args[1]), args[2])
+        elif name == "subscribe":
+            veh.subscribe(rn(args[0]), state_codes)
+            subscribed.add(rn(args[0]))
+        elif name == "states":
+            veh.getAllSubscriptionResults()
     elapsed = time.perf_counter() - start
     ls.close()
     return elapsed
 
 
-def single(env_id: str, steps: int, seed: int) -> dict:
-    probe = make_batch_env(env_id, 1)
+def single(env_id: str, steps: int, seed: int, **overrides) -> dict:
+    probe = make_batch_env(env_id, 1, **overrides)
     actions = _actions(probe, steps, seed)
     n_agents = probe.n_agents
     probe.close()
-    ops, options, types = record(env_id, actions, seed)
-    core = make_batch_env(env_id, 1)
+    ops, options, types = record(env_id, actions, seed, **overrides)
+    core = make_batch_env(env_id, 1, **overrides)
     try:
         env_s, agent_steps = run_env(core, actions, seed)
     finally:
@@ -189,9 +209,9 @@ def single(env_id: str, steps: int, seed: int) -> dict:
             "bare_steps_s": steps / bare_s, "ratio": bare_s / env_s}
 
 
-def batched(env_id: str, num_envs: int, steps: int, seed: int, batching: str) -> dict:
+def batched(env_id: str, num_envs: int, steps: int, seed: int, batching: str, **overrides) -> dict:
     t0 = time.perf_counter()
-    core = make_batch_env(env_id, num_envs, batching=batching)
+    core = make_batch_env(env_id, num_envs, batching=batching, **overrides)
     try:
         actions = _actions(core, steps, seed)
         core.reset(seed=seed)  # start the workers' SUMOs outside the timing
@@ -269,6 +289,37 @@ def seeded_episodes(env_id: str, episodes: int, seed: int, reload: bool, **overr
         core.close()
 
 
+def netgenerate_network(folder: Path) -> Path:
+    """A random network from the wheel's netgenerate (3 priority junctions, 1 lane per road)."""
+    import subprocess
+
+    from imanet_sumo.sumo_sim import sumo_home
+
+    out = folder / "rand.net.xml"
+    subprocess.run([os.path.join(sumo_home(), "bin", "netgenerate"), "--rand", "--rand.iterations", "6",
+                    "--rand.max-distance", "110", "--rand.min-distance", "60", "--seed", "11", "-L", "1",
+                    "--no-turnarounds", "true", "-o", str(out)], check=True, capture_output=True,
+                   env={**os.environ, "SUMO_HOME": sumo_home()})
+    return out
+
+
+def intersection(net_file: str, steps: int, seed: int, batch: list[int]) -> None:
+    """``sumo-intersection`` on ``net_file``: B = 1 against its bare loop, then batches both ways."""
+    kw = {"net_file": net_file, "p_arrive": 0.12, "n_max": 8}
+    print(f"\nsumo-intersection on {net_file} (p_arrive 0.12, N_max 8, random policy)")
+    print(f"{'env':<22} {'env steps/s':>12} {'agent-steps/s':>14} {'bare steps/s':>13} {'env/bare':>9}")
+    r = single("sumo-intersection", steps, seed, **kw)
+    print(f"{'B = 1':<22} {r['env_steps_s']:>12.0f} {r['env_agent_steps_s']:>14.0f} {r['bare_steps_s']:>13.0f} "
+          f"{r['ratio']:>9.2f}")
+    if batch:
+        print(f"{'B':>3} {'batching':>9} {'batch steps/s':>14} {'env-steps/s':>12} {'startup s':>10}")
+        for b in batch:
+            for batching in ("copies", "workers"):
+                r = batched("sumo-intersection", b, max(steps // b, 50), seed, batching, **kw)
+                print(f"{b:>3} {batching:>9} {r['batch_steps_s']:>14.0f} {r['env_steps_s']:>12.0f} "
+                      f"{r['startup_s']:>10.1f}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--levels", nargs="+", default=["easy", "medium", "hard"], help="levels to measure")
@@ -280,7 +331,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dynamics", nargs="+", choices=tuple(FAMILIES), default=list(FAMILIES),
                         help="which SUMO envs: cell (sumo-junction-*), kinematic (sumo-kinematic-*)")
     parser.add_argument("--episodes", type=int, default=30, help="seeded episodes for the SSM and reload costs")
+    parser.add_argument("--network", metavar="NET_FILE", default=None,
+                        help="measure sumo-intersection on this network (default: a netgenerate random one)")
+    parser.add_argument("--intersection-batch", type=int, nargs="*", default=[4, 16],
+                        help="batch sizes of sumo-intersection (copies and workers)")
+    parser.add_argument("--only-intersection", action="store_true", help="measure sumo-intersection only")
     args = parser.parse_args(argv)
+    if args.only_intersection:
+        args.levels, args.batch, args.copies, args.episodes = [], [], [], 0
     families = [FAMILIES[d] for d in args.dynamics]
 
     print(f"{'env':<22} {'env steps/s':>12} {'agent-steps/s':>14} {'bare steps/s':>13} {'env/bare':>9}")
@@ -322,6 +380,11 @@ def main(argv: list[str] | None = None) -> int:
                 reload = seeded_episodes(env_id, args.episodes, args.seed, reload=True)
                 print(f"{env_id:<22} {plain:>8.2f} {ssm:>8.2f} {ssm / plain:>7.2f} {plain:>8.2f} {reload:>8.2f} "
                       f"{reload / plain:>12.2f}")
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        net = args.network or str(netgenerate_network(Path(tmp)))
+        intersection(net, args.steps, args.seed, args.intersection_batch)
     return 0
 
 

@@ -50,6 +50,7 @@ or as worker processes, as the grid-layout SUMO env does.
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass
 from typing import Any
@@ -459,20 +460,51 @@ class SumoIntersectionCore(TrafficJunctionCore):
         return self.state[..., [X, Y]].copy()
 
     def render_text(self, env_index: int = 0) -> str:
-        """One line per car: slot, route, progress, speed (there is no grid to draw)."""
+        """A header line, then one line per slot: its car's route, progress, speed and place
+        ("-" for an empty slot); there is no grid to draw."""
         self._check_index(env_index)
         b = env_index
         lines = [f"t={int(self.t[b])}/{self.max_steps} cars={int(self.alive[b].sum())} "
                  f"collisions={int(self.collisions[b])}"]
-        for i in np.flatnonzero(self.alive[b]):
+        for i in range(self.n_agents):
+            if not self.alive[b, i]:
+                lines.append(f"  car_{i}: -")
+                continue
             s = self.state[b, i]
             lines.append(f"  car_{i}: {self.network.routes[self.route[b, i]].name} {100 * s[PROGRESS]:5.1f} % "
                          f"{s[SPEED]:5.2f} m/s at ({s[X]:.1f}, {s[Y]:.1f})")
         return "\n".join(lines)
 
-    def render_rgb(self, env_index: int = 0) -> np.ndarray:
-        raise NotImplementedError("sumo-intersection draws no frames: watch it in sumo-gui "
-                                  "(--set backend=traci --set gui=true)")
+    def render_rgb(self, env_index: int = 0, size: int = 256) -> np.ndarray:
+        """An RGB frame [H, W, 3] uint8 of env ``env_index``: the lanes in grey on green, each
+        car a square in its slot's colour (red where two cars overlap); north up.
+        For the real thing watch it in sumo-gui (``--set backend=traci --set gui=true``)."""
+        self._check_index(env_index)
+        xmin, ymin, xmax, ymax = self.network.boundary
+        scale = (size - 9) / max(xmax - xmin, ymax - ymin, 1.0)
+        w, h = int((xmax - xmin) * scale) + 9, int((ymax - ymin) * scale) + 9
+        frame = np.empty((h, w, 3), dtype=np.uint8)
+        frame[:] = (30, 110, 40)
+
+        def pixels(x, y):
+            return (h - 5 - np.round((np.asarray(y) - ymin) * scale)).astype(int), \
+                (4 + np.round((np.asarray(x) - xmin) * scale)).astype(int)
+
+        for shape in self.network.lane_shapes.values():
+            for (x0, y0), (x1, y1) in zip(shape[:-1], shape[1:]):
+                t = np.linspace(0.0, 1.0, max(2, int(np.hypot(x1 - x0, y1 - y0) * scale) + 1))
+                r, c = pixels(x0 + t * (x1 - x0), y0 + t * (y1 - y0))
+                frame[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)] = (200, 200, 200)
+        slots = np.flatnonzero(self.alive[env_index])
+        if slots.size:
+            r, c = pixels(self.state[env_index, slots, X], self.state[env_index, slots, Y])
+            hits = np.zeros((h, w), dtype=np.int64)
+            for i, ri, ci in zip(slots, r, c):
+                rs, cs = slice(max(ri - 2, 0), ri + 3), slice(max(ci - 2, 0), ci + 3)
+                hits[rs, cs] += 1
+                frame[rs, cs] = _slot_color(int(i), self.n_agents)
+            frame[hits > 1] = (230, 20, 20)
+        return frame
 
     def close(self) -> None:
         physics = getattr(self, "_physics", None)
@@ -486,6 +518,11 @@ class SumoIntersectionCore(TrafficJunctionCore):
             pass
 
 
+@functools.lru_cache(maxsize=8)
+def _eye(n: int) -> np.ndarray:
+    return np.eye(n, dtype=np.float32)
+
+
 def encode_intersection(state: np.ndarray, alive: np.ndarray, last_action: np.ndarray, k: int,
                         radius: float) -> np.ndarray:
     """The observations [B, N, N + 3 + 6k + 2] of the cars' states [B, N, S] (module docstring)."""
@@ -493,7 +530,8 @@ def encode_intersection(state: np.ndarray, alive: np.ndarray, last_action: np.nd
     obs = np.zeros((b, n, n + 3 + OTHER_FEATURES * k + 2), dtype=np.float32)
     if not alive.any():
         return obs
-    obs[:, :, :n] = np.eye(n, dtype=np.float32)[None]
+    eye = _eye(n)
+    obs[:, :, :n] = eye
     allowed = state[..., ALLOWED]
     with np.errstate(divide="ignore", invalid="ignore"):
         own_speed = np.where(allowed > 0, state[..., SPEED] / allowed, 0.0)
@@ -508,7 +546,7 @@ def encode_intersection(state: np.ndarray, alive: np.ndarray, last_action: np.nd
         ahead = dx * sin_h + dy * cos_h  # SUMO headings: degrees clockwise from north
         left = -dx * cos_h + dy * sin_h
         dist = np.hypot(dx, dy)
-        valid = alive[:, :, None] & alive[:, None, :] & ~np.eye(n, dtype=bool)[None] & (dist <= radius)
+        valid = alive[:, :, None] & alive[:, None, :] & (eye == 0) & (dist <= radius)
         order = np.argsort(np.where(valid, dist, np.inf), axis=2, kind="stable")[:, :, :k]  # k > N: N columns
         present = np.take_along_axis(valid, order, axis=2)
         dh = heading[:, None, :] - heading[:, :, None]

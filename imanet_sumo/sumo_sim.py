@@ -537,10 +537,13 @@ class SumoSim:
     STATE_VARS = ("VAR_POSITION", "VAR_ANGLE", "VAR_SPEED", "VAR_LANE_ID", "VAR_LANEPOSITION", "VAR_DISTANCE")
 
     def _state_codes(self) -> list[int]:
-        constants = getattr(self._api, "constants", None)
-        if constants is None:  # a TraCI connection: the codes live in the traci package
-            import traci.constants as constants
-        return [getattr(constants, name) for name in self.STATE_VARS]
+        codes = getattr(self, "_codes", None)
+        if codes is None:
+            constants = getattr(self._api, "constants", None)
+            if constants is None:  # a TraCI connection: the codes live in the traci package
+                import traci.constants as constants
+            codes = self._codes = [getattr(constants, name) for name in self.STATE_VARS]
+        return codes
 
     def subscribe(self, veh_id: str) -> None:
         """Have SUMO report the vehicle's :data:`STATE_VARS` after every step (one call for all, :meth:`states`)."""

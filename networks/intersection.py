@@ -101,6 +101,7 @@ class IntersectionNetwork:
     signals: tuple[str, ...]
     lane_speed: dict[str, float] = field(repr=False)  # every lane the cars may use, junction lanes too
     lane_length: dict[str, float] = field(repr=False)
+    lane_shapes: dict[str, tuple] = field(repr=False)  # lane id -> ((x, y), ...), for drawing
     boundary: tuple[float, float, float, float]  # xmin, ymin, xmax, ymax
     left_out: int = 0  # derived routes that would need a lane change
 
@@ -223,13 +224,14 @@ def _read(net_path: Path, route_path: Path | None) -> IntersectionNetwork:
                         "checked type and internal links, e.g. netconvert -s NET --default-junction-type priority "
                         "--no-internal-links false -o NEW.net.xml")
 
-    lane_speed, lane_length = {}, {}
+    lane_speed, lane_length, lane_shapes = {}, {}, {}
     edges = {}
     for edge in net.getEdges(withInternal=True):
         for lane in edge.getLanes():
             if lane.allows(VEHICLE_CLASS):
                 lane_speed[lane.getID()] = float(lane.getSpeed())
                 lane_length[lane.getID()] = float(lane.getLength())
+                lane_shapes[lane.getID()] = tuple((float(x), float(y)) for x, y in lane.getShape())
         if edge.getFunction() != "internal" and any(ln.allows(VEHICLE_CLASS) for ln in edge.getLanes()):
             edges[edge.getID()] = edge
 
@@ -319,7 +321,7 @@ def _read(net_path: Path, route_path: Path | None) -> IntersectionNetwork:
         net_file=str(net_path), route_file=str(route_path) if route_path else "",
         junctions=tuple(junctions), entries=entries, exits=exits, routes=tuple(routes),
         signals=tuple(sorted(t.getID() for t in net.getTrafficLights())),
-        lane_speed=lane_speed, lane_length=lane_length,
+        lane_speed=lane_speed, lane_length=lane_length, lane_shapes=lane_shapes,
         boundary=(float(xmin), float(ymin), float(xmax), float(ymax)), left_out=left_out,
     )
 

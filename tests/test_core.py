@@ -64,6 +64,7 @@ def test_env_ids_cover_every_task():
     expected = {f"predator-prey-{s}" for s in ("small", "medium", "large", "sparse", "normal", "crowded")}
     expected |= {f"{f}-{lv}" for f in ("grid-junction", "sumo-junction", "sumo-kinematic")
                  for lv in ("easy", "medium", "hard")}
+    expected |= {"sumo-intersection"}
     assert set(ENV_IDS) == expected
 
 

@@ -30,7 +30,12 @@ ALL_IDS = [_param(e) for e in ENV_IDS]
 
 
 def _short(env_id: str) -> dict:
-    """Overrides that keep SUMO episodes short; grid envs run as registered."""
+    """Overrides that keep SUMO episodes short; grid envs run as registered; the
+    any-network env on the easy level's network (its routes derived from it)."""
+    if env_spec(env_id).family == "sumo-intersection":
+        import networks
+
+        return {"max_steps": 12, "p_arrive": 0.5, "n_max": 4, "net_file": str(networks.network_files("easy")["net"])}
     return {"max_steps": 12} if env_spec(env_id).family in SUMO_FAMILIES else {}
 
 
