@@ -74,8 +74,8 @@ OTHER_FEATURES = 6  # present, ahead, left, cos, sin, speed
 
 
 @dataclass(frozen=True)
-class SumoIntersectionConfig(SumoSettings):
-    """Parameters of ``sumo-intersection`` (and the SUMO ones of :class:`SumoSettings`).
+class IntersectionTask:
+    """The task parameters of ``sumo-intersection`` (:class:`SumoIntersectionConfig` adds the SUMO ones).
 
     Attributes:
         net_file: the SUMO network (``.net.xml``), required; kept as an absolute path.
@@ -101,7 +101,6 @@ class SumoIntersectionConfig(SumoSettings):
     keep_signals: bool = False
 
     def __post_init__(self) -> None:
-        super().__post_init__()
         if not isinstance(self.net_file, str) or not self.net_file:
             raise ValueError(f"net_file={self.net_file!r}: required, the path of a SUMO network "
                              "(e.g. --set net_file=my.net.xml; see imanet-sumo networks inspect)")
@@ -116,6 +115,11 @@ class SumoIntersectionConfig(SumoSettings):
         object.__setattr__(self, "k", check_int("k", self.k, 0, 64))
         object.__setattr__(self, "radius", check_float("radius", self.radius, 1.0, 10_000.0))
         check_bool("keep_signals", self.keep_signals)
+
+
+@dataclass(frozen=True)
+class SumoIntersectionConfig(SumoSettings, IntersectionTask):
+    """Parameters of ``sumo-intersection``: :class:`IntersectionTask` and :class:`SumoSettings`."""
 
     def network(self) -> IntersectionNetwork:
         """The network as the env uses it (a :class:`~networks.intersection.NetworkError` if it cannot)."""

@@ -486,6 +486,16 @@ def _remove_empty_dirs(run_dir: Path) -> None:
             sub.rmdir()
 
 
+def _resolved(run: RunSpec) -> dict[str, Any]:
+    """The run's overrides as the trainer saves them (file parameters as absolute paths)."""
+    from imanet_sumo.registry import env_spec
+
+    try:
+        return env_spec(run.env_id).resolved(run.overrides)
+    except (ValueError, ImportError):
+        return dict(run.overrides)
+
+
 def check_run_folder(run_dir: Path, run: RunSpec, train: dict[str, Any] | None = None) -> None:
     """Refuse a folder whose ``config.json`` belongs to another run (never overwrite it).
 
@@ -499,7 +509,7 @@ def check_run_folder(run_dir: Path, run: RunSpec, train: dict[str, Any] | None =
         return
     except (json.JSONDecodeError, OSError) as err:
         raise ValueError(f"{run_dir}: unreadable config.json ({err}); move the folder away to rerun it") from None
-    expected = {"env_id": run.env_id, "agent": run.agent, "seed": run.seed, "overrides": run.overrides}
+    expected = {"env_id": run.env_id, "agent": run.agent, "seed": run.seed, "overrides": _resolved(run)}
     found = {k: config.get(k) for k in expected}
     if found["overrides"] is None:
         found["overrides"] = {}

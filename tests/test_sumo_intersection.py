@@ -348,3 +348,25 @@ def test_sweep_tags_a_network_by_its_file_name():
     a = override_tag({"net_file": "a/star5.net.xml"})
     b = override_tag({"net_file": "b/star5.net.xml"})
     assert a.startswith("+net_file=star5+") and a != b
+
+
+def test_sweep_recognises_its_runs_on_a_network_given_by_relative_path(nets, tmp_path, monkeypatch):
+    """The trainer saves the network as an absolute path; the sweep's check of a run folder
+    (before resuming or skipping it) must accept that as the sweep file's relative path."""
+    from imanet_sumo.sweep import check_run_folder, load_sweep
+
+    monkeypatch.chdir(nets["cross"].parent)
+    sweep_file = tmp_path / "s.toml"
+    sweep_file.write_text('out = "runs"\nagents = ["nc"]\nenvs = ["sumo-intersection"]\nseeds = [0]\n'
+                          '[overrides]\nnet_file = "cross.net.xml"\n[train]\nepochs = 1\n')
+    sweep = load_sweep(sweep_file)
+    (run,) = sweep.runs()
+    folder = tmp_path / "run"
+    folder.mkdir()
+    config = {"env_id": ENV, "agent": "nc", "seed": 0, "overrides": {"net_file": str(nets["cross"])}}
+    (folder / "config.json").write_text(json.dumps(config))
+    check_run_folder(folder, run)
+    config["overrides"]["net_file"] = str(nets["rand"])
+    (folder / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match="holds another run"):
+        check_run_folder(folder, run)
