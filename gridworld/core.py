@@ -104,6 +104,15 @@ class CounterRNG:
 
 # ----------------------------------------------------------------- validation
 
+#: The longest episode any task accepts (T_max). The paper's are 20 to 80 steps;
+#: training keeps a whole episode of every env in memory, and without a bound a
+#: typo such as max_steps=100000000 was accepted and then filled the memory.
+MAX_STEPS_LIMIT = 10_000
+#: The most agents (slots) and the widest grid any task accepts: an observation
+#: holds one-hot slots and cells, so memory grows with their square.
+MAX_AGENTS_LIMIT = 256
+MAX_GRID_LIMIT = 200
+
 
 def check_int(name: str, value: Any, low: int, high: int | None = None) -> int:
     """Return ``value`` as int, or raise a ValueError that names it and the range."""

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from gridworld.core import BatchCore, CounterRNG, StepResult, check_int
+from gridworld.core import MAX_AGENTS_LIMIT, MAX_GRID_LIMIT, MAX_STEPS_LIMIT, BatchCore, CounterRNG, StepResult, check_int
 from gridworld.render import rgb_frame, text_frame
 
 R_PENALTY = -0.05  # eq. 24, per step off the prey
@@ -73,16 +73,16 @@ class PredatorPreyConfig:
     vision: int = 1
 
     def __post_init__(self) -> None:
-        g = check_int("grid_size", self.grid_size, 2)
+        g = check_int("grid_size", self.grid_size, 2, MAX_GRID_LIMIT)
         object.__setattr__(self, "grid_size", g)
-        n = check_int("n_agents", self.n_agents, 1)
+        n = check_int("n_agents", self.n_agents, 1, MAX_AGENTS_LIMIT)
         if n + 1 > g * g:
             raise ValueError(
                 f"n_agents={n}: the predators and the prey need distinct cells, so on a "
                 f"{g}x{g} grid ({g * g} cells) n_agents must be at most {g * g - 1}"
             )
         object.__setattr__(self, "n_agents", n)
-        object.__setattr__(self, "max_steps", check_int("max_steps", self.max_steps, 1))
+        object.__setattr__(self, "max_steps", check_int("max_steps", self.max_steps, 1, MAX_STEPS_LIMIT))
         object.__setattr__(self, "vision", check_int("vision", self.vision, 0, g - 1))
 
 

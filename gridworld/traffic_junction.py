@@ -70,7 +70,7 @@ from typing import Any
 
 import numpy as np
 
-from gridworld.core import BatchCore, CounterRNG, StepResult, check_float, check_int
+from gridworld.core import MAX_AGENTS_LIMIT, MAX_GRID_LIMIT, MAX_STEPS_LIMIT, BatchCore, CounterRNG, StepResult, check_float, check_int
 from gridworld.junction_layout import (
     LEVELS,
     Layout,
@@ -114,12 +114,12 @@ class TrafficJunctionConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.level, str) or self.level not in LEVELS:
             raise ValueError(f"level={self.level!r}: must be one of {', '.join(LEVELS)}")
-        grid_size = check_int("grid_size", self.grid_size, 1)
+        grid_size = check_int("grid_size", self.grid_size, 1, MAX_GRID_LIMIT)
         build_layout(self.level, grid_size)  # raises if the grid is too small for the level
         object.__setattr__(self, "grid_size", grid_size)
-        object.__setattr__(self, "n_max", check_int("n_max", self.n_max, 1))
+        object.__setattr__(self, "n_max", check_int("n_max", self.n_max, 1, MAX_AGENTS_LIMIT))
         object.__setattr__(self, "p_arrive", check_float("p_arrive", self.p_arrive, 0, 1))
-        object.__setattr__(self, "max_steps", check_int("max_steps", self.max_steps, 1))
+        object.__setattr__(self, "max_steps", check_int("max_steps", self.max_steps, 1, MAX_STEPS_LIMIT))
         object.__setattr__(self, "vision", check_int("vision", self.vision, 0, grid_size))
 
 

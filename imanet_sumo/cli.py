@@ -49,9 +49,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from imanet_sumo.sumo_sim import SumoError  # no SUMO import: the module loads libsumo only when used
+
     try:
         result = args.func(args)
-    except (ValueError, UsageError, FileNotFoundError, FileExistsError) as err:
+    except (ValueError, UsageError, FileNotFoundError, FileExistsError, SumoError) as err:
         print(f"imanet-sumo {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

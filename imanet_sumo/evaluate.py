@@ -77,9 +77,10 @@ def play_episodes(
     # Where each car is: a grid cell (row, col), or (x, y) metres on a network without a grid.
     gridless = env.agent_cells() is None and env.agent_positions() is not None
     for k in range(math.ceil(episodes / batch)):
-        attention = np.zeros((batch, t_max, n_agents, n_agents), dtype=np.float32)
-        alive_rec = np.zeros((batch, t_max, n_agents), dtype=bool)
-        cells_rec = np.zeros((batch, t_max, n_agents, 2), dtype=np.float64 if gridless else np.int64)
+        if record_attention:  # only then: these are the bulk of an evaluation's memory
+            attention = np.zeros((batch, t_max, n_agents, n_agents), dtype=np.float32)
+            alive_rec = np.zeros((batch, t_max, n_agents), dtype=bool)
+            cells_rec = np.zeros((batch, t_max, n_agents, 2), dtype=np.float64 if gridless else np.int64)
 
         def record(t: int, info: dict, alive: np.ndarray) -> None:
             alive_rec[:, t] = alive
@@ -97,9 +98,10 @@ def play_episodes(
         for ep in ro.episodes:
             extras.append(ep.pop("extra"))
             metrics.append(ep)
-        att_chunks.append(attention)
-        alive_chunks.append(alive_rec)
-        cell_chunks.append(cells_rec)
+        if record_attention:
+            att_chunks.append(attention)
+            alive_chunks.append(alive_rec)
+            cell_chunks.append(cells_rec)
     out: dict[str, Any] = {"metrics": metrics[:episodes], "extras": extras[:episodes]}
     if record_attention:
         out["attention"] = np.concatenate(att_chunks)[:episodes]

@@ -57,7 +57,7 @@ from typing import Any
 
 import numpy as np
 
-from gridworld.core import check_float, check_int
+from gridworld.core import MAX_AGENTS_LIMIT, MAX_STEPS_LIMIT, check_float, check_int
 from gridworld.traffic_junction import TrafficJunctionCore
 from imanet_sumo.ssm import SsmSettings
 from imanet_sumo.sumo_batching import make_batch
@@ -109,9 +109,9 @@ class IntersectionTask:
             raise ValueError(f"route_file={self.route_file!r}: must be a path of a routes file, or ''")
         if self.route_file:
             object.__setattr__(self, "route_file", os.path.abspath(self.route_file))
-        object.__setattr__(self, "n_max", check_int("n_max", self.n_max, 1, 256))
+        object.__setattr__(self, "n_max", check_int("n_max", self.n_max, 1, MAX_AGENTS_LIMIT))
         object.__setattr__(self, "p_arrive", check_float("p_arrive", self.p_arrive, 0.0, 1.0))
-        object.__setattr__(self, "max_steps", check_int("max_steps", self.max_steps, 1, 100_000))
+        object.__setattr__(self, "max_steps", check_int("max_steps", self.max_steps, 1, MAX_STEPS_LIMIT))
         object.__setattr__(self, "k", check_int("k", self.k, 0, 64))
         object.__setattr__(self, "radius", check_float("radius", self.radius, 1.0, 10_000.0))
         check_bool("keep_signals", self.keep_signals)

@@ -54,6 +54,7 @@ from typing import Any
 import numpy as np
 
 import networks
+from networks.cache import cells_file_length
 from gridworld.junction_layout import build_layout
 from gridworld.core import check_float, check_int
 from imanet_sumo.ssm import SsmSettings, read_conflicts
@@ -470,7 +471,7 @@ class JunctionPhysics(SlotCars):
         self._lane_starts = [list(map(float, t.lane_start)) for t in self.tracks]
         self._route_names = [r.name for r in self.layout.routes]
         # Crossing cells (one SUMO junction node at each centre): (node id, x, y, half a cell).
-        length = float(ET.parse(spec.cells_file).getroot().get("cellLength")) if self.tracks else 10.0
+        length = cells_file_length(spec.cells_file) if self.tracks else 10.0
         g = self.layout.grid_size
         self._crossings = [(f"J{r}_{c}", (c + 0.5) * length, (g - r - 0.5) * length, length / 2)
                            for cells in self.layout.junctions for r, c in cells]

@@ -445,12 +445,17 @@ def progress_epochs(run_dir: Path) -> int:
 
 
 def checkpoint_epoch(run_dir: Path) -> int:
-    """The epoch that ``checkpoints/last.pt`` ends (0 if there is none)."""
+    """The epoch that ``checkpoints/last.pt`` ends (0 if there is none, or it cannot be read)."""
     from imanet_sumo import runs
 
     if not runs.checkpoint_path(run_dir, "last").is_file():
         return 0
-    return int(runs.load_checkpoint(run_dir, "last")["epoch"])
+    try:
+        return int(runs.load_checkpoint(run_dir, "last")["epoch"])
+    except ValueError:
+        # corrupt or truncated: the run is not finished; its resume fails with the
+        # loader's message and leaves failed.json (a dry run just plans "resume")
+        return 0
 
 
 def run_state(run_dir: Path, epochs: int, eval_envs: Sequence[str]) -> str:

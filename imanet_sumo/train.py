@@ -395,8 +395,7 @@ def resume(
         optimizer = _optimizer(model, config)
         start, best, wall0 = 0, None, 0.0
         if ckpt is not None:
-            model.load_state_dict(ckpt["model"])
-            optimizer.load_state_dict(ckpt["optimizer"])
+            _load_weights(model, ckpt, run_dir, "last", run_config, optimizer)
             torch.set_rng_state(ckpt["torch_rng"])
             start, best = int(ckpt["epoch"]), ckpt["best"]
         if config.epochs < start:
@@ -492,12 +491,21 @@ def load_model(run_dir: str | Path, checkpoint: str = "best") -> tuple[BaseAgent
     torch.set_num_threads(int(run_config.get("train", {}).get("threads", 1) or 1))
     ckpt = runs.load_checkpoint(run_dir, checkpoint)
     model = build_agent(run_config["agent"], run_config["obs_dim"], run_config["n_actions"], **run_config["model"])
-    try:
-        model.load_state_dict(ckpt["model"])
-    except (RuntimeError, KeyError, TypeError) as err:
-        raise ValueError(
-            f"checkpoint {runs.checkpoint_path(run_dir, checkpoint)} does not fit the {run_config['agent']} model of "
-            f"its config.json (obs_dim {run_config['obs_dim']}, n_actions {run_config['n_actions']}): {err}"
-        ) from None
+    _load_weights(model, ckpt, run_dir, checkpoint, run_config)
     model.eval()
     return model, run_config
+
+
+def _load_weights(model, ckpt: dict, run_dir, which: str, run_config: dict, optimizer=None) -> None:
+    """Put a checkpoint's weights (and optimizer state) into ``model``; one that does not
+    fit (another model's, or damaged) is a ValueError naming the file, never a raw traceback."""
+    try:
+        model.load_state_dict(ckpt["model"])
+        if optimizer is not None:
+            optimizer.load_state_dict(ckpt["optimizer"])
+    except (RuntimeError, KeyError, TypeError, ValueError) as err:
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        raise ValueError(
+            f"checkpoint {runs.checkpoint_path(run_dir, which)} does not fit the {run_config['agent']} model of "
+            f"its config.json (obs_dim {run_config['obs_dim']}, n_actions {run_config['n_actions']}): {first}"
+        ) from None

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from networks.files import network_files
 from networks.generate import Plan, build, plan, run_netconvert, write_plain
-from networks.tracks import load_tracks
+from networks.tracks import load_tracks, read_cells_root
 
 COPY_GAP_M = 50.0  # free space between two copies of the network
 
@@ -58,7 +58,7 @@ def _publish(build_into, target: Path) -> None:
 
 def cells_file_length(cells_file: str | os.PathLike) -> float:
     """The cell length (m) a ``.cells.xml`` file was built for."""
-    return float(ET.parse(cells_file).getroot().get("cellLength"))
+    return float(read_cells_root(cells_file).get("cellLength"))
 
 
 def generated_dir(level: str, cell_length: float) -> Path:

@@ -230,9 +230,30 @@ def _floats(text: str) -> np.ndarray:
     return np.array([float(v) for v in text.split()], dtype=np.float64)
 
 
+def read_cells_root(path: str | os.PathLike) -> ET.Element:
+    """The root of a ``.cells.xml`` file; a file that is not one is a ValueError naming it."""
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as err:
+        raise ValueError(f"cells file {os.fspath(path)} is corrupt: not well-formed XML ({err}); "
+                         "rebuild it with imanet-sumo networks build") from None
+    if root.get("cellLength") is None:
+        raise ValueError(f"cells file {os.fspath(path)} is not a cells file of this tool (no cellLength); "
+                         "rebuild it with imanet-sumo networks build")
+    return root
+
+
 @lru_cache(maxsize=None)
 def _load(path: str, mtime_ns: int) -> tuple[RouteTrack, ...]:
-    root = ET.parse(path).getroot()
+    root = read_cells_root(path)
+    try:
+        return _tracks(root)
+    except (AttributeError, TypeError, ValueError) as err:
+        raise ValueError(f"cells file {path} has a damaged <track> ({type(err).__name__}: {err}); "
+                         "rebuild it with imanet-sumo networks build") from None
+
+
+def _tracks(root: ET.Element) -> tuple[RouteTrack, ...]:
     return tuple(
         RouteTrack(
             route=el.get("route"),

@@ -281,6 +281,22 @@ def test_corrupt_network_file_names_it(envs, tmp_path):
         core.reset(seed=0)
 
 
+def test_corrupt_cells_file_names_it(envs, tmp_path):
+    net_dir = _copy_net_dir(tmp_path)
+    cells = net_dir / "easy" / "easy.cells.xml"
+    cells.write_text(cells.read_text()[:300])  # truncated: it was a bare XML ParseError
+    with pytest.raises(ValueError, match=r"cells file .*easy\.cells\.xml is corrupt: not well-formed XML"):
+        envs(net_dir=str(net_dir))
+
+
+def test_sumo_that_cannot_start_is_a_clear_cli_error(capsys):
+    from imanet_sumo.cli import main
+
+    assert main(["rollout", "sumo-junction-easy", "--episodes", "1", "--set", "sumo_options=--no-such-option 3"]) == 2
+    err = capsys.readouterr().err
+    assert "no-such-option" in err and "Traceback" not in err
+
+
 def test_file_that_is_not_a_network_gives_sumos_reason(envs, tmp_path):
     net_dir = _copy_net_dir(tmp_path)
     (net_dir / "easy" / "easy.net.xml").write_text("<routes/>\n")

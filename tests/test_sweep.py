@@ -318,6 +318,9 @@ def test_run_state_follows_the_checkpoint(tmp_path):
     assert sw.run_state(run_dir, 3, ("grid-junction-easy",)) == "done"
     (run_dir / "failed.json").write_text("{}")
     assert sw.run_state(run_dir, 3, ()) == "failed"
+    (run_dir / "failed.json").unlink()
+    runs.checkpoint_path(run_dir, "last").write_bytes(b"\x00garbage")  # a corrupt last.pt: plan a resume,
+    assert sw.run_state(run_dir, 3, ()) == "resume"  # whose own error then fails the run (a dry run no traceback)
 
 
 def test_a_folder_of_another_run_is_never_touched(tmp_path):

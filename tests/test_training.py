@@ -371,3 +371,42 @@ def test_resume_without_checkpoints_is_refused_and_keeps_the_rows(tmp_path):
     with pytest.raises(ValueError, match="holds 2 epochs but .*last.pt is missing"):
         resume(run, epochs=3)
     assert (run / "progress.csv").read_text() == rows
+
+
+def test_resume_from_a_checkpoint_of_another_model_is_a_clear_error(tmp_path, capsys):
+    cfg = TrainConfig(epochs=1, updates_per_epoch=1, batch_size=20)
+    small = train("predator-prey-small", "nc", out=tmp_path / "small", config=cfg, progress=False)
+    medium = train("predator-prey-medium", "nc", out=tmp_path / "medium", config=cfg, progress=False)
+    (small / "checkpoints" / "last.pt").write_bytes((medium / "checkpoints" / "last.pt").read_bytes())
+    assert main(["train", "--resume", str(small), "--epochs", "2", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "does not fit the nc model" in err and "Traceback" not in err
+    assert len(runs.read_progress(small)) == 1  # nothing lost
+
+
+def test_sizes_that_would_not_fit_are_refused_up_front(capsys):
+    for setting, word in [("max_steps=100000000", "max_steps=100000000: must be an integer in [1, 10000]"),
+                          ("n_max=100000", "n_max=100000: must be an integer in [1, 256]"),
+                          ("grid_size=5000", "grid_size=5000")]:
+        assert main(["rollout", "grid-junction-easy", "--episodes", "1", "--set", setting]) == 2
+        assert word in capsys.readouterr().err
+    assert main(["rollout", "predator-prey-small", "--episodes", "1", "--set", "n_agents=100000"]) == 2
+    assert "n_agents=100000" in capsys.readouterr().err
+
+
+def test_evaluation_without_attention_keeps_no_attention_records():
+    """Memory of an evaluation that records no attention must not grow with recorded
+    steps (they were allocated and kept for every batch: +85 MB per 1,000 hard episodes)."""
+    import tracemalloc
+
+    from imanet_sumo.agents import build_agent
+    from imanet_sumo.evaluate import play_episodes
+
+    env = make_batch_env("grid-junction-hard", num_envs=20)
+    model = build_agent("imanet", env.obs_dim, env.n_actions, hidden_size=8)
+    tracemalloc.start()
+    play_episodes(model, env, episodes=100, seed=0, greedy=True, record_attention=False)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    # one batch's records alone: 20 x 80 x 14 x 14 float32 + cells int64 = 1.6 MB; five were kept before
+    assert peak < 4_000_000, f"peak {peak / 1e6:.1f} MB"
