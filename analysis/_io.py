@@ -1,4 +1,5 @@
-"""Atomic writes of analysis outputs: a temp file in the target folder, then rename.
+"""Atomic writes of analysis outputs (:func:`imanet_sumo.runs.atomic_write`): a temp file
+in the target folder, then rename.
 
 A report folder is read while it is being rebuilt (a browser, a second command),
 so no output file may ever be seen half-written.
@@ -7,39 +8,13 @@ so no output file may ever be seen half-written.
 from __future__ import annotations
 
 import os
-import tempfile
-from collections.abc import Callable
 from pathlib import Path
 
 import pandas as pd
 
+from imanet_sumo.runs import atomic_write  # the one atomic write (the run-folder module owns it)
+
 TABLE_FORMATS = (".csv", ".parquet")
-
-
-def atomic_write(path: str | os.PathLike, write: Callable[[str], None]) -> Path:
-    """Call ``write(tmp_path)`` on a temp file beside ``path``, then rename it to ``path``.
-
-    Args:
-        path: the final file; its folder is created if missing.
-        write: writes the whole file to the path it is given.
-
-    Returns:
-        ``path`` as a :class:`~pathlib.Path`.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        with open(tmp, "rb") as f:  # on disk before the rename, so a crash leaves the old file or the new one
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def write_text(path: str | os.PathLike, text: str) -> Path:

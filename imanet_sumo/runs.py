@@ -19,7 +19,45 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from analysis._io import atomic_write
+from collections.abc import Callable
+
+# Files are created with the mode a plain open() gives them (0666 less the umask): the
+# temp files of atomic writes are private (0600) until renamed, and a run folder
+# held 0600 files beside an appended 0644 progress.csv.
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+FILE_MODE = 0o666 & ~_UMASK
+
+
+def atomic_write(path: str | os.PathLike, write: Callable[[str], None]) -> Path:
+    """Call ``write(tmp_path)`` on a temp file beside ``path``, then rename it to ``path``.
+
+    The one atomic write of the project (run folders, reports, analysis tables): a
+    reader sees the old file or the new one, never a part. The file gets
+    :data:`FILE_MODE`, like any file this tool writes.
+
+    Args:
+        path: the final file; its folder is created if missing.
+        write: writes the whole file to the path it is given.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.chmod(tmp, FILE_MODE)
+        with open(tmp, "rb") as f:  # on disk before the rename, so a crash leaves the old file or the new one
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
 
 CONFIG_FILE = "config.json"
 PROGRESS_FILE = "progress.csv"
@@ -30,6 +68,18 @@ PROGRESS_COLUMNS = (
     "entropy", "policy_loss", "value_loss", "wall_time",
 )
 CONFIG_KEYS = ("env_id", "agent", "seed", "overrides", "train", "model", "obs_dim", "n_agents", "n_actions")
+
+
+def remove_partial_writes(run_dir: str | os.PathLike) -> list[Path]:
+    """Delete the temp files of atomic writes that a kill cut short (``.<name>.<random>.tmp``
+    in the run folder and its checkpoints); they are never part of a run. Returns them."""
+    gone = []
+    for folder in (Path(run_dir), Path(run_dir) / "checkpoints"):
+        for tmp in folder.glob(".*.tmp"):
+            if tmp.is_file():
+                tmp.unlink()
+                gone.append(tmp)
+    return gone
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
@@ -61,9 +111,7 @@ def replaced_folder(path: str | os.PathLike):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fresh = Path(tempfile.mkdtemp(prefix=f".{path.name}.new-", dir=path.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(fresh, 0o777 & ~umask)  # a folder's usual mode, not mkdtemp's private 0700
+    os.chmod(fresh, 0o777 & ~_UMASK)  # a folder's usual mode, not mkdtemp's private 0700
     try:
         yield fresh
         if path.exists():

@@ -394,6 +394,35 @@ def check_options(source: str, command: str, options: dict[str, Any], reserved: 
             _fail(source, f"[{command}] {key} = {value!r}: a switch, must be true or false")
         if action.choices is not None and action.nargs != 0 and value not in action.choices:
             _fail(source, f"[{command}] {key} = {value!r}: must be one of {', '.join(map(str, action.choices))}")
+        if action.nargs != 0 and callable(action.type):
+            # the value as the command will read it: a bad one fails now, not when its run starts
+            # (or, for an [evaluate] option, after the whole training)
+            for item in value if isinstance(value, list) else [value]:
+                if isinstance(item, bool) and action.type is not bool:
+                    _fail(source, f"[{command}] {key} = {value!r}: must be a {getattr(action.type, '__name__', 'value')}, "
+                                  "not true/false")
+                try:
+                    action.type(str(item))
+                except (TypeError, ValueError, argparse.ArgumentTypeError) as err:
+                    what = getattr(action.type, "__name__", "value")
+                    _fail(source, f"[{command}] {key} = {value!r}: not a valid {what} ({err})")
+    if command == "train":
+        _check_train_config(source, options)
+
+
+def _check_train_config(source: str, options: dict[str, Any]) -> None:
+    """The training settings through the trainer's own config, so its ranges apply too."""
+    from dataclasses import fields
+
+    try:
+        from imanet_sumo.train import TrainConfig
+    except ImportError:  # torch missing here: the run reports it
+        return
+    known = {f.name for f in fields(TrainConfig)}
+    try:
+        TrainConfig(**{k: v for k, v in options.items() if k in known})
+    except (TypeError, ValueError) as err:
+        _fail(source, f"[train] {err}")
 
 
 def options_to_argv(options: dict[str, Any], parser: argparse.ArgumentParser | None = None) -> list[str]:
@@ -535,10 +564,9 @@ def check_run_folder(run_dir: Path, run: RunSpec, train: dict[str, Any] | None =
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    from imanet_sumo import runs
+
+    runs.atomic_write_text(path, text)
 
 
 # ------------------------------------------------------------------ running a run

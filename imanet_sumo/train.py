@@ -380,6 +380,7 @@ def resume(
     train_cfg = dict(run_config["train"])
     config = TrainConfig(**{f.name: train_cfg[f.name] for f in fields(TrainConfig) if f.name in train_cfg})
     _setup_torch(run_config["seed"], config.threads)
+    runs.remove_partial_writes(run_dir)  # a kill during a checkpoint's write left its temp file
     has_ckpt = runs.checkpoint_path(run_dir, "last").is_file()
     done_rows = len(runs.read_progress(run_dir))
     if not has_ckpt and done_rows > 1:

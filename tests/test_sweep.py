@@ -385,3 +385,19 @@ def test_ray_missing_names_the_extra(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray now raises ImportError
     with pytest.raises(ValueError, match=r"pip install 'imanet-sumo\[ray\]'"):
         sw.run_sweep(sw.load_sweep(write_sweep(tmp_path)), backend="ray")
+
+
+@pytest.mark.parametrize("line, table, message", [
+    ('lr = "abc"', "train", r"\[train\] lr = 'abc': not a valid float"),
+    ("batch_size = 1.5", "train", r"\[train\] batch_size = 1.5: not a valid int"),
+    ("lr = -1.0", "train", r"\[train\] lr=-1.0: must be in"),
+    ('episodes = "many"', "evaluate", r"\[evaluate\] episodes = 'many': not a valid int"),
+])
+def test_option_values_of_the_wrong_type_fail_when_the_file_loads(tmp_path, line, table, message):
+    """They passed the sweep's check and failed only when each run started (an [evaluate]
+    one after the whole training)."""
+    key = line.split(" = ")[0]
+    lines = [ln for ln in TINY.splitlines() if not ln.startswith(key + " = ")]  # the file's own value out
+    text = "\n".join(lines).replace(f"[{table}]", f"[{table}]\n{line}") + "\n"
+    with pytest.raises(ValueError, match=message):
+        sw.load_sweep(write_sweep(tmp_path, text))

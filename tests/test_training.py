@@ -410,3 +410,18 @@ def test_evaluation_without_attention_keeps_no_attention_records():
     tracemalloc.stop()
     # one batch's records alone: 20 x 80 x 14 x 14 float32 + cells int64 = 1.6 MB; five were kept before
     assert peak < 4_000_000, f"peak {peak / 1e6:.1f} MB"
+
+
+def test_resume_removes_cut_writes_and_every_run_file_has_one_mode(tmp_path):
+    import stat
+
+    cfg = TrainConfig(epochs=1, updates_per_epoch=1, batch_size=20)
+    run = train("predator-prey-small", "nc", out=tmp_path / "run", config=cfg, progress=False)
+    orphan = run / "checkpoints" / ".last.pt.k3x9q.tmp"  # what a kill -9 during torch.save leaves
+    orphan.write_bytes(b"half a checkpoint")
+    resume(run, epochs=2, progress=False)
+    assert not orphan.exists()
+    evaluate(run, episodes=2)
+    modes = {p.relative_to(run).as_posix(): stat.S_IMODE(p.stat().st_mode) for p in run.rglob("*") if p.is_file()}
+    assert "progress.csv" in modes and "checkpoints/last.pt" in modes and "eval/predator-prey-small/summary.json" in modes
+    assert len(set(modes.values())) == 1, modes  # atomic writes were 0600, the appended progress.csv 0644
