@@ -110,12 +110,13 @@ def replaced_folder(path: str | os.PathLike):
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fresh = Path(tempfile.mkdtemp(prefix=f".{path.name}.new-", dir=path.parent))
+    _clear_dead_replacements(path)
+    fresh = Path(tempfile.mkdtemp(prefix=f".{path.name}.new-{os.getpid()}-", dir=path.parent))
     os.chmod(fresh, 0o777 & ~_UMASK)  # a folder's usual mode, not mkdtemp's private 0700
     try:
         yield fresh
         if path.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.old-", dir=path.parent))
+            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.old-{os.getpid()}-", dir=path.parent))
             os.replace(path, old / path.name)
             os.replace(fresh, path)
             shutil.rmtree(old, ignore_errors=True)
@@ -124,6 +125,31 @@ def replaced_folder(path: str | os.PathLike):
     finally:
         if fresh.exists():
             shutil.rmtree(fresh, ignore_errors=True)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, someone else's
+        return True
+    return True
+
+
+def _clear_dead_replacements(path: Path) -> None:
+    """Tidy what a killed :func:`replaced_folder` left beside ``path``: a fresh folder
+    never swapped in is deleted; an old folder renamed away just before the kill, with
+    nothing in ``path``'s place yet, is put back. Only folders of processes that are gone
+    (their pid is in the name) are touched, so a concurrent writer keeps its own."""
+    for kind in ("old", "new"):
+        for leftover in sorted(path.parent.glob(f".{path.name}.{kind}-*")):
+            pid = leftover.name[len(f".{path.name}.{kind}-"):].split("-", 1)[0]
+            if not pid.isdigit() or _pid_alive(int(pid)):
+                continue
+            if kind == "old" and not path.exists() and (leftover / path.name).is_dir():
+                os.replace(leftover / path.name, path)
+            shutil.rmtree(leftover, ignore_errors=True)
 
 
 def atomic_write_csv(path: str | os.PathLike, rows: list[dict[str, Any]], columns: list[str] | tuple[str, ...]) -> None:
