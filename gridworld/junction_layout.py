@@ -34,6 +34,9 @@ from functools import lru_cache
 import numpy as np
 
 LEVELS = ("easy", "medium", "hard")
+#: The grid size of each level (TASKS.md): the one table of it (the registry's ids,
+#: the SUMO networks and the layout default all read it).
+LEVEL_GRID = {"easy": 7, "medium": 14, "hard": 15}
 
 # Unit steps (d_row, d_col) of the four headings.
 HEADINGS = {"E": (0, 1), "W": (0, -1), "S": (1, 0), "N": (-1, 0)}
@@ -170,7 +173,7 @@ def build_layout(level: str, grid_size: int | None = None) -> Layout:
     """
     if level not in LEVELS:
         raise ValueError(f"level={level!r}: must be one of {', '.join(LEVELS)}")
-    g = {"easy": 7, "medium": 14, "hard": 15}[level] if grid_size is None else grid_size
+    g = LEVEL_GRID[level] if grid_size is None else grid_size
     if isinstance(g, bool) or not isinstance(g, (int, np.integer)) or g < _min_grid(level):
         raise ValueError(f"grid_size={g!r}: must be an integer >= {_min_grid(level)} for level {level}")
     g = int(g)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from gridworld.core import BatchCore, config_from_overrides
+from gridworld.junction_layout import LEVEL_GRID
 from gridworld.parallel import BatchParallelEnv
 
 
@@ -72,10 +73,10 @@ _PP_SCENARIOS = {  # name: (grid, predators, T_max), TASKS.md
     "normal": (10, 8, 40),
     "crowded": (10, 10, 40),
 }
-_TJ_LEVELS = {  # name: (grid, N_max, p_arrive, T_max), TASKS.md
-    "easy": (7, 4, 0.25, 20),
-    "medium": (14, 10, 0.20, 40),
-    "hard": (15, 14, 0.05, 80),
+_TJ_LEVELS = {  # name: (N_max, p_arrive, T_max), TASKS.md; grid sizes: gridworld.junction_layout.LEVEL_GRID
+    "easy": (4, 0.25, 20),
+    "medium": (10, 0.20, 40),
+    "hard": (14, 0.05, 80),
 }
 
 
@@ -88,7 +89,8 @@ def _build_specs() -> dict[str, EnvSpec]:
             {"grid_size": g, "n_agents": n, "max_steps": t},
             f"Predator-Prey {g}x{g}, {n} predators, T_max {t}",
         )
-    for level, (g, n, p, t) in _TJ_LEVELS.items():
+    for level, (n, p, t) in _TJ_LEVELS.items():
+        g = LEVEL_GRID[level]
         defaults = {"level": level, "grid_size": g, "n_max": n, "p_arrive": p, "max_steps": t}
         specs[f"grid-junction-{level}"] = EnvSpec(
             f"grid-junction-{level}", "grid-junction", "gridworld.traffic_junction",

@@ -61,15 +61,13 @@ from typing import Any
 import numpy as np
 
 import networks
-from gridworld.junction_layout import same_cell_collisions, speed_features
+from gridworld.junction_layout import LEVEL_GRID, same_cell_collisions, speed_features
 from gridworld.traffic_junction import TrafficJunctionConfig, TrafficJunctionCore
 from imanet_sumo.sumo_batching import LocalBatch, make_batch
 from imanet_sumo.sumo_physics import DYNAMICS, JunctionPhysics, PhysicsSpec, SumoSettings, car_length, check_bool
 from imanet_sumo.sumo_sim import SumoCrashError
 from networks.cache import level_files
 
-#: Grid size per level: the SUMO networks are generated for these only.
-DEFAULT_GRID = {"easy": 7, "medium": 14, "hard": 15}
 
 
 @dataclass(frozen=True)
@@ -98,10 +96,10 @@ class SumoJunctionConfig(SumoSettings, TrafficJunctionConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.grid_size != DEFAULT_GRID[self.level]:
+        if self.grid_size != LEVEL_GRID[self.level]:  # the SUMO networks are generated for these only
             raise ValueError(
                 f"grid_size={self.grid_size!r}: the SUMO networks of level {self.level} are built for "
-                f"grid_size={DEFAULT_GRID[self.level]} only"
+                f"grid_size={LEVEL_GRID[self.level]} only"
             )
         object.__setattr__(self, "cell_length", networks.check_cell_length(self.cell_length))
         if not isinstance(self.net_dir, str):

@@ -196,7 +196,7 @@ def test_render_marks_cars_and_collisions():
 @pytest.mark.parametrize("override, message", [
     ({"p_arrive": 1.5}, r"p_arrive=1.5: must be in \[0, 1\]"),
     ({"p_arrive": "x"}, r"p_arrive='x'"),
-    ({"n_max": 0}, r"n_max=0: must be an integer >= 1"),
+    ({"n_max": 0}, r"n_max=0: must be an integer in \[1, 256\]"),
     ({"max_steps": 2.5}, r"max_steps=2.5"),
     ({"vision": -1}, r"vision=-1: must be an integer in \[0, 15\]"),
     ({"level": "insane"}, r"level='insane': must be one of easy, medium, hard"),
