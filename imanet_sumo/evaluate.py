@@ -23,6 +23,7 @@ from __future__ import annotations
 import io
 import math
 import os
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -53,13 +54,19 @@ def _check_compatible(env, run_config: dict, env_id: str) -> None:
 
 
 def play_episodes(
-    model: BaseAgent, env, episodes: int, seed: int, greedy: bool, record_attention: bool = False
+    model: BaseAgent, env, episodes: int, seed: int, greedy: bool, record_attention: bool = False,
+    record_to: str | Path | None = None,
 ) -> dict[str, Any]:
     """Play ``episodes`` episodes, ``env.num_envs`` at a time, without gradients.
 
     Episode i is played on env seed ``seed + i`` whatever the batch size (env b of
     a batch seeded s is env seed s + b). Sampled actions come from a generator
     seeded from ``seed`` and the batch index.
+
+    Args:
+        record_to: with ``record_attention``, a folder in which the recorded
+            arrays are kept as ``.npy`` files written batch by batch (memory
+            flat in the number of episodes); None keeps them in memory.
 
     Returns:
         ``metrics``: list of per-episode metric dicts; ``extras``: list of the
@@ -68,19 +75,30 @@ def play_episodes(
         model has none), ``alive`` [E, T, N] bool, ``cells`` [E, T, N, 2] int
         (grid cell of each slot, :meth:`BatchCore.agent_cells`; on a network
         without a grid float (x, y) metres, :meth:`BatchCore.agent_positions`),
-        ``length`` [E] int.
+        ``length`` [E] int; with ``record_to`` the first three are memory maps
+        of ``attention.npy``, ``alive.npy`` and ``cells.npy`` there.
     """
     batch, n_agents, t_max = env.num_envs, env.n_agents, env.max_steps
     metrics: list[dict] = []
     extras: list[dict] = []
-    att_chunks, alive_chunks, cell_chunks = [], [], []
     # Where each car is: a grid cell (row, col), or (x, y) metres on a network without a grid.
     gridless = env.agent_cells() is None and env.agent_positions() is not None
+    if record_attention:  # the whole evaluation's records, filled batch by batch
+        shapes = {"attention": ((episodes, t_max, n_agents, n_agents), np.float32),
+                  "alive": ((episodes, t_max, n_agents), np.bool_),
+                  "cells": ((episodes, t_max, n_agents, 2), np.float64 if gridless else np.int64)}
+        if record_to is None:
+            rec = {k: np.zeros(shape, dtype=dt) for k, (shape, dt) in shapes.items()}
+        else:
+            rec = {k: np.lib.format.open_memmap(Path(record_to) / f"{k}.npy", mode="w+", dtype=dt, shape=shape)
+                   for k, (shape, dt) in shapes.items()}
     for k in range(math.ceil(episodes / batch)):
-        if record_attention:  # only then: these are the bulk of an evaluation's memory
+        first = k * batch
+        take = min(batch, episodes - first)  # the last batch may play more episodes than are kept
+        if record_attention:
             attention = np.zeros((batch, t_max, n_agents, n_agents), dtype=np.float32)
             alive_rec = np.zeros((batch, t_max, n_agents), dtype=bool)
-            cells_rec = np.zeros((batch, t_max, n_agents, 2), dtype=np.float64 if gridless else np.int64)
+            cells_rec = np.zeros((batch, t_max, n_agents, 2), dtype=shapes["cells"][1])
 
         def record(t: int, info: dict, alive: np.ndarray) -> None:
             alive_rec[:, t] = alive
@@ -99,16 +117,39 @@ def play_episodes(
             extras.append(ep.pop("extra"))
             metrics.append(ep)
         if record_attention:
-            att_chunks.append(attention)
-            alive_chunks.append(alive_rec)
-            cell_chunks.append(cells_rec)
+            for key, chunk in (("attention", attention), ("alive", alive_rec), ("cells", cells_rec)):
+                rec[key][first:first + take] = chunk[:take]
     out: dict[str, Any] = {"metrics": metrics[:episodes], "extras": extras[:episodes]}
     if record_attention:
-        out["attention"] = np.concatenate(att_chunks)[:episodes]
-        out["alive"] = np.concatenate(alive_chunks)[:episodes]
-        out["cells"] = np.concatenate(cell_chunks)[:episodes]
+        for arr in rec.values():
+            if isinstance(arr, np.memmap):
+                arr.flush()
+        out.update(rec)
         out["length"] = np.array([int(m["steps"]) for m in out["metrics"]], dtype=np.int64)
     return out
+
+
+def _write_npz(path: Path, files: dict[str, Path], arrays: dict[str, np.ndarray]) -> None:
+    """An ``.npz`` (what ``np.savez_compressed`` writes) of ``.npy`` files on disk and small
+    arrays, streamed file by file into the archive, atomically."""
+    import zipfile
+
+    def entry(name: str) -> zipfile.ZipInfo:  # a fixed date, as numpy's own: the same data, the same bytes
+        info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+        info.compress_type = zipfile.ZIP_DEFLATED
+        return info
+
+    def write(tmp: str) -> None:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for key, npy in files.items():
+                with open(npy, "rb") as src, zf.open(entry(f"{key}.npy"), "w", force_zip64=True) as dst:
+                    shutil.copyfileobj(src, dst, 1 << 20)
+            for key, arr in arrays.items():
+                buf = io.BytesIO()
+                np.save(buf, arr, allow_pickle=False)
+                zf.writestr(entry(f"{key}.npy"), buf.getvalue())
+
+    runs.atomic_write(path, write)
 
 
 def eval_folder_name(run_config: dict, env_id: str, overrides: dict) -> str:
@@ -248,35 +289,51 @@ def evaluate(
     seed = check_int("seed", seed, 0)
     model, run_config = load_model(run_dir, checkpoint)
     env, env_id, overrides = _open_env(run_config, env_id, overrides, min(check_int("num_envs", num_envs, 1), episodes))
-    try:
-        played = play_episodes(model, env, episodes, seed, greedy, record_attention=save_attention)
-    finally:
-        env.close()
+    save_attention = save_attention and run_config["agent"] == "imanet"
+    out_dir = Path(run_dir) / "eval" / eval_folder_name(run_config, env_id, overrides)
+    with runs.replaced_folder(out_dir) as fresh:
+        # Every file goes into a fresh folder that replaces the old one in one rename:
+        # an interrupted evaluation leaves the previous one whole, never a mix of both.
+        records = fresh / ".records"  # attention written batch by batch, not held in memory
+        if save_attention:
+            records.mkdir()
+        try:
+            played = play_episodes(model, env, episodes, seed, greedy, record_attention=save_attention,
+                                   record_to=records if save_attention else None)
+        finally:
+            env.close()
+        summary = _write_evaluation(fresh, out_dir.name, run_dir, run_config, env_id, overrides, episodes, seed,
+                                    greedy, checkpoint, played, save_attention)
+        if save_attention:
+            shutil.rmtree(records)
+    return {**summary, "extras": played["extras"]}
+
+
+def _write_evaluation(fresh: Path, folder: str, run_dir, run_config, env_id, overrides, episodes, seed, greedy,
+                      checkpoint, played, save_attention) -> dict[str, Any]:
+    """Write an evaluation's files into ``fresh`` (the folder that becomes ``eval/<folder>``)."""
     rows = [{"episode": i, "seed": seed + i, **m} for i, m in enumerate(played["metrics"])]
     summary = {
         "run_dir": str(run_dir), "env_id": env_id, "trained_on": run_config["env_id"], "agent": run_config["agent"],
         "overrides": overrides, "episodes": episodes, "seed": seed, "greedy": greedy, "checkpoint": checkpoint,
         "checkpoint_epoch": int(runs.load_checkpoint(run_dir, checkpoint)["epoch"]), "metrics": _stats(rows),
     }
-    out_dir = Path(run_dir) / "eval" / eval_folder_name(run_config, env_id, overrides)
-    if out_dir.name != env_id:
-        summary["folder"] = out_dir.name  # a transfer to another network
-    with runs.replaced_folder(out_dir) as fresh:
-        # Every file goes into a fresh folder that replaces the old one in one rename:
-        # an interrupted evaluation leaves the previous one whole, never a mix of both.
-        write_episode_tables(fresh, rows, played["extras"])
-        if overrides.get("ssm") and not (fresh / "conflicts.csv").exists():
-            # The device was on and saw no near miss: an empty table, not a missing one.
-            from imanet_sumo.sumo_physics import CONFLICT_KEYS
+    if folder != env_id:
+        summary["folder"] = folder  # a transfer to another network
+    write_episode_tables(fresh, rows, played["extras"])
+    if overrides.get("ssm") and not (fresh / "conflicts.csv").exists():
+        # The device was on and saw no near miss: an empty table, not a missing one.
+        from imanet_sumo.sumo_physics import CONFLICT_KEYS
 
-            runs.atomic_write_csv(fresh / "conflicts.csv", [], ["episode", "env_episode", *CONFLICT_KEYS[1:]])
-        if save_attention and run_config["agent"] == "imanet":
-            buf = io.BytesIO()
-            # Junction cells let analysis find the junctions from the level's layout;
-            # other tasks give positions (grid cells, or SUMO metres on a user's network).
-            where = "cells" if env_spec(env_id).family in JUNCTION_FAMILIES else "positions"
-            np.savez_compressed(buf, attention=played["attention"], alive=played["alive"], length=played["length"],
-                                seed=np.arange(seed, seed + episodes, dtype=np.int64), **{where: played["cells"]})
-            runs.atomic_write_bytes(fresh / "attention.npz", buf.getvalue())
-        runs.atomic_write_json(fresh / "summary.json", summary)
-    return {**summary, "extras": played["extras"]}
+        runs.atomic_write_csv(fresh / "conflicts.csv", [], ["episode", "env_episode", *CONFLICT_KEYS[1:]])
+    if save_attention:
+        # Junction cells let analysis find the junctions from the level's layout;
+        # other tasks give positions (grid cells, or SUMO metres on a user's network).
+        where = "cells" if env_spec(env_id).family in JUNCTION_FAMILIES else "positions"
+        records = fresh / ".records"
+        _write_npz(fresh / "attention.npz",
+                   {"attention": records / "attention.npy", "alive": records / "alive.npy",
+                    where: records / "cells.npy"},
+                   {"length": played["length"], "seed": np.arange(seed, seed + episodes, dtype=np.int64)})
+    runs.atomic_write_json(fresh / "summary.json", summary)
+    return summary

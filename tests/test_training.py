@@ -425,3 +425,25 @@ def test_resume_removes_cut_writes_and_every_run_file_has_one_mode(tmp_path):
     modes = {p.relative_to(run).as_posix(): stat.S_IMODE(p.stat().st_mode) for p in run.rglob("*") if p.is_file()}
     assert "progress.csv" in modes and "checkpoints/last.pt" in modes and "eval/predator-prey-small/summary.json" in modes
     assert len(set(modes.values())) == 1, modes  # atomic writes were 0600, the appended progress.csv 0644
+
+
+def test_recorded_attention_goes_to_disk_batch_by_batch(tmp_path):
+    """With ``record_to`` the attention records live in .npy files, filled per batch
+    (an evaluation held them all in memory: +175 MB per 1,000 hard episodes)."""
+    import tracemalloc
+
+    from imanet_sumo.agents import build_agent
+    from imanet_sumo.evaluate import play_episodes
+
+    env = make_batch_env("grid-junction-hard", num_envs=20)
+    model = build_agent("imanet", env.obs_dim, env.n_actions, hidden_size=8)
+    in_memory = play_episodes(model, env, episodes=50, seed=3, greedy=False, record_attention=True)
+    tracemalloc.start()
+    on_disk = play_episodes(model, env, episodes=100, seed=3, greedy=False, record_attention=True, record_to=tmp_path)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert peak < 4_000_000, f"peak {peak / 1e6:.1f} MB"  # in memory: 100 x 80 x 14 x 14 x 4 B = 6.3 MB alone
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["alive.npy", "attention.npy", "cells.npy"]
+    for key in ("attention", "alive", "cells"):
+        np.testing.assert_array_equal(np.load(tmp_path / f"{key}.npy")[:50], in_memory[key])
+    assert on_disk["metrics"][:50] == in_memory["metrics"]
