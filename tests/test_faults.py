@@ -149,3 +149,48 @@ def test_a_replacement_killed_between_its_two_renames_is_put_back(tmp_path):
         (folder / "summary.json").write_text('{"new": 1}')
     assert (target / "summary.json").read_text() == '{"new": 1}'
     assert sorted(p.name for p in target.parent.iterdir()) == sorted([ENV, live.name])
+
+
+SWEEP = """
+out = "{out}"
+agents = ["nc"]
+envs = ["predator-prey-small"]
+seeds = [0, 1]
+[train]
+epochs = 3
+updates_per_epoch = 2
+batch_size = 40
+hidden_size = 16
+threads = 1
+[evaluate]
+episodes = 6
+"""
+
+
+def test_sweep_killed_by_sigkill_reruns_to_the_uninterrupted_results(tmp_path):
+    from imanet_sumo import sweep as sw
+
+    def write(name: str) -> Path:
+        path = tmp_path / f"{name}.toml"
+        path.write_text(SWEEP.format(out=tmp_path / name))
+        return path
+
+    names = [f"predator-prey-small/nc/seed-{s}" for s in (0, 1)]
+    sw.run_sweep(sw.load_sweep(write("ref")), workers=1, progress=False)
+    path = write("killed")
+    out = tmp_path / "killed"
+    rng = random.Random(3000)
+    killed = _kill_after(_cli("sweep", str(path), "--workers", "1"), rng.uniform(0.0, 2.0),
+                         lambda: any(sw.progress_epochs(out / n) >= 1 for n in names))
+    assert killed
+    time.sleep(1.0)  # the runs' processes die with the sweep (parent-death signal)
+    from tests.test_sweep import _sweep_processes
+
+    assert _sweep_processes(str(out)) == [], "a run's process outlived the killed sweep"
+    rerun = sw.run_sweep(sw.load_sweep(path), workers=1, progress=False)
+    assert sum(rerun.counts.get(k, 0) for k in ("done", "skipped")) == 2, rerun.summary()
+    for name in names:
+        assert _progress(out / name) == _progress(tmp_path / "ref" / name)
+        assert _same_weights(_weights(out / name), _weights(tmp_path / "ref" / name))
+        ev = "eval/predator-prey-small/episodes.csv"
+        assert (out / name / ev).read_text() == (tmp_path / "ref" / name / ev).read_text()
