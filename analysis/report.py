@@ -34,7 +34,8 @@ from analysis import attention as att
 from analysis import collisions as col
 from analysis._io import write_table, write_text
 from analysis.curves import _check_smooth, plot_learning_curves
-from analysis.runs import EVAL_DIR, NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, load_episodes, load_runs, split_env_id
+from analysis.runs import (EVAL_DIR, NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, load_episodes, load_runs,
+                           network_name, split_env_id)
 from analysis.tables import AGENT_NAMES, _check_k, final_metrics, paper_tables
 
 #: A file every report folder holds: a folder with it was written by this tool and may be replaced.
@@ -56,7 +57,7 @@ def is_report_folder(path: str | os.PathLike) -> bool:
 
 #: episodes.csv columns summarised in the evaluation table, when present.
 EVAL_METRICS = ("success", "steps", "avg_reward", "collisions", "grid_collisions", "conflicts", "cars_completed",
-                "travel_steps", "mean_speed", "hard_brakes")
+                "travel_steps", "mean_speed", "hard_brakes", "throughput")
 
 
 def markdown_table(frame: pd.DataFrame, digits: int = 3) -> str:
@@ -110,6 +111,42 @@ def evaluation_summary(episodes: pd.DataFrame) -> pd.DataFrame:
     out = g[metrics].mean()
     out.insert(0, "episodes", g.size())
     return out.reset_index()
+
+
+def short_overrides(text: str) -> str:
+    """A run's overrides (canonical JSON) for a table: file parameters by their network name."""
+    try:
+        overrides = json.loads(text) if isinstance(text, str) else {}
+    except ValueError:
+        return str(text)
+    shown = {k: (network_name(v) if k.endswith("_file") and isinstance(v, str) else v) for k, v in overrides.items()}
+    return ", ".join(f"{k}={v}" for k, v in sorted(shown.items()))
+
+
+def evaluation_over_seeds(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Mean and sample std over runs (seeds) of each run's mean of :data:`EVAL_METRICS`, per
+    agent, setting, training env and overrides, and evaluation env (columns ``<m>`` and ``<m>_std``)."""
+    keys = ["agent", "setting", "train_env", "overrides", "eval_env"]
+    metrics = [m for m in EVAL_METRICS if m in episodes.columns]
+    if episodes.empty:
+        return pd.DataFrame(columns=[*keys, "runs", *metrics])
+    per_run = episodes.groupby([*keys, "run"], sort=True)[metrics].mean().reset_index()
+    g = per_run.groupby(keys, sort=True)
+    out = g[metrics].mean()
+    std = g[metrics].std(ddof=1).add_suffix("_std")
+    out = pd.concat([out, std], axis=1)[[c for m in metrics for c in (m, f"{m}_std")]]
+    out.insert(0, "runs", g.size())
+    return out.reset_index()
+
+
+def _over_seeds_markdown(table: pd.DataFrame) -> pd.DataFrame:
+    shown = table[["agent", "setting", "train_env", "overrides", "eval_env", "runs"]].copy()
+    shown["overrides"] = shown["overrides"].map(short_overrides)
+    for m in ("success", "collisions", "conflicts", "throughput", "cars_completed", "hard_brakes"):
+        if m in table:
+            shown[m] = [("" if pd.isna(a) else f"{a:.3g}" + ("" if pd.isna(b) else f" ± {b:.2g}"))
+                        for a, b in zip(table[m], table[f"{m}_std"])]
+    return shown
 
 
 def evaluation_matrix(episodes: pd.DataFrame, metric: str = "success") -> pd.DataFrame:
@@ -214,6 +251,12 @@ def build_report(
         write_table(summary, out / "evaluation.csv")
         md += ["## Evaluation", "", "Mean per evaluation episode, by run and evaluation env.", "",
                markdown_table(summary), "File: [evaluation.csv](evaluation.csv).", ""]
+        over = evaluation_over_seeds(episodes)
+        over["agent"] = over["agent"].map(lambda a: AGENT_NAMES.get(str(a).lower(), a))
+        write_table(over, out / "evaluation_over_seeds.csv")
+        md += ["Over seeds: mean ± sample std of the runs' means, per agent, training env and overrides, "
+               "and evaluation env.", "", markdown_table(_over_seeds_markdown(over)),
+               "File: [evaluation_over_seeds.csv](evaluation_over_seeds.csv).", ""]
         if episodes["eval_env"].nunique() > 1:
             matrix = evaluation_matrix(episodes, "success").reset_index()
             matrix["agent"] = matrix["agent"].map(lambda a: AGENT_NAMES.get(str(a).lower(), a))
