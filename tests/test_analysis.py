@@ -738,3 +738,21 @@ def test_analysis_imports_neither_torch_nor_sumo():
             "bad = [m for m in ('torch', 'libsumo', 'traci') if m in sys.modules]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).resolve().parents[1])
+
+
+def test_evaluation_over_seeds_is_the_spread_of_the_runs_means():
+    import pandas as pd
+
+    from analysis.report import evaluation_over_seeds, short_overrides
+
+    rows = []
+    for seed, successes in enumerate([(1, 0), (1, 1), (0, 0)]):
+        for ep, s in enumerate(successes):
+            rows.append({"agent": "imanet", "setting": "", "train_env": "sumo-intersection",
+                         "overrides": '{"net_file": "/x/star5.net.xml"}', "eval_env": "sumo-intersection",
+                         "run": f"r{seed}", "success": float(s), "collisions": float(1 - s)})
+    table = evaluation_over_seeds(pd.DataFrame(rows))
+    (row,) = table.to_dict("records")
+    assert row["runs"] == 3 and row["success"] == pytest.approx(0.5)
+    assert row["success_std"] == pytest.approx(0.5)  # run means 0.5, 1, 0: sample std 0.5
+    assert short_overrides(row["overrides"]) == "net_file=star5"
