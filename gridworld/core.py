@@ -108,6 +108,9 @@ class CounterRNG:
 #: training keeps a whole episode of every env in memory, and without a bound a
 #: typo such as max_steps=100000000 was accepted and then filled the memory.
 MAX_STEPS_LIMIT = 10_000
+#: Up to this many actions, :meth:`BatchCore.check_actions` checks them in plain Python
+#: (tests force both paths: ``tests/test_fast_paths.py``).
+FEW_ACTIONS = 64
 #: The most agents (slots) and the widest grid any task accepts: an observation
 #: holds one-hot slots and cells, so memory grows with their square.
 MAX_AGENTS_LIMIT = 256
@@ -210,7 +213,7 @@ class BatchCore(abc.ABC):
             )
         if actions.dtype.kind not in "iu":  # np.issubdtype(dtype, np.integer), several times cheaper
             raise ValueError(f"actions of dtype {actions.dtype}: must be integers")
-        if actions.size <= 64:  # small batches: Python's min/max beat numpy's per-call overhead
+        if actions.size <= FEW_ACTIONS:  # small batches: Python's min/max beat numpy's per-call overhead
             values = actions.reshape(-1).tolist()
             in_range = not values or (min(values) >= 0 and max(values) < self.n_actions)
         else:

@@ -86,6 +86,9 @@ FORWARD, BRAKE = 0, 1
 COLLISION_PENALTY = 10.0  # eq. 27
 TIME_PENALTY = 0.01  # eq. 27
 _DRAW_AHEAD = 32  # steps of arrival draws taken from the RNG in one call
+# Up to this many arrival draws per step (B = 1 and small batches) the new cars are
+# placed in plain Python, cheaper there than numpy (tests force both paths).
+FEW_ARRIVAL_DRAWS = 128
 
 # Render codes: 0 off-road, 1 empty road, 2 collision (two or more cars), 3 + i car in slot i.
 _SLOT_CHARS = "0123456789abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
@@ -301,7 +304,7 @@ class TrafficJunctionCore(BatchCore):
         """
         n_entries = len(self._entry_routes)
         u = self._arrival_draws(n_entries)  # [B, 2, E]: arrive?, which route
-        if u.size <= 128:
+        if u.size <= FEW_ARRIVAL_DRAWS:
             placed = self._place_few(u, open_envs, freed)
             if placed is None:
                 return

@@ -68,6 +68,9 @@ from imanet_sumo.sumo_physics import DYNAMICS, JunctionPhysics, PhysicsSpec, Sum
 from imanet_sumo.sumo_sim import SumoCrashError
 from networks.cache import level_files
 
+#: Up to this many slots in a batch, the same-cell pairs are found in plain Python
+#: (tests force both paths).
+FEW_SLOTS = 64
 
 
 @dataclass(frozen=True)
@@ -231,7 +234,7 @@ class SumoJunctionCore(TrafficJunctionCore):
         so that SUMO's pairs can be matched against them (``imanet-sumo compare``)."""
         pairs: list[list[dict]] = [[] for _ in range(self.num_envs)]
         g = self.layout.grid_size
-        if acted.size <= 64:
+        if acted.size <= FEW_SLOTS:
             # Few slots (B = 1): plain Python costs less than the numpy calls below.
             flat_cell, l_max = self._flat_cells(), self._last_index + 1
             lengths = self._route_length.tolist()
