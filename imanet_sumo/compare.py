@@ -37,6 +37,7 @@ from gridworld.traffic_junction import TrafficJunctionConfig
 from gridworld.junction_layout import LEVELS
 from imanet_sumo import runs
 from imanet_sumo.evaluate import _open_env, evaluate, play_episodes
+from imanet_sumo.registry import env_spec
 
 #: Columns of the side-by-side table, from episodes.csv (NaN where an env has no such metric).
 METRICS = {"success": "success", "collisions": "collisions/ep", "conflicts": "conflicts/ep",
@@ -249,6 +250,11 @@ def compare(
     side, agree = [], []
     for run_dir in map(Path, run_dirs):
         config = runs.load_config(run_dir)
+        if env_spec(config["env_id"]).family == "sumo-intersection":
+            raise ValueError(f"{str(run_dir)!r} was trained on sumo-intersection (a network of its own), not a "
+                             f"grid layout: compare plays the grid, SUMO cell and kinematic versions of a level. "
+                             "Evaluate it on another network with: imanet-sumo evaluate RUN --env sumo-intersection "
+                             "--set net_file=OTHER.net.xml (and its n_max, p_arrive)")
         row: dict[str, Any] = {"run": _label(config), "agent": config["agent"], "train_env": config["env_id"],
                                "obs_speed": bool(config.get("overrides", {}).get("obs_speed", False)),
                                "seed": config["seed"]}

@@ -370,3 +370,13 @@ def test_sweep_recognises_its_runs_on_a_network_given_by_relative_path(nets, tmp
     (folder / "config.json").write_text(json.dumps(config))
     with pytest.raises(ValueError, match="holds another run"):
         check_run_folder(folder, run)
+
+
+def test_compare_refuses_a_run_of_a_users_network(nets, tmp_path):
+    from imanet_sumo.compare import compare
+    from imanet_sumo.train import TrainConfig, train
+
+    run = train(ENV, "nc", out=tmp_path / "run", config=TrainConfig(epochs=1, batch_size=30, updates_per_epoch=1),
+                overrides={"net_file": str(nets["cross"]), "max_steps": 30}, progress=False)
+    with pytest.raises(ValueError, match="not a grid layout.*imanet-sumo evaluate RUN --env sumo-intersection"):
+        compare([run], level="easy", episodes=2)
