@@ -17,11 +17,9 @@ and weights as one that never stopped. Ctrl-C loses at most the unfinished epoch
 
 from __future__ import annotations
 
-import ast
-import inspect
 import math
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable
 
@@ -39,34 +37,30 @@ from imanet_sumo.registry import env_spec, make_batch_env
 class TrainConfig:
     """Hyper-parameters of one training run (each field is a ``--flag`` of ``imanet-sumo train``)."""
 
-    epochs: int = 1000
-    """training epochs (paper: 1000)"""
-    updates_per_epoch: int = 10
-    """weight updates per epoch (paper: 10)"""
-    batch_size: int = 500
-    """env steps collected per update, at least: rounds of whole episodes of B envs are played until this many env steps (steps of an unfinished env) are in"""
-    num_envs: int = 0
-    """envs B stepped together in a round; 0 picks ceil(batch_size / T_max)"""
-    lr: float = 0.001
-    """RMSProp learning rate (paper: 0.001)"""
-    rmsprop_alpha: float = 0.97
-    """RMSProp smoothing constant (IC3Net: 0.97)"""
-    rmsprop_eps: float = 1e-6
-    """RMSProp epsilon (IC3Net: 1e-6)"""
-    gamma: float = 1.0
-    """discount factor of the per-slot returns"""
-    reward_mode: str = "auto"
-    """individual (each slot's own reward), team (mean over live agents) or auto (team for commnet, individual otherwise)"""
-    value_coef: float = 0.01
-    """weight of the value (baseline) loss"""
-    entropy_coef: float = 0.1
-    """weight of the entropy bonus (0.1 measured on grid-junction-easy: 0.03 and 0 collapse to always-forward)"""
-    grad_clip: float = 0.0
-    """clip the global gradient norm to this value; 0 turns clipping off"""
-    normalize_advantages: bool = True
-    """normalise advantages over the live entries of each batch (mean 0, std 1), so the entropy weight means the same on every task"""
-    threads: int = 1
-    """torch CPU threads (1 keeps runs bit-for-bit repeatable)"""
+    epochs: int = field(default=1000, metadata={"help": "training epochs (paper: 1000)"})
+    updates_per_epoch: int = field(default=10, metadata={"help": "weight updates per epoch (paper: 10)"})
+    batch_size: int = field(default=500, metadata={"help": (
+        "env steps collected per update, at least: rounds of whole episodes of B envs are played "
+        "until this many env steps (steps of an unfinished env) are in")})
+    num_envs: int = field(default=0, metadata={"help": (
+        "envs B stepped together in a round; 0 picks ceil(batch_size / T_max)")})
+    lr: float = field(default=0.001, metadata={"help": "RMSProp learning rate (paper: 0.001)"})
+    rmsprop_alpha: float = field(default=0.97, metadata={"help": "RMSProp smoothing constant (IC3Net: 0.97)"})
+    rmsprop_eps: float = field(default=1e-6, metadata={"help": "RMSProp epsilon (IC3Net: 1e-6)"})
+    gamma: float = field(default=1.0, metadata={"help": "discount factor of the per-slot returns"})
+    reward_mode: str = field(default="auto", metadata={"choices": ("auto", *R.REWARD_MODES), "help": (
+        "individual (each slot's own reward), team (mean over live agents) or auto (team for "
+        "commnet, individual otherwise)")})
+    value_coef: float = field(default=0.01, metadata={"help": "weight of the value (baseline) loss"})
+    entropy_coef: float = field(default=0.1, metadata={"help": (
+        "weight of the entropy bonus (0.1 measured on grid-junction-easy: 0.03 and 0 collapse to "
+        "always-forward)")})
+    grad_clip: float = field(default=0.0, metadata={"help": (
+        "clip the global gradient norm to this value; 0 turns clipping off")})
+    normalize_advantages: bool = field(default=True, metadata={"help": (
+        "normalise advantages over the live entries of each batch (mean 0, std 1), so the entropy "
+        "weight means the same on every task")})
+    threads: int = field(default=1, metadata={"help": "torch CPU threads (1 keeps runs bit-for-bit repeatable)"})
 
     def __post_init__(self) -> None:
         check_int("epochs", self.epochs, 1)
@@ -88,15 +82,8 @@ class TrainConfig:
 
 
 def field_docs(cls: type) -> dict[str, str]:
-    """The attribute docstrings of dataclass ``cls`` (the string under each field), by name."""
-    tree = ast.parse(inspect.getsource(cls))
-    body = tree.body[0].body
-    docs: dict[str, str] = {}
-    for node, after in zip(body, body[1:]):
-        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
-            if isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant) and isinstance(after.value.value, str):
-                docs[node.target.id] = after.value.value.strip()
-    return docs
+    """The help text of each field of dataclass ``cls`` (its ``metadata["help"]``), by name."""
+    return {f.name: f.metadata["help"] for f in fields(cls) if "help" in f.metadata}
 
 
 def derive_seed(*words: int) -> int:

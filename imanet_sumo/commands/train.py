@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import typing
 from dataclasses import fields
 
 from imanet_sumo.commands.common import add_override_argument, parse_overrides
@@ -29,17 +30,16 @@ def add_parser(subparsers) -> None:
     p.add_argument("--hidden-size", type=int, default=128, help="encoder and LSTM width H (default: 128)")
     p.add_argument("--scale-scores", action="store_true", help="IMANet only: divide attention scores by sqrt(H)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    docs = field_docs(TrainConfig)
+    # One flag per TrainConfig field, typed by the field's (resolved) annotation, with its help.
+    docs, hints = field_docs(TrainConfig), typing.get_type_hints(TrainConfig)
     group = p.add_argument_group("training hyper-parameters")
     for f in fields(TrainConfig):
-        flag = "--" + f.name.replace("_", "-")
-        if f.type in (bool, "bool"):
-            group.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=f"{docs[f.name]} (default: {f.default})")
-        elif f.name == "reward_mode":
-            group.add_argument(flag, choices=("auto", "individual", "team"), default=None, help=f"{docs[f.name]} (default: {f.default})")
+        flag, kind = "--" + f.name.replace("_", "-"), hints[f.name]
+        text = f"{docs[f.name]} (default: {f.default})"
+        if kind is bool:
+            group.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=text)
         else:
-            kind = {"int": int, "float": float, "str": str}.get(str(f.type), type(f.default))
-            group.add_argument(flag, type=kind, default=None, help=f"{docs[f.name]} (default: {f.default})")
+            group.add_argument(flag, type=kind, choices=f.metadata.get("choices"), default=None, help=text)
     add_override_argument(p)
     p.set_defaults(func=run)
 
