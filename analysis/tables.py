@@ -23,10 +23,11 @@ import numpy as np
 import pandas as pd
 
 from analysis._io import write_table, write_text
+from imanet_sumo.agent_info import AGENT_INFO
 
 MISSING = "—"
 BASES = ("auto", "progress", "eval")
-AGENT_NAMES = {"nc": "NC", "commnet": "CommNet", "imanet": "IMANet"}
+AGENT_NAMES = {name: info.display for name, info in AGENT_INFO.items()}
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import inspect
 from typing import Any
 
+from imanet_sumo.agent_info import AGENT_INFO
 from imanet_sumo.agents.base import AgentState, BaseAgent
 from imanet_sumo.agents.commnet import CommNetAgent
 from imanet_sumo.agents.imanet import IMANetAgent
@@ -20,9 +21,11 @@ AGENTS: dict[str, type[BaseAgent]] = {
     "imanet": IMANetAgent,
 }
 
-#: The reward each agent is trained on by default (``--reward-mode``): CommNet was
-#: trained on the team reward, IMANet and NC on individual rewards (paper 5.1.1).
-DEFAULT_REWARD_MODE: dict[str, str] = {"nc": "individual", "commnet": "team", "imanet": "individual"}
+if set(AGENTS) != set(AGENT_INFO):  # one table of agent facts: every model has its entry
+    raise ImportError(f"imanet_sumo.agent_info.AGENT_INFO lists {sorted(AGENT_INFO)}, the models are {sorted(AGENTS)}")
+
+#: The reward each agent is trained on by default (``--reward-mode``), from :data:`AGENT_INFO`.
+DEFAULT_REWARD_MODE: dict[str, str] = {name: info.reward_mode for name, info in AGENT_INFO.items()}
 
 
 def model_options(name: str) -> dict[str, Any]:
