@@ -289,7 +289,7 @@ def evaluate(
     seed = check_int("seed", seed, 0)
     model, run_config = load_model(run_dir, checkpoint)
     env, env_id, overrides = _open_env(run_config, env_id, overrides, min(check_int("num_envs", num_envs, 1), episodes))
-    save_attention = save_attention and run_config["agent"] == "imanet"
+    save_attention = save_attention and model.has_attention  # only models that attend have weights to keep
     out_dir = Path(run_dir) / "eval" / eval_folder_name(run_config, env_id, overrides)
     with runs.replaced_folder(out_dir) as fresh:
         # Every file goes into a fresh folder that replaces the old one in one rename:

@@ -50,6 +50,8 @@ class BaseAgent(nn.Module, abc.ABC):
 
     #: Short registry name, set by each subclass.
     name: str = ""
+    #: Whether ``info["attention"]`` holds attention weights [B, N, N] (what an evaluation records).
+    has_attention: bool = False
 
     def __init__(self, obs_dim: int, n_actions: int, hidden_size: int = 128, comm_size: int = 0):
         super().__init__()

@@ -36,6 +36,7 @@ class IMANetAgent(BaseAgent):
     """
 
     name = "imanet"
+    has_attention = True
 
     def __init__(self, obs_dim: int, n_actions: int, hidden_size: int = 128, scale_scores: bool = False):
         super().__init__(obs_dim, n_actions, hidden_size, comm_size=hidden_size)
