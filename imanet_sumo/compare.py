@@ -37,7 +37,7 @@ from gridworld.traffic_junction import TrafficJunctionConfig
 from gridworld.junction_layout import LEVELS
 from imanet_sumo import runs
 from imanet_sumo.evaluate import _open_env, evaluate, play_episodes
-from imanet_sumo.registry import env_spec
+from imanet_sumo.registry import SUMO_FAMILIES, env_spec
 
 #: Columns of the side-by-side table, from episodes.csv (NaN where an env has no such metric).
 METRICS = {"success": "success", "collisions": "collisions/ep", "conflicts": "conflicts/ep",
@@ -62,7 +62,7 @@ def _env_overrides(config: dict[str, Any], env_id: str) -> dict[str, Any] | None
     """The overrides that play ``config``'s task on ``env_id``; None where its policy cannot run there."""
     task = _task_overrides(config)
     if config.get("overrides", {}).get("obs_speed"):
-        if env_id.startswith("grid-"):
+        if env_spec(env_id).family not in SUMO_FAMILIES:
             return None  # the grid has no speeds to observe
         task["obs_speed"] = True
     return task
@@ -268,7 +268,7 @@ def compare(
             frame = pd.read_csv(run_dir / "eval" / env_id / "episodes.csv")
             for column, name in METRICS.items():
                 row[(env_id, name)] = float(frame[column].mean()) if column in frame else float("nan")
-            if not env_id.startswith("grid-"):
+            if env_spec(env_id).family in SUMO_FAMILIES:
                 agree.append({"run": row["run"], "env": env_id, **agreement(run_dir / "eval" / env_id)})
         side.append(row)
     side_by_side = pd.DataFrame(side).set_index("run")
