@@ -543,23 +543,29 @@ def encode_intersection(state: np.ndarray, alive: np.ndarray, last_action: np.nd
     obs[:, :, n + 1] = np.minimum(state[..., TO_JUNCTION] / radius, 1.0)
     obs[:, :, n + 2] = state[..., PROGRESS]
     if k:
-        heading = np.radians(state[..., ANGLE])
-        dx = state[:, None, :, X] - state[:, :, None, X]  # [B, i, j]: j relative to i
-        dy = state[:, None, :, Y] - state[:, :, None, Y]
-        sin_h, cos_h = np.sin(heading)[..., None], np.cos(heading)[..., None]
-        ahead = dx * sin_h + dy * cos_h  # SUMO headings: degrees clockwise from north
-        left = -dx * cos_h + dy * sin_h
+        # Pairwise distances pick the k nearest; their features are then computed
+        # for those k only (not for all N x N pairs).
+        x, y, heading = state[..., X], state[..., Y], np.radians(state[..., ANGLE])
+        dx = x[:, None, :] - x[:, :, None]  # [B, i, j]: j relative to i
+        dy = y[:, None, :] - y[:, :, None]
         dist = np.hypot(dx, dy)
         valid = alive[:, :, None] & alive[:, None, :] & (eye == 0) & (dist <= radius)
         order = np.argsort(np.where(valid, dist, np.inf), axis=2, kind="stable")[:, :, :k]  # k > N: N columns
         present = np.take_along_axis(valid, order, axis=2)
-        dh = heading[:, None, :] - heading[:, :, None]
+        ddx, ddy = np.take_along_axis(dx, order, axis=2), np.take_along_axis(dy, order, axis=2)
+        other = np.arange(b)[:, None, None] * n + order  # the neighbours' flat car index
+        sin_h, cos_h = np.sin(heading)[..., None], np.cos(heading)[..., None]
+        feats = np.empty((b, n, order.shape[2], OTHER_FEATURES), dtype=np.float64)
+        feats[..., 0] = 1.0
+        feats[..., 1] = (ddx * sin_h + ddy * cos_h) / radius  # ahead (SUMO headings: clockwise from north)
+        feats[..., 2] = (-ddx * cos_h + ddy * sin_h) / radius  # to the left
+        dh = heading.reshape(-1)[other] - heading[..., None]
+        feats[..., 3], feats[..., 4] = np.cos(dh), np.sin(dh)
         with np.errstate(divide="ignore", invalid="ignore"):
-            other_speed = np.where(allowed[:, :, None] > 0, state[:, None, :, SPEED] / allowed[:, :, None], 0.0)
-        feats = np.stack([np.ones_like(dist), ahead / radius, left / radius, np.cos(dh), np.sin(dh),
-                          np.broadcast_to(other_speed, dist.shape)], axis=-1)  # [B, i, j, 6]
-        picked = np.take_along_axis(feats, order[..., None], axis=2) * present[..., None]
-        obs[:, :, n + 3:n + 3 + OTHER_FEATURES * order.shape[2]] = picked.reshape(b, n, -1)
+            feats[..., 5] = np.where(allowed[..., None] > 0, state[..., SPEED].reshape(-1)[other] / allowed[..., None],
+                                     0.0)
+        feats *= present[..., None]
+        obs[:, :, n + 3:n + 3 + OTHER_FEATURES * order.shape[2]] = feats.reshape(b, n, -1)
     act = last_action
     obs[:, :, -2] = act == 0
     obs[:, :, -1] = act == 1
