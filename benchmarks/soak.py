@@ -2,7 +2,9 @@
 
 1. An evaluation's episode loop (``imanet_sumo.evaluate.play_episodes``, the
    code ``imanet-sumo evaluate`` runs) with an IMANet model on
-   ``grid-junction-hard``, B = 50, without and with attention recorded;
+   ``grid-junction-hard``, B = 50: without attention, with attention kept in
+   memory (``collect_attention``), and with attention written to ``.npy``
+   files batch by batch (what ``evaluate`` does);
 2. single SUMO envs (B = 1, random policy, seeded resets as in evaluation) on
    ``sumo-junction-easy``, ``sumo-kinematic-easy`` and ``sumo-intersection``
    (on the easy level's network).
@@ -32,13 +34,14 @@ import torch  # noqa: E402
 from imanet_sumo import make_batch_env  # noqa: E402
 
 
-def rss_mb() -> float:
-    """This process's resident set size in MB (Linux /proc)."""
+def rss_mb(kind: str = "VmRSS") -> float:
+    """This process's resident set size in MB (Linux /proc): ``VmRSS`` all of it,
+    ``RssAnon`` only the memory no file backs (what the kernel cannot drop)."""
     with open("/proc/self/status") as fh:
         for line in fh:
-            if line.startswith("VmRSS:"):
+            if line.startswith(kind + ":"):
                 return int(line.split()[1]) / 1024.0
-    raise RuntimeError("no VmRSS in /proc/self/status")
+    raise RuntimeError(f"no {kind} in /proc/self/status")
 
 
 def slope(samples: list[tuple[int, float]]) -> float:
@@ -49,7 +52,7 @@ def slope(samples: list[tuple[int, float]]) -> float:
     return float(np.polyfit(pts[:, 0], pts[:, 1], 1)[0] * 1000.0)
 
 
-def grid_evaluation(episodes: int, chunk: int, record_attention: bool) -> list[tuple[int, float]]:
+def grid_evaluation(episodes: int, chunk: int, record_attention: bool, to_disk: bool = False) -> list[tuple[int, float]]:
     from imanet_sumo.agents import build_agent
     from imanet_sumo.evaluate import play_episodes
 
@@ -58,10 +61,16 @@ def grid_evaluation(episodes: int, chunk: int, record_attention: bool) -> list[t
     model = build_agent("imanet", env.obs_dim, env.n_actions, hidden_size=128)
     samples = []
     kept = []  # what evaluate keeps of each chunk: the per-episode metrics (and attention, if recorded)
-    for done in range(0, episodes, chunk):
-        played = play_episodes(model, env, chunk, seed=done, greedy=False, record_attention=record_attention)
-        kept.append(played)
-        samples.append((done + chunk, rss_mb()))
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for done in range(0, episodes, chunk):
+            folder = Path(tmp) / str(done)  # as evaluate: the records of each part in files
+            folder.mkdir()
+            played = play_episodes(model, env, chunk, seed=done, greedy=False, record_attention=record_attention,
+                                   record_to=folder if to_disk else None)
+            kept.append(played)
+            samples.append((done + chunk, rss_mb()))
     return samples
 
 
@@ -97,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
         chunk = max(args.grid // 10, 50)
         show("grid-junction-hard evaluation, no attention", grid_evaluation(args.grid, chunk, False))
         attn = max(args.grid // 10, 50)
-        show("grid-junction-hard evaluation, attention kept", grid_evaluation(attn * 4, attn, True))
+        show("grid-junction-hard evaluation, attention in memory", grid_evaluation(attn * 4, attn, True))
+        show("grid-junction-hard evaluation, attention to disk", grid_evaluation(attn * 4, attn, True, to_disk=True))
     if args.sumo:
         chunk = max(args.sumo // 8, 25)
         show("sumo-junction-easy, B = 1", sumo_episodes("sumo-junction-easy", args.sumo, chunk))

@@ -75,8 +75,8 @@ def play_episodes(
         model has none), ``alive`` [E, T, N] bool, ``cells`` [E, T, N, 2] int
         (grid cell of each slot, :meth:`BatchCore.agent_cells`; on a network
         without a grid float (x, y) metres, :meth:`BatchCore.agent_positions`),
-        ``length`` [E] int; with ``record_to`` the first three are memory maps
-        of ``attention.npy``, ``alive.npy`` and ``cells.npy`` there.
+        ``length`` [E] int; with ``record_to`` the first three are the paths of
+        ``attention.npy``, ``alive.npy`` and ``cells.npy`` there.
     """
     batch, n_agents, t_max = env.num_envs, env.n_agents, env.max_steps
     metrics: list[dict] = []
@@ -90,8 +90,7 @@ def play_episodes(
         if record_to is None:
             rec = {k: np.zeros(shape, dtype=dt) for k, (shape, dt) in shapes.items()}
         else:
-            rec = {k: np.lib.format.open_memmap(Path(record_to) / f"{k}.npy", mode="w+", dtype=dt, shape=shape)
-                   for k, (shape, dt) in shapes.items()}
+            rec = {k: _NpyAppender(Path(record_to) / f"{k}.npy", shape, dt) for k, (shape, dt) in shapes.items()}
     for k in range(math.ceil(episodes / batch)):
         first = k * batch
         take = min(batch, episodes - first)  # the last batch may play more episodes than are kept
@@ -118,15 +117,37 @@ def play_episodes(
             metrics.append(ep)
         if record_attention:
             for key, chunk in (("attention", attention), ("alive", alive_rec), ("cells", cells_rec)):
-                rec[key][first:first + take] = chunk[:take]
+                if record_to is None:
+                    rec[key][first:first + take] = chunk[:take]
+                else:
+                    rec[key].append(chunk[:take])
     out: dict[str, Any] = {"metrics": metrics[:episodes], "extras": extras[:episodes]}
     if record_attention:
-        for arr in rec.values():
-            if isinstance(arr, np.memmap):
-                arr.flush()
-        out.update(rec)
+        out.update({k: (r.close() if record_to is not None else r) for k, r in rec.items()})
         out["length"] = np.array([int(m["steps"]) for m in out["metrics"]], dtype=np.int64)
     return out
+
+
+class _NpyAppender:
+    """An ``.npy`` file of a known shape written front to back, a block of rows at a time
+    (plain writes: nothing stays mapped or held in memory)."""
+
+    def __init__(self, path: Path, shape: tuple[int, ...], dtype) -> None:
+        self.path, self.shape, self.dtype = Path(path), shape, np.dtype(dtype)
+        self._fh = open(self.path, "wb")
+        np.lib.format.write_array_header_2_0(self._fh, {"descr": np.lib.format.dtype_to_descr(self.dtype),
+                                                       "fortran_order": False, "shape": shape})
+        self.rows = 0
+
+    def append(self, block: np.ndarray) -> None:
+        self._fh.write(np.ascontiguousarray(block, dtype=self.dtype).tobytes())
+        self.rows += len(block)
+
+    def close(self) -> Path:
+        self._fh.close()
+        if self.rows != self.shape[0]:
+            raise RuntimeError(f"{self.path}: {self.rows} rows written, {self.shape[0]} expected")
+        return self.path
 
 
 def _write_npz(path: Path, files: dict[str, Path], arrays: dict[str, np.ndarray]) -> None:
