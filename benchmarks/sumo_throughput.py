@@ -18,7 +18,7 @@ and the bare SUMO work of B envs in one simulation of B copies (``--copies``),
 the floor of the copies way, with the batched env's ratio to it (easy).
 
 Then ``sumo-intersection`` on a network from netgenerate (or ``--network``): B = 1
-against its bare loop (its subscriptions and state reads replayed too), and
+against its bare loop (its per-car state reads replayed too), and
 batches of copies and of workers.
 
 Then two costs, each as a ratio in the same run: the SSM device (``ssm=True``:
@@ -51,7 +51,7 @@ import numpy as np  # noqa: E402
 from imanet_sumo import make_batch_env  # noqa: E402
 
 RECORDED = ("start", "insert", "set_speeds", "advance", "distances", "speeds", "set_previous_speeds", "remove",
-            "lane_order", "reseat_out", "reseat_in", "subscribe", "states")
+            "lane_order", "reseat_out", "reseat_in", "car_states")
 FAMILIES = {"cell": "sumo-junction", "kinematic": "sumo-kinematic"}
 
 
@@ -79,7 +79,6 @@ def record(env_id: str, actions: np.ndarray, seed: int, **overrides) -> tuple[li
     and the vehicle types it defines on each start."""
     core = make_batch_env(env_id, 1, **overrides)
     sim = core._physics.envs[0].sim
-    sim.states = sim.states.__func__.__get__(sim)  # a plain bound method, so the wrapper below sees every read
     ops: list = []
     for name in RECORDED:
         method = getattr(sim, name)
@@ -109,11 +108,7 @@ def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None, 
 
     from imanet_sumo.sumo_sim import LANE_CHANGE_MODE, SPEED_MODE, sumo_binary
 
-    from imanet_sumo.sumo_sim import SumoSim
-
     veh, sim, lane_api, vtype = ls.vehicle, ls.simulation, ls.lane, ls.vehicletype
-    state_codes = [getattr(ls.constants, name) for name in SumoSim.STATE_VARS]
-    subscribed: set[str] = set()
     raw_step = getattr(ls, "_libsumo_step", ls.simulationStep)  # as the env: no step listeners
     seed_at = options.index("--seed") + 1
     started = False
@@ -130,7 +125,6 @@ def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None, 
         if name == "start":
             opts = list(options)
             opts[seed_at] = str(args[0])
-            subscribed.clear()
             if started:
                 sim.load(opts)
             else:
@@ -158,7 +152,7 @@ def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None, 
             for _ in range(args[0]):
                 raw_step()
                 sim.getCollisions()
-                subscribed.difference_update(sim.getArrivedIDList())
+                sim.getArrivedIDList()
         elif name == "distances":
             for v in args[0]:
                 veh.getDistance(rn(v))
@@ -171,10 +165,6 @@ def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None, 
         elif name == "remove":
             present = set(veh.getIDList())
             for v in args[0]:
-                if rn(v) in subscribed:  # as SumoSim.remove: SUMO's next step fails on a removed car's subscription
-                    subscribed.discard(rn(v))
-                    if rn(v) in present:
-                        veh.unsubscribe(rn(v))
                 if rn(v) in present:
                     veh.remove(rn(v))
         elif name == "lane_order":
@@ -183,11 +173,11 @@ def bare_loop(ops: list, options: list[str], prefixes: list[str] | None = None, 
             veh.moveTo(rn(args[0]), rn(args[1]), 0.0)
         elif name == "reseat_in":
             veh.moveTo(rn(args[0]), rn(args[1]), args[2])
-        elif name == "subscribe":
-            veh.subscribe(rn(args[0]), state_codes)
-            subscribed.add(rn(args[0]))
-        elif name == "states":
-            veh.getAllSubscriptionResults()
+        elif name == "car_states":
+            for v in args[0]:
+                v = rn(v)
+                veh.getPosition(v), veh.getAngle(v), veh.getSpeed(v), veh.getLaneID(v), veh.getLanePosition(v)
+                veh.getDistance(v)
     elapsed = time.perf_counter() - start
     ls.close()
     return elapsed

@@ -246,7 +246,6 @@ class IntersectionPhysics(SlotCars):
                 failures.append({"episode": self.episode, "step": step, "slot": slot,
                                  "route": self._route_names[route], "reason": reason})
                 continue
-            self.sim.subscribe(vid)
             self.veh[slot], self.route[slot] = vid, route
             self.base[slot] = self._start[route]
             self.state[slot] = entry_state(self.net, route, speed)
@@ -281,18 +280,16 @@ class IntersectionPhysics(SlotCars):
             d[a] += 1
             d[b] += 1
             events.append(self._event(c, a, b, step))
-        states = self.sim.states()
         on_road = []
-        for i, vid in enumerate(veh):
-            if vid is None:
-                continue
-            if vid in arrived or vid not in states:
-                st = self.state[i]
-                st[SPEED], st[PROGRESS], st[LEFT] = 0.0, 1.0, 1.0
-                del self.slot_of[vid]
-                veh[i] = None
-                continue
-            (x, y), angle, speed, lane, pos, dist = states[vid]
+        gone = [i for i, vid in enumerate(veh) if vid is not None and vid in arrived]
+        for i in gone:
+            st = self.state[i]
+            st[SPEED], st[PROGRESS], st[LEFT] = 0.0, 1.0, 1.0
+            del self.slot_of[veh[i]]
+            veh[i] = None
+        live = [i for i, vid in enumerate(veh) if vid is not None]
+        for i, ((x, y), angle, speed, lane, pos, dist) in zip(live, self.sim.car_states([veh[i] for i in live])):
+            vid = veh[i]
             # Positions and headings to 1e-6 (m, degrees), as in a single env: a network
             # copy lies further east and SUMO's sums there round differently in the last bits.
             x, y, angle = round(x - self.x_offset, 6), round(y, 6), round(angle, 6)

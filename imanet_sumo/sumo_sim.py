@@ -219,9 +219,6 @@ class SumoSim:
         self.finished_ssm_file: Path | None = None
         self._types: dict[str, tuple[str, float, float]] = {}  # vehicle types to create on each load
         self.signals_off: tuple[str, ...] = ()  # traffic lights switched off on each load
-        self._steps = 0  # SUMO steps run: the key of the cached subscription results
-        self._states: tuple[int, dict] | None = None
-        self._subscribed: set[str] = set()  # vehicles with a state subscription
 
     # ------------------------------------------------------------- lifecycle
 
@@ -303,8 +300,6 @@ class SumoSim:
                 for tls in self.signals_off:
                     api.trafficlight.setProgram(tls, "off")
             self._call("trafficlight.setProgram", switch_off)
-        self._states = None
-        self._subscribed = set()
 
     def define_type(self, type_id: str, base: str, accel: float, decel: float) -> None:
         """A vehicle type ``type_id``: ``base`` with these acceleration and deceleration
@@ -485,10 +480,6 @@ class SumoSim:
         def run(api):
             present = set(api.vehicle.getIDList())
             for v in veh_ids:
-                if v in self._subscribed:  # SUMO's next step would fail on a removed car's subscription
-                    self._subscribed.discard(v)
-                    if v in present:
-                        api.vehicle.unsubscribe(v)
                 if v in present:
                     api.vehicle.remove(v)
         self._call("remove", run)
@@ -528,37 +519,22 @@ class SumoSim:
                     collisions[pair] = Collision(c.collider, c.victim, c.type, c.lane, c.pos, c.colliderSpeed,
                                                  c.victimSpeed, sim.getTime(), x, y)
                 arrived.update(get_arrived())
-            self._subscribed.difference_update(arrived)
             return list(collisions.values()), arrived
-        self._steps += 1
         return self._call("simulationStep", run)
 
-    #: What :meth:`subscribe` asks of each vehicle, in the order of :meth:`states`' tuples.
-    STATE_VARS = ("VAR_POSITION", "VAR_ANGLE", "VAR_SPEED", "VAR_LANE_ID", "VAR_LANEPOSITION", "VAR_DISTANCE")
+    def car_states(self, veh_ids: Sequence[str]) -> list[tuple]:
+        """``((x, y), angle, speed, lane id, lane position, odometer)`` of each vehicle now.
 
-    def _state_codes(self) -> list[int]:
-        codes = getattr(self, "_codes", None)
-        if codes is None:
-            constants = getattr(self._api, "constants", None)
-            if constants is None:  # a TraCI connection: the codes live in the traci package
-                import traci.constants as constants
-            codes = self._codes = [getattr(constants, name) for name in self.STATE_VARS]
-        return codes
-
-    def subscribe(self, veh_id: str) -> None:
-        """Have SUMO report the vehicle's :data:`STATE_VARS` after every step (one call for all, :meth:`states`)."""
-        self._call("subscribe", lambda api: api.vehicle.subscribe(veh_id, self._state_codes()))
-        self._subscribed.add(veh_id)
-
-    def states(self) -> dict[str, tuple]:
-        """``{vehicle id: ((x, y), angle, speed, lane id, lane position, odometer)}`` of the
-        subscribed vehicles after the last step (read once per step, shared by the envs of a
-        simulation of network copies)."""
-        if self._states is None or self._states[0] != self._steps:
-            codes = self._state_codes()
-            raw = self._call("getAllSubscriptionResults", lambda api: api.vehicle.getAllSubscriptionResults())
-            self._states = (self._steps, {v: tuple(r[c] for c in codes) for v, r in raw.items()})
-        return self._states[1]
+        Per-car getters, not a subscription: SUMO refreshes subscriptions after
+        every SUMO step, and a decision step is several of them, so a subscription
+        measured 12 % slower at B = 1 and 34 % slower for 16 network copies
+        (``sumo-intersection``, 4 SUMO steps per decision).
+        """
+        def run(api):
+            v = api.vehicle
+            return [(v.getPosition(i), v.getAngle(i), v.getSpeed(i), v.getLaneID(i), v.getLanePosition(i),
+                     v.getDistance(i)) for i in veh_ids]
+        return self._call("getPosition", run)
 
     def speeds(self, veh_ids: Sequence[str]) -> list[float]:
         """Current speeds (m/s)."""
