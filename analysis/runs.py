@@ -32,11 +32,7 @@ from typing import Any
 
 import pandas as pd
 
-CONFIG_FILE = "config.json"
-PROGRESS_FILE = "progress.csv"
-EVAL_DIR = "eval"
-EPISODES_FILE = "episodes.csv"
-FAILED_FILE = "failed.json"  # left by imanet_sumo.sweep when a run's training raised
+from imanet_sumo.runs import CONFIG_FILE, EPISODES_FILE, EVAL_DIR, FAILED_FILE, PROGRESS_FILE  # noqa: F401 - re-exported
 
 #: progress.csv columns a run must have to be usable (the rest are optional).
 REQUIRED_PROGRESS = ("epoch", "success", "steps", "reward")

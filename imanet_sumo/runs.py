@@ -61,6 +61,10 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None]) -> Path:
 
 CONFIG_FILE = "config.json"
 PROGRESS_FILE = "progress.csv"
+EVAL_DIR = "eval"  # eval/<env id>[@<network>]/ per evaluation
+EPISODES_FILE = "episodes.csv"
+SUMMARY_FILE = "summary.json"  # an evaluation's last file: with it the evaluation is whole
+FAILED_FILE = "failed.json"  # left by imanet_sumo.sweep when a run's process failed
 CHECKPOINT_DIR = "checkpoints"
 CHECKPOINTS = ("last", "best")
 PROGRESS_COLUMNS = (

@@ -74,6 +74,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
+from imanet_sumo import runs
+
 BACKENDS = ("local", "ray")
 RAY_INSTALL_HINT = "pip install 'imanet-sumo[ray]'"
 
@@ -466,17 +468,11 @@ def _set_argv(overrides: dict[str, Any]) -> list[str]:
 
 def progress_epochs(run_dir: Path) -> int:
     """Epoch rows in ``run_dir/progress.csv`` (0 if there is none)."""
-    try:
-        with open(run_dir / "progress.csv", newline="") as fh:
-            return sum(1 for _ in csv.DictReader(fh))
-    except FileNotFoundError:
-        return 0
+    return len(runs.read_progress(run_dir))
 
 
 def checkpoint_epoch(run_dir: Path) -> int:
     """The epoch that ``checkpoints/last.pt`` ends (0 if there is none, or it cannot be read)."""
-    from imanet_sumo import runs
-
     if not runs.checkpoint_path(run_dir, "last").is_file():
         return 0
     try:
@@ -564,8 +560,6 @@ def check_run_folder(run_dir: Path, run: RunSpec, train: dict[str, Any] | None =
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
-    from imanet_sumo import runs
-
     runs.atomic_write_text(path, text)
 
 
@@ -982,15 +976,9 @@ def write_index(sweep: Sweep, outcomes: Sequence[RunOutcome]) -> Path:
                "status": by_name[run.name].status if run.name in by_name else "not-run",
                "epochs": progress_epochs(run_dir), "success": "", "steps": "", "reward": "",
                "error": by_name[run.name].error if run.name in by_name else ""}
-        try:
-            with open(run_dir / "progress.csv", newline="") as fh:
-                last = None
-                for last in csv.DictReader(fh):
-                    pass
-            if last:
-                row.update({k: last.get(k, "") for k in ("success", "steps", "reward")})
-        except FileNotFoundError:
-            pass
+        progress = runs.read_progress(run_dir)
+        if progress:
+            row.update({k: progress[-1].get(k, "") for k in ("success", "steps", "reward")})
         rows.append(row)
     path = sweep.out / "runs.csv"
     buf = io.StringIO()

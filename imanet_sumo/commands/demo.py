@@ -45,7 +45,6 @@ def _random_baseline(episodes: int, seed: int) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
-    import csv
     import warnings
 
     import pandas as pd
@@ -69,8 +68,7 @@ def run(args: argparse.Namespace) -> int:
         resume(run_dir, epochs=max(epochs, len(runs.read_progress(run_dir))))
     else:
         train("sumo-junction-easy", args.agent, seed=seed, out=run_dir, config=TrainConfig(epochs=epochs))
-    with open(run_dir / "progress.csv", newline="") as f:
-        progress = list(csv.DictReader(f))
+    progress = runs.read_progress(run_dir)
     first, last = progress[0], progress[-1]
     random_success = _random_baseline(episodes, eval_seed)
     print(f"      success rate during training: epoch 1 {float(first['success']):.3f} -> epoch "
