@@ -61,6 +61,7 @@ from gridworld.core import MAX_AGENTS_LIMIT, MAX_STEPS_LIMIT, check_float, check
 from gridworld.traffic_junction import TrafficJunctionCore
 from imanet_sumo.ssm import SsmSettings
 from imanet_sumo.sumo_batching import make_batch
+from imanet_sumo.sumo_core import SumoCore
 from imanet_sumo.sumo_physics import KINEMATIC_TYPE, SlotCars, SumoSettings, _prefixed, _slot_color
 from imanet_sumo.sumo_physics import check_bool, repair_lane_order
 from imanet_sumo.sumo_sim import KINEMATIC_SPEED_MODE, SumoSim, parse_options
@@ -340,7 +341,7 @@ def intersection_spec(config: SumoIntersectionConfig) -> IntersectionSpec:
     )
 
 
-class SumoIntersectionCore(TrafficJunctionCore):
+class SumoIntersectionCore(SumoCore, TrafficJunctionCore):
     """B envs on one user's network stepped together (see the module docstring).
 
     The slot, arrival, reward and metric code is the grid Traffic Junction's;
@@ -357,18 +358,8 @@ class SumoIntersectionCore(TrafficJunctionCore):
         self.obs_dim = self.n_agents + 3 + OTHER_FEATURES * self.k + 2
         self.spec = intersection_spec(config)
         self._physics = make_batch(self.spec, self.num_envs, config.batching)
-        b, n = self.num_envs, self.n_agents
-        self.state = np.zeros((b, n, len(STATE)), dtype=np.float64)
-        self.episode = np.zeros(b, dtype=np.int64)
-        self.insert_failures = np.zeros(b, dtype=np.int64)
-        self.speed_sum = np.zeros(b, dtype=np.float64)
-        self.speed_count = np.zeros(b, dtype=np.int64)
-        self.hard_brakes = np.zeros(b, dtype=np.int64)
-        self.conflicts = np.zeros(b, dtype=np.int64)
-        self._entering: dict[int, tuple[list[int], list[int]]] = {}
-        self._failures: list[list[dict]] = [[] for _ in range(b)]
-        self._infos: list[dict[str, Any]] | None = None
-        self._hard_drop = config.hard_brake * config.decision_seconds
+        self._init_sumo(config)
+        self.state = np.zeros((self.num_envs, self.n_agents, len(STATE)), dtype=np.float64)
         self._entry_states = [entry_state(self.network, r, self._depart_speed(r))
                               for r in range(len(self.network.routes))]
 
@@ -380,76 +371,35 @@ class SumoIntersectionCore(TrafficJunctionCore):
     # ------------------------------------------------------------------ hooks
 
     def _on_reset(self, seed: int | None) -> None:
-        self.episode += 1
-        for arr in (self.state, self.insert_failures, self.speed_sum, self.speed_count, self.hard_brakes,
-                    self.conflicts):
-            arr.fill(0)
-        self._failures = [[] for _ in range(self.num_envs)]
-        self._infos = None
-        seeds = [None if seed is None else int(seed) + b for b in range(self.num_envs)]
-        self._physics.reset(seeds, self.episode)
+        self._reset_sumo(seed, (self.state,))
 
     def _on_enter(self, env_idx: np.ndarray, slot_idx: np.ndarray, route_idx: np.ndarray) -> None:
+        self._queue_entering(env_idx, slot_idx, route_idx)
         for b, slot, route in zip(env_idx.tolist(), slot_idx.tolist(), route_idx.tolist()):
-            slots, routes = self._entering.setdefault(b, ([], []))
-            slots.append(slot)
-            routes.append(route)
             self.state[b, slot] = self._entry_states[route]
 
-    def _arrive(self, open_envs: np.ndarray, freed: np.ndarray) -> None:
-        super()._arrive(open_envs, freed)
-        if not self._entering:
-            return
-        entering, self._entering = self._entering, {}
-        for b, failures in self._physics.enter(entering, self.t).items():
-            for f in failures:
-                self.alive[b, f["slot"]] = False
-                self.state[b, f["slot"]] = 0.0
-                self.cars_entered[b] -= 1
-                self.insert_failures[b] += 1
-                (self._infos[b]["insert_failures"] if self._infos is not None else self._failures[b]).append(f)
+    def _refused(self, b: int, slot: int) -> None:
+        self.state[b, slot] = 0.0
 
     def _move_and_collide(self, forward: np.ndarray) -> tuple[np.ndarray, list[dict[str, Any]]]:
         acted = self.alive
         state, d, events, speed = self._physics.move(forward, ~self.done, self.t)
-        before = self.state[..., SPEED]
-        on_road = acted & (state[..., LEFT] == 0.0)
-        self.hard_brakes += (on_road & (before - speed > self._hard_drop)).sum(axis=1)
-        self.speed_sum += np.where(on_road, speed, 0.0).sum(axis=1)
-        self.speed_count += on_road.sum(axis=1)
+        self._count_speeds(acted & (state[..., LEFT] == 0.0), self.state[..., SPEED], speed)
         self.state = np.where(acted[..., None], state, self.state)
         self.progress = np.where(acted, state[..., LEFT].astype(np.int64), self.progress)
-        infos = [{"collision_events": events[b], "insert_failures": self._failures[b]} for b in range(self.num_envs)]
-        self._failures = [[] for _ in range(self.num_envs)]
-        finishing = ~self.done & (self.t >= self.max_steps)
-        if self.config.ssm and finishing.any():
-            for b, records in self._physics.finish(finishing).items():
-                infos[b]["conflicts"] = records
-                self.conflicts[b] = len(records)
-        self._infos = infos
+        failures = self._take_failures()
+        infos = [{"collision_events": events[b], "insert_failures": failures[b]} for b in range(self.num_envs)]
+        self._finish_ssm(infos)
         return d, infos
 
     def _metrics(self, b: int) -> dict[str, float]:
         metrics = super()._metrics(b)
-        seconds = self.config.decision_seconds
-        metrics["insert_failures"] = float(self.insert_failures[b])
-        count = int(self.speed_count[b])
-        metrics["mean_speed"] = float(self.speed_sum[b] / count) if count else float("nan")
-        metrics["travel_time"] = metrics["travel_steps"] * seconds
-        metrics["hard_brakes"] = float(self.hard_brakes[b])
-        metrics["throughput"] = metrics["cars_completed"] * 3600.0 / (int(self.t[b]) * seconds)
-        if self.config.ssm:
-            metrics["conflicts"] = float(self.conflicts[b])
+        seconds = int(self.t[b]) * self.config.decision_seconds
+        self._sumo_metrics(metrics, b, {"throughput": metrics["cars_completed"] * 3600.0 / seconds})
         return metrics
 
     def _observe(self) -> np.ndarray:
         return encode_intersection(self.state, self.alive, self.last_action, self.k, self.config.radius)
-
-    def step(self, actions: np.ndarray):
-        try:
-            return super().step(actions)
-        finally:
-            self._infos = None
 
     # ---------------------------------------------------------- no grid here
 
@@ -506,17 +456,6 @@ class SumoIntersectionCore(TrafficJunctionCore):
                 frame[rs, cs] = _slot_color(int(i), self.n_agents)
             frame[hits > 1] = (230, 20, 20)
         return frame
-
-    def close(self) -> None:
-        physics = getattr(self, "_physics", None)
-        if physics is not None:
-            physics.close()
-
-    def __del__(self) -> None:
-        try:
-            self.close()
-        except Exception:  # noqa: BLE001 - interpreter shutdown
-            pass
 
 
 @functools.lru_cache(maxsize=8)

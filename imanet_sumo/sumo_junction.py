@@ -64,6 +64,7 @@ import networks
 from gridworld.junction_layout import LEVEL_GRID, same_cell_collisions, speed_features
 from gridworld.traffic_junction import TrafficJunctionConfig, TrafficJunctionCore
 from imanet_sumo.sumo_batching import LocalBatch, make_batch
+from imanet_sumo.sumo_core import SumoCore
 from imanet_sumo.sumo_physics import DYNAMICS, JunctionPhysics, PhysicsSpec, SumoSettings, car_length, check_bool
 from imanet_sumo.sumo_sim import SumoCrashError
 from networks.cache import level_files
@@ -132,7 +133,7 @@ def physics_spec(config: SumoJunctionConfig) -> PhysicsSpec:
     )
 
 
-class SumoJunctionCore(TrafficJunctionCore):
+class SumoJunctionCore(SumoCore, TrafficJunctionCore):
     """B SUMO Traffic Junctions stepped together (see the module docstring).
 
     Args:
@@ -148,69 +149,34 @@ class SumoJunctionCore(TrafficJunctionCore):
         self._physics = make_batch(self.spec, self.num_envs, config.batching, copies_allowed=not config.net_dir)
         if config.obs_speed:
             self.obs_dim += 1 + self.obs_layout.window ** 2
+        self._init_sumo(config)
         b = self.num_envs
         self._last_index = self.layout.route_cells.shape[1] - 1
-        self.episode = np.zeros(b, dtype=np.int64)
         self.grid_collisions = np.zeros(b, dtype=np.int64)
-        self.insert_failures = np.zeros(b, dtype=np.int64)
-        self._entering: dict[int, tuple[list[int], list[int]]] = {}
-        self._failures: list[list[dict]] = [[] for _ in range(b)]  # shown in the next infos
-        self._infos: list[dict[str, Any]] | None = None
         self._flat_cell_list: list[int] | None = None
-        n = self.n_agents
-        self.speed = np.zeros((b, n), dtype=np.float64)  # m/s at the end of the last step
-        self.speed_sum = np.zeros(b, dtype=np.float64)
-        self.speed_count = np.zeros(b, dtype=np.int64)
-        self.hard_brakes = np.zeros(b, dtype=np.int64)
-        self.conflicts = np.zeros(b, dtype=np.int64)
-        self._hard_drop = config.hard_brake * config.decision_seconds  # m/s lost in one step that is hard
+        self.speed = np.zeros((b, self.n_agents), dtype=np.float64)  # m/s at the end of the last step
 
     # ------------------------------------------------------------------ hooks
 
     def _on_reset(self, seed: int | None) -> None:
-        self.episode += 1
-        for arr in (self.grid_collisions, self.insert_failures, self.speed, self.speed_sum, self.speed_count,
-                    self.hard_brakes, self.conflicts):
-            arr.fill(0)
-        self._failures = [[] for _ in range(self.num_envs)]
-        self._infos = None
-        seeds = [None if seed is None else int(seed) + b for b in range(self.num_envs)]
-        self._physics.reset(seeds, self.episode)
+        self._reset_sumo(seed, (self.grid_collisions, self.speed))
 
     def _on_enter(self, env_idx: np.ndarray, slot_idx: np.ndarray, route_idx: np.ndarray) -> None:
-        for b, slot, route in zip(env_idx.tolist(), slot_idx.tolist(), route_idx.tolist()):
-            slots, routes = self._entering.setdefault(b, ([], []))
-            slots.append(slot)
-            routes.append(route)
+        self._queue_entering(env_idx, slot_idx, route_idx)
         self.speed[env_idx, slot_idx] = self.spec.depart_speed if self.spec.dynamics == "kinematic" else 0.0
-
-    def _arrive(self, open_envs: np.ndarray, freed: np.ndarray) -> None:
-        """The grid's arrivals, then the new cars go into SUMO in one batch."""
-        super()._arrive(open_envs, freed)
-        if not self._entering:
-            return
-        entering, self._entering = self._entering, {}
-        for b, failures in self._physics.enter(entering, self.t).items():
-            for f in failures:
-                # SUMO refused the car: it never existed, so its slot stays empty.
-                self.alive[b, f["slot"]] = False
-                self.cars_entered[b] -= 1
-                self.insert_failures[b] += 1
-                (self._infos[b]["insert_failures"] if self._infos is not None else self._failures[b]).append(f)
 
     def _move_and_collide(self, forward: np.ndarray) -> tuple[np.ndarray, list[dict[str, Any]]]:
         acted = self.alive
         progress, d, events, speed = self._physics.move(forward, ~self.done, self.t)
         self.progress = np.where(acted, progress, self.progress)
         on_road = acted & (progress < self._route_length[self.route])
-        self.hard_brakes += (on_road & (self.speed - speed > self._hard_drop)).sum(axis=1)
-        self.speed_sum += np.where(on_road, speed, 0.0).sum(axis=1)
-        self.speed_count += on_road.sum(axis=1)
+        self._count_speeds(on_road, self.speed, speed)
         self.speed = np.where(on_road, speed, 0.0)
         pairs = self._grid_pairs(acted)
         grid_pairs = [len(p) for p in pairs]  # the same-cell pairs of each env
         self.grid_collisions += grid_pairs
         sumo_pairs = (d.sum(axis=1) // 2).tolist()
+        failures = self._take_failures()
         infos = []
         for b in range(self.num_envs):
             infos.append({
@@ -218,15 +184,9 @@ class SumoJunctionCore(TrafficJunctionCore):
                 "grid_collision_pairs": pairs[b],
                 "sumo_collisions": sumo_pairs[b],
                 "grid_collisions": grid_pairs[b],
-                "insert_failures": self._failures[b],
+                "insert_failures": failures[b],
             })
-        self._failures = [[] for _ in range(self.num_envs)]
-        finishing = ~self.done & (self.t >= self.max_steps)
-        if self.config.ssm and finishing.any():  # the episode's SUMO run ends: its conflicts are complete
-            for b, records in self._physics.finish(finishing).items():
-                infos[b]["conflicts"] = records
-                self.conflicts[b] = len(records)
-        self._infos = infos
+        self._finish_ssm(infos)
         return d, infos
 
     def _grid_pairs(self, acted: np.ndarray) -> list[list[dict]]:
@@ -279,13 +239,7 @@ class SumoJunctionCore(TrafficJunctionCore):
     def _metrics(self, b: int) -> dict[str, float]:
         metrics = super()._metrics(b)
         metrics["grid_collisions"] = float(self.grid_collisions[b])
-        metrics["insert_failures"] = float(self.insert_failures[b])
-        count = int(self.speed_count[b])
-        metrics["mean_speed"] = float(self.speed_sum[b] / count) if count else float("nan")
-        metrics["travel_time"] = metrics["travel_steps"] * self.config.decision_seconds
-        metrics["hard_brakes"] = float(self.hard_brakes[b])
-        if self.config.ssm:
-            metrics["conflicts"] = float(self.conflicts[b])
+        self._sumo_metrics(metrics, b)
         return metrics
 
     def _observe(self) -> np.ndarray:
@@ -295,25 +249,6 @@ class SumoJunctionCore(TrafficJunctionCore):
         extra = speed_features(self.layout, self.obs_layout, self.alive, self.route, self.progress,
                                self.speed / self.spec.cruise_speed)
         return np.concatenate([obs, extra], axis=2)
-
-    def step(self, actions: np.ndarray):
-        """Apply ``actions`` [B, N] (0 forward, 1 brake); see :meth:`TrafficJunctionCore.step`."""
-        try:
-            return super().step(actions)
-        finally:
-            self._infos = None
-
-    def close(self) -> None:
-        """End every SUMO simulation (and worker process)."""
-        physics = getattr(self, "_physics", None)
-        if physics is not None:
-            physics.close()
-
-    def __del__(self) -> None:
-        try:
-            self.close()
-        except Exception:  # noqa: BLE001 - interpreter shutdown
-            pass
 
 
 __all__ = ["SumoJunctionConfig", "SumoJunctionCore", "JunctionPhysics", "PhysicsSpec", "SumoCrashError",
