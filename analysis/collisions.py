@@ -43,6 +43,7 @@ aggregates as for collisions (per episode, junction, route pair and step).
 
 from __future__ import annotations
 
+import json
 import os
 import warnings
 from pathlib import Path
@@ -51,7 +52,8 @@ import numpy as np
 import pandas as pd
 
 from analysis._io import new_figure, save_figure, write_table
-from analysis.runs import EVAL_DIR, SUMO_FAMILIES, BrokenRunWarning, _prepend, _run_columns, read_runs, split_env_id
+from analysis.runs import (EVAL_DIR, NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, _prepend, _run_columns,
+                           read_runs, split_env_id)
 
 COLLISIONS_FILE = "collisions.csv"
 CONFLICTS_FILE = "conflicts.csv"
@@ -135,10 +137,21 @@ def _load_tables(paths, file_name: str, reader, empty) -> pd.DataFrame:
                 continue
             cols = _run_columns(info)
             cols.update(train_env=info.env_id, eval_env=eval_env, eval_level=split_env_id(eval_env)[1])
+            if split_env_id(eval_env)[0] == NETWORK_FAMILY:  # the network played (a transfer's is not the run's)
+                cols["eval_net_file"] = _eval_net_file(path.parent, info)
             frames.append(_prepend(events, cols))
     if not frames:
         return empty().assign(run=None, eval_env=None)
     return pd.concat(frames, ignore_index=True).sort_values(["run", "eval_env", "episode", "step"], kind="stable", ignore_index=True)
+
+
+def _eval_net_file(folder: Path, info) -> str:
+    """The network an evaluation of a user's network ran on (its summary), else the run's."""
+    try:
+        net = json.loads((folder / "summary.json").read_text()).get("overrides", {}).get("net_file")
+    except (OSError, ValueError, AttributeError):
+        net = None
+    return str(net or info.overrides.get("net_file", ""))
 
 
 def load_collisions(paths) -> pd.DataFrame:
@@ -161,6 +174,10 @@ def load_conflicts(paths) -> pd.DataFrame:
                         lambda: normalise_conflicts(pd.DataFrame(columns=list(REQUIRED_EVENTS))))
 
 
+#: Columns of the event tables that hold names (junction, lane, route ids, kinds).
+_NAME_COLUMNS = ("junction", "lane", "route_a", "route_b", "type", "kind")
+
+
 def _read_csv(path: Path) -> pd.DataFrame:
     """A CSV this project wrote, refusing an empty, truncated or corrupt one with a clear ValueError."""
     text = path.read_text(encoding="utf-8", errors="replace")
@@ -169,7 +186,8 @@ def _read_csv(path: Path) -> pd.DataFrame:
     if not text.endswith("\n"):
         raise ValueError(f"{path.name} is truncated (last line has no newline)")
     try:
-        return pd.read_csv(path)
+        # Names stay text even where they look like numbers (a user's junction "1" is not 1.0).
+        return pd.read_csv(path, dtype={c: str for c in _NAME_COLUMNS})
     except pd.errors.ParserError as err:
         raise ValueError(f"{path.name} is corrupt ({err})") from None
 

@@ -42,9 +42,15 @@ COLLISION_EVENTS = "collision_events"
 
 def _check_compatible(env, run_config: dict, env_id: str) -> None:
     if env.obs_dim != run_config["obs_dim"]:
+        hint = ""
+        if env_spec(env_id).family == "sumo-intersection":
+            trained = {k: run_config["overrides"].get(k, env_spec(run_config["env_id"]).parameters().get(k))
+                       for k in ("n_max", "k")}
+            hint = (f"; on sumo-intersection the size is n_max + 3 + 6 k + 2, so give the run's "
+                    f"--set n_max={trained['n_max']} --set k={trained['k']}")
         raise ValueError(
             f"{env_id} has observation size {env.obs_dim} but the run was trained on "
-            f"{run_config['env_id']} with observation size {run_config['obs_dim']}"
+            f"{run_config['env_id']} with observation size {run_config['obs_dim']}{hint}"
         )
     if env.n_actions != run_config["n_actions"]:
         raise ValueError(

@@ -220,9 +220,10 @@ def _read(net_path: Path, route_path: Path | None) -> IntersectionNetwork:
         _fail(net_path, "it has no junction (no node that roads both enter and leave): nothing to cross")
     if unchecked:
         shown = ", ".join(unchecked[:8]) + (f" and {len(unchecked) - 8} more" if len(unchecked) > 8 else "")
-        _fail(net_path, f"SUMO cannot detect collisions at junction(s) {shown}: rebuild it with junctions of a "
-                        "checked type and internal links, e.g. netconvert -s NET --default-junction-type priority "
-                        "--no-internal-links false -o NEW.net.xml")
+        _fail(net_path, f"SUMO cannot detect collisions at junction(s) {shown}: rebuild it with those junctions "
+                        "of a type SUMO checks (priority, right_before_left, allway_stop, traffic_light; set "
+                        "type=\"priority\" on the node in its plain .nod.xml or in netedit) and with internal "
+                        "links (netconvert --no-internal-links false)")
 
     lane_speed, lane_length, lane_shapes = {}, {}, {}
     edges = {}

@@ -327,9 +327,28 @@ def test_train_evaluate_transfer_export_report(nets, tmp_path):
     assert other["folder"] == f"{ENV}@rand" and (run / "eval" / f"{ENV}@rand" / "episodes.csv").is_file()
     written = export_collisions(run, tmp_path / "events.csv")
     assert written and all(p.is_file() for p in written)
+    from analysis.collisions import load_conflicts
+
+    conflicts = load_conflicts([run])
+    by_eval = conflicts.groupby("eval_env")["eval_net_file"].first().to_dict()
+    assert by_eval[f"{ENV}@rand"] == str(nets["rand"]) and by_eval[ENV] == str(nets["cross"].resolve())
+    with pytest.raises(ValueError, match=r"n_max \+ 3 \+ 6 k \+ 2, so give the run's --set n_max=6 --set k=4"):
+        evaluate(run, env_id=ENV, episodes=2, overrides={"net_file": str(nets["rand"])})
     index = build_report([run], tmp_path / "report")
     text = index.read_text()
     assert f"on {ENV}@rand" in text and f"on {ENV}" in text
+
+
+def test_junction_names_that_look_like_numbers_stay_names(tmp_path):
+    from analysis.collisions import read_conflicts, read_events
+
+    (tmp_path / "c.csv").write_text("episode,env_episode,step,end_step,begin,end,car_a,car_b,route_a,route_b,"
+                                    "junction,kind,min_ttc,pet,max_drac,x,y\n0,1,2,3,1.0,2.0,0,1,1>2,3>4,1,crossing,"
+                                    "nan,0.5,nan,1.0,2.0\n")
+    assert read_conflicts(tmp_path / "c.csv")["junction"].tolist() == ["1"]
+    (tmp_path / "e.csv").write_text("episode,step,sumo_time,junction,lane,x,y,car_a,car_b,route_a,route_b,speed_a,"
+                                    "speed_b,type\n0,3,2.5,2,:2_0_0,1.0,2.0,0,1,a,b,5.0,6.0,junction\n")
+    assert read_events(tmp_path / "e.csv")["junction"].tolist() == ["2"]
 
 
 def test_cli_inspect(nets, capsys):

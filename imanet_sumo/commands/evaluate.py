@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
 
     table = pd.DataFrame(summary["metrics"]).T[["mean", "std"]]
     print(table.to_string(float_format=lambda v: f"{v:.4f}"))
-    print(f"written to {args.run_dir}/eval/{summary['env_id']}/")
+    print(f"written to {Path(args.run_dir) / 'eval' / summary.get('folder', summary['env_id'])}/")
     if args.collisions:
         from analysis.collisions import COLLISIONS_FILE, export_collisions
 

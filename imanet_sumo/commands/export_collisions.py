@@ -33,5 +33,5 @@ def run(args: argparse.Namespace) -> int:
     if len(written) > 1 and written[1].name.startswith(written[0].stem + "_conflicts"):
         print(f"SSM conflicts written: {written[1]}")
     if args.stats:
-        print(f"aggregates written: {args.stats}/")
+        print(f"aggregates written: {str(args.stats).rstrip('/')}/")
     return 0
