@@ -43,7 +43,6 @@ aggregates as for collisions (per episode, junction, route pair and step).
 
 from __future__ import annotations
 
-import json
 import os
 import warnings
 from pathlib import Path
@@ -53,7 +52,7 @@ import pandas as pd
 
 from analysis._io import new_figure, save_figure, write_table
 from analysis.runs import (EVAL_DIR, NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, _prepend, _run_columns,
-                           read_runs, split_env_id)
+                           evaluated_net_file, read_runs, split_env_id)
 
 COLLISIONS_FILE = "collisions.csv"
 CONFLICTS_FILE = "conflicts.csv"
@@ -138,20 +137,11 @@ def _load_tables(paths, file_name: str, reader, empty) -> pd.DataFrame:
             cols = _run_columns(info)
             cols.update(train_env=info.env_id, eval_env=eval_env, eval_level=split_env_id(eval_env)[1])
             if split_env_id(eval_env)[0] == NETWORK_FAMILY:  # the network played (a transfer's is not the run's)
-                cols["eval_net_file"] = _eval_net_file(path.parent, info)
+                cols["eval_net_file"] = evaluated_net_file(path.parent) or str(info.overrides.get("net_file", ""))
             frames.append(_prepend(events, cols))
     if not frames:
         return empty().assign(run=None, eval_env=None)
     return pd.concat(frames, ignore_index=True).sort_values(["run", "eval_env", "episode", "step"], kind="stable", ignore_index=True)
-
-
-def _eval_net_file(folder: Path, info) -> str:
-    """The network an evaluation of a user's network ran on (its summary), else the run's."""
-    try:
-        net = json.loads((folder / "summary.json").read_text()).get("overrides", {}).get("net_file")
-    except (OSError, ValueError, AttributeError):
-        net = None
-    return str(net or info.overrides.get("net_file", ""))
 
 
 def load_collisions(paths) -> pd.DataFrame:

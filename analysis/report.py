@@ -34,8 +34,8 @@ from analysis import attention as att
 from analysis import collisions as col
 from analysis._io import write_table, write_text
 from analysis.curves import _check_smooth, plot_learning_curves
-from analysis.runs import (EVAL_DIR, NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, load_episodes, load_runs,
-                           network_name, split_env_id)
+from analysis.runs import (EVAL_DIR, NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, evaluated_net_file,
+                           load_episodes, load_runs, network_name, split_env_id)
 from analysis.tables import AGENT_NAMES, _check_k, final_metrics, paper_tables
 
 #: A file every report folder holds: a folder with it was written by this tool and may be replaced.
@@ -274,15 +274,6 @@ def build_report(
     return write_text(out / "index.md", "\n".join(md))
 
 
-def _evaluated_network(folder: Path) -> Path | None:
-    """The user's network an evaluation ran on (its summary's ``net_file``), None if unknown."""
-    try:
-        net = json.loads((folder / "summary.json").read_text()).get("overrides", {}).get("net_file")
-    except (OSError, ValueError, AttributeError):
-        return None
-    return Path(net) if isinstance(net, str) and net else None
-
-
 def _collision_section(episodes, labels, out: Path, net_files) -> list[str]:
     md: list[str] = []
     for run, label in labels.items():
@@ -320,7 +311,8 @@ def _collision_section(episodes, labels, out: Path, net_files) -> list[str]:
             md.append("")
             net = _net_file(split_env_id(eval_env)[1], net_files)
             if split_env_id(eval_env)[0] == NETWORK_FAMILY:
-                net = _evaluated_network(folder)
+                evaluated = evaluated_net_file(folder)
+                net = Path(evaluated) if evaluated else None
             if net is not None and len(ev) and importlib.util.find_spec("sumolib") is None:
                 md += ["No collision map: sumolib (the `sumo` extra) is not installed.", ""]
             elif net is not None and net.is_file() and len(ev):

@@ -32,7 +32,9 @@ from typing import Any
 
 import pandas as pd
 
-from imanet_sumo.runs import CONFIG_FILE, EPISODES_FILE, EVAL_DIR, FAILED_FILE, PROGRESS_FILE  # noqa: F401 - re-exported
+from imanet_sumo.registry import SUMO_FAMILIES  # noqa: F401 - re-exported: the families that run SUMO
+from imanet_sumo.runs import (CONFIG_FILE, EPISODES_FILE, EVAL_DIR, FAILED_FILE,  # noqa: F401 - re-exported
+                              PROGRESS_FILE, network_name)
 
 #: progress.csv columns a run must have to be usable (the rest are optional).
 REQUIRED_PROGRESS = ("epoch", "success", "steps", "reward")
@@ -40,8 +42,6 @@ REQUIRED_PROGRESS = ("epoch", "success", "steps", "reward")
 REQUIRED_EPISODES = ("episode", "success", "steps")
 #: env families, by the prefix of their env ids (imanet_sumo/registry.py).
 FAMILIES = ("predator-prey", "grid-junction", "sumo-junction", "sumo-kinematic", "sumo-intersection")
-#: The families that run SUMO (their evaluations have collision events and SSM conflicts).
-SUMO_FAMILIES = ("sumo-junction", "sumo-kinematic", "sumo-intersection")
 #: The family whose id names no scenario: a user's network (``@<network>`` in an eval folder's name).
 NETWORK_FAMILY = "sumo-intersection"
 #: columns describing a run, first in every frame this module returns.
@@ -201,9 +201,14 @@ def read_csv_checked(path: Path, required: Iterable[str]) -> pd.DataFrame:
     return frame
 
 
-def network_name(net_file: str) -> str:
-    """A user's network by its file name: ``/x/star5.net.xml`` -> ``star5``."""
-    return Path(net_file).name.split(".")[0]
+def evaluated_net_file(folder: Path) -> str | None:
+    """The user's network an evaluation folder ran on (its ``summary.json``'s ``net_file``;
+    a transfer's differs from the run's), None where the summary names none."""
+    try:
+        net = json.loads((Path(folder) / "summary.json").read_text()).get("overrides", {}).get("net_file")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return net if isinstance(net, str) and net else None
 
 
 def _run_columns(info: RunInfo) -> dict[str, Any]:

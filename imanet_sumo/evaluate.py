@@ -188,7 +188,7 @@ def eval_folder_name(run_config: dict, env_id: str, overrides: dict) -> str:
     own = run_config["overrides"].get("net_file", "") if run_config["env_id"] == env_id else None
     if own is not None and os.path.abspath(net) == os.path.abspath(own):
         return env_id
-    return f"{env_id}@{Path(net).name.split('.')[0]}"
+    return f"{env_id}@{runs.network_name(net)}"
 
 
 def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_envs: int):

@@ -74,6 +74,12 @@ PROGRESS_COLUMNS = (
 CONFIG_KEYS = ("env_id", "agent", "seed", "overrides", "train", "model", "obs_dim", "n_agents", "n_actions")
 
 
+def network_name(net_file: str | os.PathLike) -> str:
+    """A user's network by its file name (``/x/star5.net.xml`` -> ``star5``): eval folders
+    (``eval/sumo-intersection@star5``), sweep folder tags and analysis tables name it so."""
+    return Path(net_file).name.split(".")[0]
+
+
 def remove_partial_writes(run_dir: str | os.PathLike) -> list[Path]:
     """Delete the temp files of atomic writes that a kill cut short (``.<name>.<random>.tmp``
     in the run folder and its checkpoints); they are never part of a run. Returns them."""

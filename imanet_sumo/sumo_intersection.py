@@ -172,6 +172,11 @@ class IntersectionSpec:
         return np.zeros((num_envs, self.n_slots, len(STATE)), dtype=np.float64)
 
 
+def depart_speed(network: IntersectionNetwork, route: int, configured: float | None) -> float:
+    """A new car's speed on ``route``: the configured ``depart_speed``, else its entry lane's limit."""
+    return configured if configured is not None else network.lane_speed[network.routes[route].lane]
+
+
 def entry_state(network: IntersectionNetwork, route: int, speed: float) -> list[float]:
     """The state of a car that has just entered on ``route`` at ``speed`` (no SUMO call needed)."""
     r = network.routes[route]
@@ -229,17 +234,11 @@ class IntersectionPhysics(SlotCars):
         self.t0 = self.sim.time()
         self._clear_state()
 
-    def depart_speed(self, route: int) -> float:
-        """A new car's speed on ``route``: the configured one, else its entry lane's speed limit."""
-        if self.spec.depart_speed is not None:
-            return self.spec.depart_speed
-        return self.net.lane_speed[self.net.routes[route].lane]
-
     def enter(self, slots, routes, step: int) -> list[dict[str, Any]]:
         failures = []
         for slot, route in zip(map(int, slots), map(int, routes)):
             vid = self.sim.new_vehicle_id(f"{self.prefix}s{slot}")
-            speed = self.depart_speed(route)
+            speed = depart_speed(self.net, route, self.spec.depart_speed)
             color = _slot_color(slot, self.spec.n_slots) if self.spec.gui else None
             reason = self.sim.insert(vid, self._sumo_routes[route], self._lane[route], self._start[route],
                                      type_id=KINEMATIC_TYPE, color=color, speed=speed, speed_mode=self._speed_mode)
@@ -360,13 +359,8 @@ class SumoIntersectionCore(SumoCore, TrafficJunctionCore):
         self._physics = make_batch(self.spec, self.num_envs, config.batching)
         self._init_sumo(config)
         self.state = np.zeros((self.num_envs, self.n_agents, len(STATE)), dtype=np.float64)
-        self._entry_states = [entry_state(self.network, r, self._depart_speed(r))
+        self._entry_states = [entry_state(self.network, r, depart_speed(self.network, r, config.depart_speed))
                               for r in range(len(self.network.routes))]
-
-    def _depart_speed(self, route: int) -> float:
-        if self.config.depart_speed is not None:
-            return self.config.depart_speed
-        return self.network.lane_speed[self.network.routes[route].lane]
 
     # ------------------------------------------------------------------ hooks
 

@@ -174,7 +174,7 @@ def override_tag(overrides: dict[str, Any]) -> str:
         if not isinstance(value, str):
             return json.dumps(value)
         if key.endswith("_file"):  # a network by its file name; the hash below tells paths apart
-            return Path(value).name.split(".")[0]
+            return runs.network_name(value)
         return value
 
     raw = "".join(f"+{k}={shown(k, v)}" for k, v in sorted(overrides.items()))
