@@ -1,12 +1,21 @@
-"""Training throughput: env steps per second of rollout + update, per agent and env.
+"""Training throughput: env steps per CPU second of whole updates, solo and with K seeds stacked.
 
-Prints, for each agent on grid-junction-easy and predator-prey-medium, the env
-steps per second of whole training updates (default batch of 500 env steps) and
-the share of the time spent in the env (reset + step), in the model's forward
-pass (with action sampling) and in the update (returns, losses, backward,
-RMSProp step); ``other`` is the rest (recording the rollout). Single-threaded torch, as training runs by default.
+For each env and agent, times training updates (default batch of 500 env steps
+per seed) of one seed alone (the baseline, the same code a solo ``train`` runs)
+and of K seeds stacked into one model (``train --seeds``), in this process,
+interleaved so that both see the same machine. Prints env steps per CPU second
+summed over the seeds, the ratio to solo, and the share of the time spent in the
+env (reset + step), in the model's forward pass (with action sampling) and in
+the update (returns, losses, backward, RMSProp step). Times are CPU seconds of
+this process (``time.process_time``), so a busy second core does not skew them.
+Single-threaded torch, as training runs by default.
 
-    .venv/bin/python benchmarks/train_throughput.py [--updates 10] [--batch-size 500]
+It also prints how fast the model's matrix products run inside training:
+the FLOPs of every matmul of a solo update (forward and backward, counted by
+torch's FLOP counter) over its time, against a plain ``torch.mm`` of the
+LSTM's input shape in the same process, the CPU's practical limit.
+
+    .venv/bin/python benchmarks/train_throughput.py [--updates 6] [--stack 1 2 5] [--envs ...] [--agents ...]
 """
 
 from __future__ import annotations
@@ -17,55 +26,122 @@ import time
 import torch
 
 from imanet_sumo.agents import AGENTS, build_agent
+from imanet_sumo.agents.stacked import stack_agents
 from imanet_sumo.registry import make_batch_env
-from imanet_sumo.train import TrainConfig, collect_batch, num_envs_for, resolve_reward_mode, update_losses
+from imanet_sumo.train import TrainConfig, collect_batches, num_envs_for, resolve_reward_mode, update_losses
 
-ENVS = ("grid-junction-easy", "predator-prey-medium")
+ENVS = ("grid-junction-easy", "grid-junction-hard", "predator-prey-large", "sumo-junction-hard")
 
 
-def measure(env_id: str, agent: str, updates: int, config: TrainConfig) -> dict[str, float]:
-    """Time ``updates`` training updates (after one warm-up update) of ``agent`` on ``env_id``."""
-    torch.manual_seed(0)
-    probe = make_batch_env(env_id, num_envs=1)
-    env = make_batch_env(env_id, num_envs=num_envs_for(config, probe.max_steps))
-    model = build_agent(agent, env.obs_dim, env.n_actions)
-    optimizer = torch.optim.RMSprop(model.parameters(), lr=config.lr, alpha=config.rmsprop_alpha, eps=config.rmsprop_eps)
-    mode = resolve_reward_mode(config.reward_mode, agent)
-    timers: dict[str, float] = {}
-    steps = 0
-    start = 0.0
-    for update in range(updates + 1):
-        if update == 1:  # the first update warms up allocators and caches
-            timers, steps, start = {}, 0, time.perf_counter()
-        rollouts = collect_batch(model, env, config, 0, 0, update, timers=timers)
-        tick = time.perf_counter()
-        loss, _ = update_losses(rollouts, config, mode)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        timers["update"] = timers.get("update", 0.0) + time.perf_counter() - tick
-        steps += sum(r.env_steps for r in rollouts)
-    total = time.perf_counter() - start
-    env.close()
-    return {"steps_per_s": steps / total, "env": timers["env"] / total, "forward": timers["forward"] / total,
-            "update": timers["update"] / total, "num_envs": env.num_envs, "steps": steps}
+class Case:
+    """K seeds of one agent on one env, stacked, with their optimizer: one update at a time."""
+
+    def __init__(self, env_id: str, agent: str, stack: int, config: TrainConfig):
+        probe = make_batch_env(env_id, num_envs=1)
+        max_steps = probe.max_steps
+        probe.close()
+        self.envs = [make_batch_env(env_id, num_envs=num_envs_for(config, max_steps)) for _ in range(stack)]
+        models = []
+        for seed in range(stack):
+            torch.manual_seed(seed)
+            models.append(build_agent(agent, self.envs[0].obs_dim, self.envs[0].n_actions))
+        self.model = stack_agents(models)
+        self.optimizer = torch.optim.RMSprop(self.model.parameters(), lr=config.lr, alpha=config.rmsprop_alpha,
+                                             eps=config.rmsprop_eps)
+        self.config, self.mode, self.stack = config, resolve_reward_mode(config.reward_mode, agent), stack
+        self.timers: dict[str, float] = {}
+        self.steps = 0
+        self.cpu = 0.0
+        self.update = 0
+
+    def run_update(self, timed: bool = True) -> None:
+        timers: dict[str, float] = {}
+        start = time.process_time()
+        batches = collect_batches(self.model, self.envs, self.config, list(range(self.stack)), [0] * self.stack,
+                                  self.update, timers=timers)
+        tick = time.process_time()
+        losses = [update_losses(b, self.config, self.mode)[0] for b in batches]
+        self.optimizer.zero_grad(set_to_none=True)
+        sum(losses).backward()
+        self.optimizer.step()
+        end = time.process_time()
+        self.update += 1
+        if timed:
+            # timers holds wall seconds of env and forward; scale them to this update's CPU time.
+            rollout_wall = timers.get("env", 0.0) + timers.get("forward", 0.0)
+            share = (tick - start) / rollout_wall if rollout_wall > 0 else 1.0
+            for key in ("env", "forward"):
+                self.timers[key] = self.timers.get(key, 0.0) + timers.get(key, 0.0) * share
+            self.timers["update"] = self.timers.get("update", 0.0) + end - tick
+            self.cpu += end - start
+            self.steps += sum(ro.env_steps for b in batches for ro in b)
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+def matmul_gflops(env_id: str, agent: str, config: TrainConfig) -> tuple[float, float]:
+    """(GFLOP/s of the matmuls inside a solo update, GFLOP/s of a plain torch.mm of the LSTM input's shape)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    case = Case(env_id, agent, 1, config)
+    case.run_update(timed=False)
+    with FlopCounterMode(display=False) as counter:
+        case.run_update(timed=False)
+    flops = counter.get_total_flops()
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        case.run_update(timed=False)
+    matmul_us = sum(e.self_cpu_time_total for e in prof.key_averages()
+                    if e.key in ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::mv", "aten::addmv"))
+    rows = case.envs[0].num_envs * case.envs[0].n_agents
+    width = case.model.lstm.weight_ih.shape[1]
+    case.close()
+    a, b = torch.randn(rows, width), torch.randn(width, 4 * case.model.hidden_size)
+    for _ in range(20):
+        a @ b
+    start, reps = time.process_time(), 300
+    for _ in range(reps):
+        a @ b
+    plain = 2 * rows * width * b.shape[1] * reps / (time.process_time() - start)
+    return flops / (matmul_us * 1e-6) / 1e9, plain / 1e9
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--updates", type=int, default=10, help="timed updates per case (default: 10)")
-    parser.add_argument("--batch-size", type=int, default=500, help="env steps per update (default: 500)")
+    parser.add_argument("--updates", type=int, default=6, help="timed updates per case, after one warm-up (default: 6)")
+    parser.add_argument("--batch-size", type=int, default=500, help="env steps per update and seed (default: 500)")
+    parser.add_argument("--stack", type=int, nargs="+", default=[1, 2, 5], help="K values (default: 1 2 5)")
+    parser.add_argument("--envs", nargs="+", default=list(ENVS), help=f"env ids (default: {' '.join(ENVS)})")
+    parser.add_argument("--agents", nargs="+", default=list(AGENTS), help="agents (default: all)")
+    parser.add_argument("--no-gflops", action="store_true", help="skip the matmul GFLOP/s lines")
     args = parser.parse_args()
     torch.set_num_threads(1)
     config = TrainConfig(batch_size=args.batch_size)
-    print(f"torch {torch.__version__}, 1 thread, batch {args.batch_size} env steps, {args.updates} updates per case")
-    print(f"{'env':<22}{'agent':<9}{'B':>4}{'env steps/s':>13}{'env':>8}{'forward':>9}{'update':>8}{'other':>7}")
-    for env_id in ENVS:
-        for agent in AGENTS:
-            r = measure(env_id, agent, args.updates, config)
-            print(f"{env_id:<22}{agent:<9}{r['num_envs']:>4}{r['steps_per_s']:>13.0f}"
-                  f"{r['env']:>8.0%}{r['forward']:>9.0%}{r['update']:>8.0%}"
-                  f"{1 - r['env'] - r['forward'] - r['update']:>7.0%}")
+    print(f"torch {torch.__version__}, 1 thread, batch {args.batch_size} env steps per seed, "
+          f"{args.updates} updates per case; env steps per CPU second, summed over the K seeds")
+    print(f"{'env':<22}{'agent':<9}{'K':>3}{'B':>4}{'steps/s':>10}{'vs solo':>9}{'env':>7}{'forward':>9}{'update':>8}")
+    for env_id in args.envs:
+        for agent in args.agents:
+            cases = {k: Case(env_id, agent, k, config) for k in sorted(set([1, *args.stack]))}
+            for case in cases.values():
+                case.run_update(timed=False)  # warm-up: allocators and caches
+            for _ in range(args.updates):  # interleaved, so both see the same machine
+                for case in cases.values():
+                    case.run_update()
+            solo = cases[1].steps / cases[1].cpu
+            for k, case in cases.items():
+                rate = case.steps / case.cpu
+                t = case.timers
+                print(f"{env_id:<22}{agent:<9}{k:>3}{case.envs[0].num_envs:>4}{rate:>10.0f}{rate / solo:>8.2f}x"
+                      f"{t['env'] / case.cpu:>7.0%}{t['forward'] / case.cpu:>9.0%}{t['update'] / case.cpu:>8.0%}")
+                case.close()
+            if not args.no_gflops:
+                inside, plain = matmul_gflops(env_id, agent, config)
+                print(f"{'':<31}matmuls in a solo update: {inside:.0f} GFLOP/s; plain torch.mm: {plain:.0f} GFLOP/s "
+                      f"({inside / plain:.0%})")
 
 
 if __name__ == "__main__":

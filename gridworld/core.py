@@ -26,7 +26,7 @@ from __future__ import annotations
 import abc
 import math
 from dataclasses import fields
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
@@ -73,13 +73,12 @@ class CounterRNG:
         self._counter = 0
         self.seed(None)
 
-    def seed(self, seed: int | None) -> None:
-        """Key env b with ``seed + b``; ``None`` takes fresh entropy from the OS."""
+    def seed(self, seed: int | Sequence[int] | None) -> None:
+        """Key env b with ``seed + b``, or with ``seed[b]`` for a list of B seeds (envs of
+        several runs in one batch); ``None`` takes fresh entropy from the OS."""
         if seed is None:
             seed = int(np.random.SeedSequence().entropy % (2**62))
-        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
-            raise ValueError(f"seed={seed!r}: must be a non-negative integer")
-        base = np.arange(self.num_envs, dtype=np.uint64) + np.uint64(int(seed) % 2**64)
+        base = np.asarray(env_seeds(seed, self.num_envs), dtype=np.uint64)
         # Two rounds so that neighbouring seeds give unrelated keys.
         self._keys = _splitmix64(_splitmix64(base))
         self._counter = 0
@@ -103,6 +102,25 @@ class CounterRNG:
 
 
 # ----------------------------------------------------------------- validation
+
+
+def env_seeds(seed: int | Sequence[int], num_envs: int) -> list[int]:
+    """The seed of each of B envs: ``seed + b``, or ``seed[b]`` for a list of B seeds.
+
+    A batch keyed either way gives env b the episodes of a single env seeded
+    with its own seed; lists let one batch hold the envs of several runs.
+    """
+    def bad(value: Any) -> bool:
+        return isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0
+
+    if isinstance(seed, (list, tuple, np.ndarray)):
+        if len(seed) != num_envs or any(bad(s) for s in seed):
+            raise ValueError(f"seed={list(seed)!r}: a list of seeds must hold {num_envs} non-negative integers, "
+                             "one per env")
+        return [int(s) % 2**64 for s in seed]
+    if bad(seed):
+        raise ValueError(f"seed={seed!r}: must be a non-negative integer (or a list of one per env)")
+    return [(int(seed) + b) % 2**64 for b in range(num_envs)]
 
 #: The longest episode any task accepts (T_max). The paper's are 20 to 80 steps;
 #: training keeps a whole episode of every env in memory, and without a bound a
@@ -172,10 +190,11 @@ class BatchCore(abc.ABC):
     action_names: tuple[str, ...]
 
     @abc.abstractmethod
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def reset(self, seed: int | Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Start a new episode in every env; return (obs, alive).
 
-        ``seed`` re-keys the random streams (env b gets ``seed + b``); ``None``
+        ``seed`` re-keys the random streams (env b gets ``seed + b``, or
+        ``seed[b]`` from a list of B seeds, see :func:`env_seeds`); ``None``
         continues them.
         """
 

@@ -36,7 +36,7 @@ The scenarios (small ... crowded) are registered in :mod:`imanet_sumo.registry`.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -143,11 +143,12 @@ class PredatorPreyCore(BatchCore):
 
     # ------------------------------------------------------------- episode
 
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def reset(self, seed: int | Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Place predators and prey on distinct random cells in every env.
 
         Args:
-            seed: env b is keyed with ``seed + b``; None continues the streams.
+            seed: env b is keyed with ``seed + b`` (or ``seed[b]`` from a list of B
+                seeds); None continues the streams.
 
         Returns:
             (obs [B, N, D] float32, alive [B, N] bool, all True).

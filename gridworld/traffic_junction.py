@@ -66,7 +66,7 @@ are no-ops on the grid and tell a simulator which cars to create or remove.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -230,7 +230,7 @@ class TrafficJunctionCore(BatchCore):
         cells = car_cells(self.layout, self.route, self.progress)
         return same_cell_collisions(cells, on_grid, self.layout.grid_size), None
 
-    def _on_reset(self, seed: int | None) -> None:
+    def _on_reset(self, seed: int | Sequence[int] | None) -> None:
         """Called by ``reset`` once the state is cleared; ``seed`` as given to reset."""
 
     def _on_enter(self, env_idx: np.ndarray, slot_idx: np.ndarray, route_idx: np.ndarray) -> None:
@@ -241,8 +241,8 @@ class TrafficJunctionCore(BatchCore):
 
     # -------------------------------------------------------------- interface
 
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Start a new episode in every env; return (obs, alive)."""
+    def reset(self, seed: int | Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Start a new episode in every env; return (obs, alive); ``seed`` as in :meth:`BatchCore.reset`."""
         if seed is not None:
             self.rng.seed(seed)
             self._draws = None  # numbers drawn ahead from the old stream

@@ -291,7 +291,7 @@ def load_checkpoint(run_dir: str | os.PathLike, which: str = "last") -> dict[str
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except (RuntimeError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile, ValueError, AttributeError,
-            KeyError, TypeError) as err:
+            KeyError, TypeError, IndexError) as err:
         if isinstance(err, pickle.UnpicklingError) and "Weights only load failed" in str(err):
             why = "it holds Python objects besides tensors and plain data, refused since loading them can run code"
         else:

@@ -12,9 +12,11 @@ an episode's SUMO run ends, and closing the simulations. A subclass sets
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
+
+from gridworld.core import env_seeds
 
 
 class SumoCore:
@@ -33,7 +35,7 @@ class SumoCore:
         self._infos: list[dict[str, Any]] | None = None
         self._hard_drop = config.hard_brake * config.decision_seconds  # m/s lost in one step that is hard
 
-    def _reset_sumo(self, seed: int | None, arrays) -> None:
+    def _reset_sumo(self, seed: int | Sequence[int] | None, arrays) -> None:
         """A new episode: clear the SUMO counters and ``arrays``, then reset the physics."""
         self.episode += 1
         for arr in (*arrays, self.insert_failures, self.speed_sum, self.speed_count, self.hard_brakes,
@@ -41,7 +43,7 @@ class SumoCore:
             arr.fill(0)
         self._failures = [[] for _ in range(self.num_envs)]
         self._infos = None
-        seeds = [None if seed is None else int(seed) + b for b in range(self.num_envs)]
+        seeds = [None] * self.num_envs if seed is None else env_seeds(seed, self.num_envs)
         self._physics.reset(seeds, self.episode)
 
     def _queue_entering(self, env_idx: np.ndarray, slot_idx: np.ndarray, route_idx: np.ndarray) -> None:

@@ -53,7 +53,7 @@ from __future__ import annotations
 import functools
 import os
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -364,7 +364,7 @@ class SumoIntersectionCore(SumoCore, TrafficJunctionCore):
 
     # ------------------------------------------------------------------ hooks
 
-    def _on_reset(self, seed: int | None) -> None:
+    def _on_reset(self, seed: int | Sequence[int] | None) -> None:
         self._reset_sumo(seed, (self.state,))
 
     def _on_enter(self, env_idx: np.ndarray, slot_idx: np.ndarray, route_idx: np.ndarray) -> None:

@@ -56,7 +56,7 @@ batches and the TraCI backend do not count).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -158,7 +158,7 @@ class SumoJunctionCore(SumoCore, TrafficJunctionCore):
 
     # ------------------------------------------------------------------ hooks
 
-    def _on_reset(self, seed: int | None) -> None:
+    def _on_reset(self, seed: int | Sequence[int] | None) -> None:
         self._reset_sumo(seed, (self.grid_collisions, self.speed))
 
     def _on_enter(self, env_idx: np.ndarray, slot_idx: np.ndarray, route_idx: np.ndarray) -> None:

@@ -17,7 +17,9 @@ and weights as one that never stopped. Ctrl-C loses at most the unfinished epoch
 
 from __future__ import annotations
 
+import json
 import math
+import sys
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -30,6 +32,8 @@ from gridworld.core import BatchCore, check_float, check_int
 from imanet_sumo import returns as R
 from imanet_sumo import runs
 from imanet_sumo.agents import DEFAULT_REWARD_MODE, BaseAgent, agent_class, build_agent
+from imanet_sumo.agents.stacked import (load_member_optimizer_states, member_optimizer_state, member_state,
+                                      num_stacked, stack_agents)
 from imanet_sumo.registry import env_spec, make_batch_env
 
 
@@ -125,6 +129,15 @@ def select_actions(logits: torch.Tensor, greedy: bool, generator: torch.Generato
     return torch.multinomial(probs, 1, generator=generator).view(logits.shape[:-1])
 
 
+class MemberError(Exception):
+    """A failure of one seed of a stacked group (bad numbers, a crashed env), raised as ``error``."""
+
+    def __init__(self, index: int, error: BaseException):
+        super().__init__(f"seed {index} of the group: {type(error).__name__}: {error}")
+        self.index = index
+        self.error = error
+
+
 def run_round(
     model: BaseAgent,
     env: BatchCore,
@@ -154,22 +167,70 @@ def run_round(
         keys the env put in ``infos[b]`` under ``"extra"`` (list values, such as
         per-step event lists, concatenated over the episode; others as last seen).
     """
+    try:
+        return run_rounds(model, env, [env_seed], [generator], greedy, timers, on_step)[0]  # type: ignore[return-value]
+    except MemberError as failure:
+        raise failure.error
+
+
+def run_rounds(
+    model: BaseAgent,
+    env: BatchCore,
+    env_seeds: list[int | None],
+    generators: list[torch.Generator | None],
+    greedy: bool = False,
+    timers: dict[str, float] | None = None,
+    on_step: Callable[[int, dict[str, Any], np.ndarray], None] | None = None,
+) -> list[Rollout | None]:
+    """:func:`run_round` for the K seeds of a stacked model (:mod:`imanet_sumo.agents.stacked`).
+
+    ``env`` holds K*B envs, seed k's B envs one after another: the rows of
+    seed k in the model's input. Seed k's envs are reset with ``env_seeds[k] + b``,
+    so each plays what its solo run's env would, and its actions are drawn
+    with ``generators[k]``. ``env_seeds[k] = None`` sits this round out (its envs
+    play a throwaway episode). Seed k's rollout holds its own steps only: the
+    rollout its solo model would have played. A failure in seed k's action
+    sampling is raised as :class:`MemberError` with index k.
+    """
+    stack = len(env_seeds)
+    if env.num_envs % stack:
+        raise ValueError(f"{env.num_envs} envs cannot be split among {stack} seeds")
+    batch = env.num_envs // stack
+    playing = [k for k, s in enumerate(env_seeds) if s is not None]
+
+    def member(k: int, work: Callable[[], Any]) -> Any:
+        try:
+            return work()
+        except Exception as err:  # one seed's bad numbers must not take the others down
+            raise MemberError(k, err) from err
+
     tick = time.perf_counter()
-    obs, alive = env.reset(seed=env_seed)
+    if stack == 1:
+        obs, alive = member(0, lambda: env.reset(seed=env_seeds[0]))
+    else:
+        obs, alive = env.reset(seed=[(s if s is not None else 0) + b for s in env_seeds for b in range(batch)])
     if timers is not None:
         timers["env"] = timers.get("env", 0.0) + time.perf_counter() - tick
-    batch, n_agents = alive.shape
-    state = model.initial_state(batch, n_agents)
-    done = np.zeros(batch, dtype=bool)
+    n_agents = alive.shape[1]
+    state = model.initial_state(env.num_envs, n_agents)
+    done = np.zeros(env.num_envs, dtype=bool)
+    running = list(playing)
+    length = {k: 0 for k in playing}
     logps, ents, vals, rews, alives = [], [], [], [], []
-    episodes: list[dict[str, Any] | None] = [None] * batch
-    extras: list[dict[str, Any]] = [{} for _ in range(batch)]
-    env_steps = 0
+    episodes: list[dict[str, Any] | None] = [None] * env.num_envs
+    extras: list[dict[str, Any]] = [{} for _ in range(env.num_envs)]
+    env_steps = {k: 0 for k in playing}
     for t in range(env.max_steps):
         tick = time.perf_counter()
         alive_t = torch.from_numpy(np.asarray(alive, dtype=bool))
         logits, value, state, info = model(torch.from_numpy(np.asarray(obs, dtype=np.float32)), state, alive_t)
-        actions = select_actions(logits, greedy, generator)
+        if stack == 1:
+            actions = member(0, lambda: select_actions(logits, greedy, generators[0]))
+        else:
+            actions = torch.zeros(env.num_envs, n_agents, dtype=torch.long)
+            for k in running:
+                rows = slice(k * batch, (k + 1) * batch)
+                actions[rows] = member(k, lambda k=k, rows=rows: select_actions(logits[rows], greedy, generators[k]))
         log_all = torch.log_softmax(logits, -1)
         logps.append(log_all.gather(-1, actions.unsqueeze(-1)).squeeze(-1))
         ents.append(-(log_all.exp() * log_all).sum(-1))
@@ -178,36 +239,51 @@ def run_round(
         if on_step is not None:
             on_step(t, info, np.asarray(alive, dtype=bool))
         mid = time.perf_counter()
-        env_steps += int((~done).sum())
-        res = env.step(actions.numpy().astype(np.int64))
+        for k in running:
+            env_steps[k] += int((~done[k * batch:(k + 1) * batch]).sum())
+        res = member(0, lambda: env.step(actions.numpy().astype(np.int64))) if stack == 1 else \
+            env.step(actions.numpy().astype(np.int64))
         if timers is not None:
             now = time.perf_counter()
             timers["forward"] = timers.get("forward", 0.0) + mid - tick
             timers["env"] = timers.get("env", 0.0) + now - mid
         rews.append(torch.from_numpy(np.asarray(res.rewards, dtype=np.float32)))
-        for b, env_info in enumerate(res.infos):
-            if episodes[b] is not None:
-                continue
-            for key, value in env_info.items():
-                if key in ("metrics", "terminated"):
-                    continue
-                # Per-step event lists (SUMO collision events) add up over the
-                # episode; any other value keeps its latest state.
-                if isinstance(value, list):
-                    extras[b].setdefault(key, []).extend(value)
-                else:
-                    extras[b][key] = value
-            if "metrics" in env_info:
-                episodes[b] = {**env_info["metrics"], "extra": extras[b]}
+        _collect_infos(res.infos, episodes, extras)
         obs, alive, done = res.obs, res.alive, np.asarray(res.done, dtype=bool)
-        if done.all():
+        for k in list(running):
+            length[k] = t + 1
+            if done[k * batch:(k + 1) * batch].all():
+                running.remove(k)
+        if not running:
             break
-    if any(e is None for e in episodes):
-        raise RuntimeError(f"env did not finish within max_steps={env.max_steps}")
-    return Rollout(
-        torch.stack(logps), torch.stack(ents), torch.stack(vals), torch.stack(rews), torch.stack(alives),
-        env_steps, episodes,  # type: ignore[arg-type]
-    )
+    out: list[Rollout | None] = [None] * stack
+    for k in playing:
+        rows = slice(k * batch, (k + 1) * batch)
+        if any(e is None for e in episodes[rows]):
+            raise MemberError(k, RuntimeError(f"env did not finish within max_steps={env.max_steps}"))
+        steps = length[k]
+        part = (lambda seq: torch.stack(seq)) if stack == 1 else (lambda seq: torch.stack(seq[:steps])[:, rows])
+        out[k] = Rollout(part(logps), part(ents), part(vals), part(rews), part(alives), env_steps[k],
+                         episodes[rows])  # type: ignore[arg-type]
+    return out
+
+
+def _collect_infos(infos: list[dict[str, Any]], episodes: list, extras: list[dict[str, Any]]) -> None:
+    """Fold one step's ``infos`` into each unfinished env's episode record."""
+    for b, env_info in enumerate(infos):
+        if episodes[b] is not None:
+            continue
+        for key, value in env_info.items():
+            if key in ("metrics", "terminated"):
+                continue
+            # Per-step event lists (SUMO collision events) add up over the
+            # episode; any other value keeps its latest state.
+            if isinstance(value, list):
+                extras[b].setdefault(key, []).extend(value)
+            else:
+                extras[b][key] = value
+        if "metrics" in env_info:
+            episodes[b] = {**env_info["metrics"], "extra": extras[b]}
 
 
 def update_losses(
@@ -236,13 +312,31 @@ def collect_batch(
     timers: dict[str, float] | None = None,
 ) -> list[Rollout]:
     """Rounds of whole episodes until ``config.batch_size`` env steps are collected."""
-    generator = torch.Generator().manual_seed(derive_seed(seed, epoch, update, 1_000_003))
-    rollouts: list[Rollout] = []
-    steps = 0
-    while steps < config.batch_size:
-        ro = run_round(model, env, derive_seed(seed, epoch, update, len(rollouts)), generator, timers=timers)
-        rollouts.append(ro)
-        steps += ro.env_steps
+    try:
+        return collect_batches(model, env, config, [seed], [epoch], update, timers)[0]
+    except MemberError as failure:
+        raise failure.error
+
+
+def collect_batches(
+    model: BaseAgent, env: BatchCore, config: TrainConfig, seeds: list[int], epochs: list[int],
+    update: int, timers: dict[str, float] | None = None,
+) -> list[list[Rollout]]:
+    """:func:`collect_batch` for each seed k of a stacked model, at its own epoch (``env`` as in :func:`run_rounds`).
+
+    Seed k's rounds are seeded from (seeds[k], epochs[k], update, round) as in a
+    solo run; a seed that has its batch sits out the group's later rounds.
+    """
+    generators = [torch.Generator().manual_seed(derive_seed(s, e, update, 1_000_003)) for s, e in zip(seeds, epochs)]
+    rollouts: list[list[Rollout]] = [[] for _ in seeds]
+    steps = [0] * len(seeds)
+    while any(n < config.batch_size for n in steps):
+        round_seeds = [derive_seed(s, e, update, len(r)) if n < config.batch_size else None
+                       for s, e, r, n in zip(seeds, epochs, rollouts, steps)]
+        for k, ro in enumerate(run_rounds(model, env, round_seeds, generators, timers=timers)):
+            if ro is not None:
+                rollouts[k].append(ro)
+                steps[k] += ro.env_steps
     return rollouts
 
 
@@ -287,6 +381,36 @@ def _setup_torch(seed: int, threads: int) -> None:
     torch.manual_seed(seed)
 
 
+@dataclass
+class GroupResult:
+    """What a group of seeds trained: the finished run folders, and the ones that failed.
+
+    A failed seed's folder keeps the checkpoint of its last whole epoch, so
+    ``--resume`` on it alone shows the error again (or goes on, if it was passing).
+    """
+
+    run_dirs: list[Path]
+    failed: dict[Path, str] = field(default_factory=dict)
+
+
+@dataclass
+class _Member:
+    """One seed of a group: its run folder and where it starts from."""
+
+    run_dir: Path
+    run_config: dict[str, Any]
+    model_state: dict[str, torch.Tensor]
+    optimizer_state: dict[str, Any] | None
+    torch_rng: torch.Tensor
+    start: int = 0
+    best: tuple[float, float] | None = None
+    wall0: float = 0.0
+
+    @property
+    def seed(self) -> int:
+        return int(self.run_config["seed"])
+
+
 def train(
     env_id: str,
     agent: str,
@@ -316,35 +440,107 @@ def train(
         ValueError: unknown env or agent, bad option.
         FileExistsError: the run folder exists and is not empty.
     """
+    hook = None if on_epoch is None else (lambda _run_dir, epoch, row: on_epoch(epoch, row))
+    check_int("seed", seed, 0)
+    run_dir = Path(out) if out is not None else default_run_dir(env_id, agent, seed)
+    return _train_runs(env_id, agent, [seed], [run_dir], config=config, model_options=model_options,
+                       overrides=overrides, progress=progress, on_epoch=hook).run_dirs[0]
+
+
+def train_seeds(
+    env_id: str,
+    agent: str,
+    seeds: list[int],
+    *,
+    out: str | Path | None = None,
+    config: TrainConfig | None = None,
+    model_options: dict[str, Any] | None = None,
+    overrides: dict[str, Any] | None = None,
+    progress: bool = True,
+    on_epoch: Callable[[Path, int, dict], None] | None = None,
+) -> GroupResult:
+    """Train one run per seed, all in this process as one stacked model (see :mod:`imanet_sumo.agents.stacked`).
+
+    Seed k's run folder, progress and checkpoints are those that
+    ``train(env_id, agent, seed=seeds[k])`` writes alone, bit for bit (its own
+    weights, optimizer state, env seeds and action sampling); only the time
+    differs. A seed whose numbers or env fail is reported in the result and
+    the others go on. One seed behaves as :func:`train`: its errors are raised.
+
+    Args:
+        seeds: distinct run seeds.
+        out: the folder that holds ``AGENT-seedS`` for each seed S; default:
+            :func:`default_run_dir` of each.
+        on_epoch: called with (run folder, epoch, progress row) after each saved epoch.
+        The other arguments are :func:`train`'s.
+
+    Raises:
+        ValueError: bad seeds, unknown env or agent, bad option.
+        FileExistsError: a run folder exists and is not empty (nothing is written then).
+    """
+    seeds = check_seeds(seeds)
+    if out is None:
+        run_dirs = [default_run_dir(env_id, agent, s) for s in seeds]
+    else:
+        run_dirs = [Path(out) / f"{agent}-seed{s}" for s in seeds]
+    return _train_runs(env_id, agent, seeds, run_dirs, config=config, model_options=model_options,
+                       overrides=overrides, progress=progress, on_epoch=on_epoch)
+
+
+def _train_runs(
+    env_id: str, agent: str, seeds: list[int], run_dirs: list[Path], *, config: TrainConfig | None,
+    model_options: dict[str, Any] | None, overrides: dict[str, Any] | None, progress: bool,
+    on_epoch: Callable[[Path, int, dict], None] | None,
+) -> GroupResult:
+    """New runs ``run_dirs`` (one per seed), trained as one group."""
     config = config or TrainConfig()
     overrides = dict(overrides or {})
     model_options = dict(model_options or {})
-    check_int("seed", seed, 0)
     agent_class(agent)
     spec = env_spec(env_id)
     overrides = spec.resolved(overrides)
     max_steps = spec.config(**overrides).max_steps
-    run_dir = Path(out) if out is not None else default_run_dir(env_id, agent, seed)
-    runs.check_new_run_dir(run_dir)  # before any work, so a clash fails fast
-    _setup_torch(seed, config.threads)
-    env = make_batch_env(env_id, num_envs=num_envs_for(config, max_steps), **overrides)
+    if len({d.resolve() for d in run_dirs}) != len(run_dirs):
+        raise ValueError("two seeds would train into one run folder")
+    for run_dir in run_dirs:
+        runs.check_new_run_dir(run_dir)  # before any work, so a clash fails fast
+    _setup_torch(seeds[0], config.threads)
+    batch = num_envs_for(config, max_steps)
+    env: BatchCore | None = make_batch_env(env_id, num_envs=batch * len(seeds), **overrides)
     try:
-        model = build_agent(agent, env.obs_dim, env.n_actions, **model_options)
-        run_config = {
-            "env_id": env_id, "agent": agent, "seed": seed, "overrides": overrides,
-            "train": {**asdict(config), "reward_mode": resolve_reward_mode(config.reward_mode, agent),
-                      "num_envs": env.num_envs},
-            "model": model.model_config(), "obs_dim": env.obs_dim, "n_agents": env.n_agents,
-            "n_actions": env.n_actions, "package_version": _package_version(),
-        }
-        runs.create_run_dir(run_dir)
-        runs.write_config(run_dir, run_config)
-        optimizer = _optimizer(model, config)
-        _loop(run_dir, run_config, model, optimizer, env, start_epoch=0, best=None, wall0=0.0,
-              progress=progress, on_epoch=on_epoch)
+        members = []
+        for seed, run_dir in zip(seeds, run_dirs):
+            torch.manual_seed(seed)  # a seed's weights are those of its solo run
+            model = build_agent(agent, env.obs_dim, env.n_actions, **model_options)
+            members.append(_Member(run_dir, {
+                "env_id": env_id, "agent": agent, "seed": seed, "overrides": overrides,
+                "train": {**asdict(config), "reward_mode": resolve_reward_mode(config.reward_mode, agent),
+                          "num_envs": batch},
+                "model": model.model_config(), "obs_dim": env.obs_dim, "n_agents": env.n_agents,
+                "n_actions": env.n_actions, "package_version": _package_version(),
+            }, model.state_dict(), None, torch.get_rng_state()))
+        for member in members:
+            runs.create_run_dir(member.run_dir)
+            runs.write_config(member.run_dir, member.run_config)
+        env, group_env = None, env
+        failed = _run_group(members, config, progress=progress, on_epoch=on_epoch, env=group_env)
     finally:
-        env.close()
-    return run_dir
+        if env is not None:
+            env.close()
+    return GroupResult([d for d in run_dirs if d not in failed], failed)
+
+
+def check_seeds(seeds: Any) -> list[int]:
+    """``seeds`` as a list of distinct non-negative ints; a ValueError names a bad one."""
+    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
+        raise ValueError(f"seeds={seeds!r}: must be a list of non-negative integers")
+    out = [check_int("seed", s, 0) for s in seeds]
+    if not out:
+        raise ValueError("seeds: give at least one seed")
+    repeated = sorted({s for s in out if out.count(s) > 1})
+    if repeated:
+        raise ValueError(f"seeds: {', '.join(map(str, repeated))} given more than once")
+    return out
 
 
 def resume(
@@ -359,14 +555,63 @@ def resume(
     Raises:
         FileNotFoundError: ``run_dir`` is not a run folder.
     """
-    run_dir = Path(run_dir)
-    run_config = runs.load_config(run_dir)
+    hook = None if on_epoch is None else (lambda _run_dir, epoch, row: on_epoch(epoch, row))
+    return resume_seeds([run_dir], epochs=epochs, progress=progress, on_epoch=hook).run_dirs[0]
+
+
+def resume_seeds(
+    run_dirs: list[str | Path], *, epochs: int | None = None, progress: bool = True,
+    on_epoch: Callable[[Path, int, dict], None] | None = None,
+) -> GroupResult:
+    """Continue several stopped runs, stacking those that can share a model (:func:`train_seeds`).
+
+    Runs with the same config apart from the seed, at the same epoch, form one
+    group; groups run one after another. A run whose checkpoint cannot be read
+    is reported in the result (with one run, it is raised) and the others go on.
+
+    Raises:
+        FileNotFoundError: a folder is not a run folder (nothing is changed then).
+        ValueError: ``epochs`` is below what a run has done; a folder given twice.
+    """
+    paths = [Path(d) for d in run_dirs]
+    if not paths:
+        raise ValueError("give at least one run folder to resume")
+    if len({p.resolve() for p in paths}) != len(paths):
+        raise ValueError("a run folder is given more than once")
+    configs = [runs.load_config(p) for p in paths]  # every folder is a run folder, before any work
     if epochs is not None:
         check_int("epochs", epochs, 1)
+    failed: dict[Path, str] = {}
+    groups: dict[str, list[_Member]] = {}
+    for path, run_config in zip(paths, configs):
+        try:
+            member = _resume_member(path, run_config, epochs)
+        except (ValueError, RuntimeError, OSError, EOFError) as err:
+            if len(paths) == 1:
+                raise
+            failed[path] = str(err)
+            _report(f"{path}: not resumed: {err}")
+            continue
+        shared = {k: v for k, v in member.run_config.items() if k not in ("seed", "package_version")}
+        groups.setdefault(json.dumps([shared, member.start], sort_keys=True, default=str), []).append(member)
+    for group in groups.values():
+        config = _config_of(group[0].run_config)
+        _setup_torch(group[0].seed, config.threads)
+        failed.update(_run_group(group, config, progress=progress, on_epoch=on_epoch))
+    return GroupResult([p for p in paths if p not in failed], failed)
+
+
+def _config_of(run_config: dict[str, Any]) -> TrainConfig:
+    train_cfg = run_config["train"]
+    return TrainConfig(**{f.name: train_cfg[f.name] for f in fields(TrainConfig) if f.name in train_cfg})
+
+
+def _resume_member(run_dir: Path, run_config: dict[str, Any], epochs: int | None) -> _Member:
+    """A stopped run, ready to go on: its config (with the new ``epochs``), weights and progress."""
+    if epochs is not None:
         run_config = {**run_config, "train": {**run_config["train"], "epochs": epochs}}
-    train_cfg = dict(run_config["train"])
-    config = TrainConfig(**{f.name: train_cfg[f.name] for f in fields(TrainConfig) if f.name in train_cfg})
-    _setup_torch(run_config["seed"], config.threads)
+    train_cfg = run_config["train"]
+    config = _config_of(run_config)
     runs.remove_partial_writes(run_dir)  # a kill during a checkpoint's write left its temp file
     has_ckpt = runs.checkpoint_path(run_dir, "last").is_file()
     done_rows = len(runs.read_progress(run_dir))
@@ -377,27 +622,23 @@ def resume(
                          f"{runs.checkpoint_path(run_dir, 'last')} is missing, so the run cannot be resumed "
                          "exactly; nothing was changed (train into a new folder to start again)")
     ckpt = runs.load_checkpoint(run_dir, "last") if has_ckpt else None
-    env = make_batch_env(run_config["env_id"], num_envs=train_cfg["num_envs"], **run_config["overrides"])
-    try:
-        model = build_agent(run_config["agent"], run_config["obs_dim"], run_config["n_actions"], **run_config["model"])
+    torch.manual_seed(run_config["seed"])  # a run restarted from scratch gets its first weights again
+    model = build_agent(run_config["agent"], run_config["obs_dim"], run_config["n_actions"], **run_config["model"])
+    member = _Member(run_dir, run_config, model.state_dict(), None, torch.get_rng_state())
+    if ckpt is not None:
         optimizer = _optimizer(model, config)
-        start, best, wall0 = 0, None, 0.0
-        if ckpt is not None:
-            _load_weights(model, ckpt, run_dir, "last", run_config, optimizer)
-            torch.set_rng_state(ckpt["torch_rng"])
-            start, best = int(ckpt["epoch"]), ckpt["best"]
-        if config.epochs < start:
-            raise ValueError(f"epochs={config.epochs}: the run has already done {start} epochs; give at least {start}")
-        rows = runs.truncate_progress(run_dir, start)
-        if rows:
-            wall0 = float(rows[-1]["wall_time"])
-        if epochs is not None:
-            runs.write_config(run_dir, run_config)
-        _loop(run_dir, run_config, model, optimizer, env, start_epoch=start, best=best, wall0=wall0,
-              progress=progress, on_epoch=on_epoch)
-    finally:
-        env.close()
-    return run_dir
+        _load_weights(model, ckpt, run_dir, "last", run_config, optimizer)
+        member.model_state, member.optimizer_state = model.state_dict(), optimizer.state_dict()
+        member.torch_rng, member.start, member.best = ckpt["torch_rng"], int(ckpt["epoch"]), ckpt["best"]
+    if config.epochs < member.start:
+        raise ValueError(f"epochs={config.epochs}: the run has already done {member.start} epochs; "
+                         f"give at least {member.start} ({run_dir})")
+    rows = runs.truncate_progress(run_dir, member.start)
+    if rows:
+        member.wall0 = float(rows[-1]["wall_time"])
+    if epochs is not None:
+        runs.write_config(run_dir, run_config)
+    return member
 
 
 def _optimizer(model: BaseAgent, config: TrainConfig) -> torch.optim.Optimizer:
@@ -413,58 +654,147 @@ def _package_version() -> str:
         return "unknown"
 
 
-def _loop(
-    run_dir: Path, run_config: dict, model: BaseAgent, optimizer: torch.optim.Optimizer, env: BatchCore,
-    *, start_epoch: int, best: tuple[float, float] | None, wall0: float, progress: bool,
-    on_epoch: Callable[[int, dict], None] | None,
-) -> None:
+def _report(message: str) -> None:
     from tqdm import tqdm
 
-    train_cfg = run_config["train"]
-    config = TrainConfig(**{f.name: train_cfg[f.name] for f in fields(TrainConfig)})
-    seed, reward_mode = run_config["seed"], train_cfg["reward_mode"]
-    prev = runs.read_progress(run_dir)
-    totals = {"env_steps": int(prev[-1]["env_steps"]) if prev else 0,
-              "episodes": int(prev[-1]["episodes"]) if prev else 0}
-    started = time.perf_counter()
-    bar = tqdm(total=config.epochs, initial=start_epoch, disable=not progress, unit="epoch",
-               desc=f"{run_config['agent']} {run_config['env_id']}", dynamic_ncols=True)
+    tqdm.write(message, file=sys.stderr)
+
+
+def _stacked(members: list[_Member], config: TrainConfig) -> tuple[BaseAgent, torch.optim.Optimizer]:
+    """The group's model and optimizer, from each member's solo weights and optimizer state."""
+    first = members[0].run_config
+    models = []
+    with torch.random.fork_rng(devices=[]):  # the weights are loaded: leave torch's random state alone
+        for member in members:
+            model = build_agent(first["agent"], first["obs_dim"], first["n_actions"], **first["model"])
+            model.load_state_dict(member.model_state)
+            models.append(model)
+    model = stack_agents(models)
+    optimizer = _optimizer(model, config)
+    if members[0].optimizer_state is not None:
+        load_member_optimizer_states(optimizer, model, [m.optimizer_state for m in members])  # type: ignore[misc]
+    return model, optimizer
+
+
+def _clip_gradients(model: BaseAgent, max_norm: float) -> None:
+    """Clip each seed's global gradient norm to ``max_norm``, as ``clip_grad_norm_`` does for one."""
+    if num_stacked(model) == 1:
+        torch.nn.utils.clip_grad_norm_(model.parameters(), max_norm)
+        return
+    grads = [p.grad for p in model.parameters() if p.grad is not None]
+    for k in range(num_stacked(model)):
+        norms = torch._foreach_norm([g[k] for g in grads], 2)
+        total = torch.linalg.vector_norm(torch.stack(norms), 2)
+        torch._foreach_mul_([g[k] for g in grads], torch.clamp(max_norm / (total + 1e-6), max=1.0))
+
+
+def _group_env(members: list[_Member]) -> BatchCore:
+    """The envs of all members in one batch core: B per member, member k's at rows k*B.. (k+1)*B."""
+    first = members[0].run_config
+    return make_batch_env(first["env_id"], num_envs=first["train"]["num_envs"] * len(members), **first["overrides"])
+
+
+def _run_group(
+    members: list[_Member], config: TrainConfig, *, progress: bool,
+    on_epoch: Callable[[Path, int, dict], None] | None, env: BatchCore | None = None,
+) -> dict[Path, str]:
+    """Train the members (same config, same epoch) to ``config.epochs``; return the ones that failed.
+
+    After each epoch every member's progress row and checkpoints are written as
+    a solo run writes them. A member that fails is dropped, and the epoch is
+    played again for the others from their checkpointed states (the same
+    numbers, so their runs do not change); a lone member's error is raised.
+    ``env`` (made here if None, closed here either way) is :func:`_group_env`'s.
+    """
+    from tqdm import tqdm
+
+    env = env if env is not None else _group_env(members)
+    bar = None
     try:
-        for epoch in range(start_epoch, config.epochs):
-            episodes: list[dict] = []
-            stats: list[dict] = []
-            for update in range(config.updates_per_epoch):
-                rollouts = collect_batch(model, env, config, seed, epoch, update)
-                loss, parts = update_losses(rollouts, config, reward_mode)
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                if config.grad_clip > 0:
-                    torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-                optimizer.step()
-                stats.append(parts)
-                for ro in rollouts:
-                    episodes.extend(ro.episodes)
-                    totals["env_steps"] += ro.env_steps
-            totals["episodes"] += len(episodes)
-            row = epoch_row(epoch + 1, episodes, stats, totals, wall0 + time.perf_counter() - started)
-            score = (row["success"], row["reward"])
-            runs.append_progress(run_dir, row)
-            if best is None or score > tuple(best):
-                best = score
-                runs.save_checkpoint(run_dir, "best", {"epoch": epoch + 1, "model": model.state_dict(), "score": best})
-            # last.pt is written after progress.csv: a resume trusts the checkpoint
-            # and drops any row beyond it.
-            runs.save_checkpoint(run_dir, "last", {
-                "epoch": epoch + 1, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                "torch_rng": torch.get_rng_state(), "best": best,
-            })
-            bar.set_postfix(success=f"{row['success']:.3f}", steps=f"{row['steps']:.1f}",
-                            reward=f"{row['reward']:.3f}", refresh=False)
+        members = list(members)
+        failed: dict[Path, str] = {}
+        first = members[0].run_config
+        reward_mode = first["train"]["reward_mode"]
+        totals = {}
+        for member in members:
+            prev = runs.read_progress(member.run_dir)
+            totals[member.run_dir] = {"env_steps": int(prev[-1]["env_steps"]) if prev else 0,
+                                      "episodes": int(prev[-1]["episodes"]) if prev else 0}
+        epoch = members[0].start
+        model, optimizer = _stacked(members, config)
+        started = time.perf_counter()
+        label = f"{first['agent']} {first['env_id']}" + (f" seeds {','.join(str(m.seed) for m in members)}"
+                                                        if len(members) > 1 else "")
+        bar = tqdm(total=config.epochs, initial=epoch, disable=not progress, unit="epoch", desc=label,
+                   dynamic_ncols=True)
+        while epoch < config.epochs and members:
+            seeds = [m.seed for m in members]
+            episodes: list[list[dict]] = [[] for _ in members]
+            stats: list[list[dict]] = [[] for _ in members]
+            steps = [0] * len(members)
+            try:
+                for update in range(config.updates_per_epoch):
+                    batches = collect_batches(model, env, config, seeds, [epoch] * len(members), update)
+                    losses = [update_losses(rollouts, config, reward_mode) for rollouts in batches]
+                    loss = losses[0][0]
+                    for other, _ in losses[1:]:
+                        loss = loss + other  # seed k's gradient comes from its own loss only
+                    optimizer.zero_grad(set_to_none=True)
+                    loss.backward()
+                    if config.grad_clip > 0:
+                        _clip_gradients(model, config.grad_clip)
+                    optimizer.step()
+                    for k, (rollouts, (_, parts)) in enumerate(zip(batches, losses)):
+                        stats[k].append(parts)
+                        for ro in rollouts:
+                            episodes[k].extend(ro.episodes)
+                            steps[k] += ro.env_steps
+            except MemberError as failure:
+                if len(members) == 1:
+                    raise failure.error
+                bad = members.pop(failure.index)
+                failed[bad.run_dir] = f"failed in epoch {epoch + 1}: {type(failure.error).__name__}: {failure.error}"
+                _report(f"{bad.run_dir}: {failed[bad.run_dir]}; its folder keeps epoch {epoch}'s checkpoint; "
+                        f"the other {len(members)} seed(s) go on")
+                if members:
+                    model, optimizer = _stacked(members, config)  # back to this epoch's start
+                    env.close()
+                    env = _group_env(members)
+                bar.set_description(f"{first['agent']} {first['env_id']} seeds {','.join(str(m.seed) for m in members)}")
+                continue
+            rows: list[dict] = []
+            for k, member in enumerate(members):
+                run_dir, total = member.run_dir, totals[member.run_dir]
+                total["env_steps"] += steps[k]
+                total["episodes"] += len(episodes[k])
+                row = epoch_row(epoch + 1, episodes[k], stats[k], total, member.wall0 + time.perf_counter() - started)
+                runs.append_progress(run_dir, row)
+                member.model_state = member_state(model, k)
+                member.optimizer_state = member_optimizer_state(optimizer, model, k)
+                score = (row["success"], row["reward"])
+                if member.best is None or score > tuple(member.best):
+                    member.best = score
+                    runs.save_checkpoint(run_dir, "best", {"epoch": epoch + 1, "model": member.model_state,
+                                                           "score": member.best})
+                # last.pt is written after progress.csv: a resume trusts the checkpoint
+                # and drops any row beyond it.
+                runs.save_checkpoint(run_dir, "last", {
+                    "epoch": epoch + 1, "model": member.model_state, "optimizer": member.optimizer_state,
+                    "torch_rng": member.torch_rng, "best": member.best,
+                })
+                if on_epoch is not None:
+                    on_epoch(run_dir, epoch + 1, row)
+                rows.append(row)
+            epoch += 1
+            bar.set_postfix(success=f"{np.mean([r['success'] for r in rows]):.3f}",
+                            steps=f"{np.mean([r['steps'] for r in rows]):.1f}",
+                            reward=f"{np.mean([r['reward'] for r in rows]):.3f}", refresh=False)
             bar.update(1)
-            if on_epoch is not None:
-                on_epoch(epoch + 1, row)
     finally:
-        bar.close()
+        if bar is not None:
+            bar.close()
+        env.close()
+    return failed
 
 
 def load_model(run_dir: str | Path, checkpoint: str = "best") -> tuple[BaseAgent, dict[str, Any]]:

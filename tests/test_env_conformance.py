@@ -130,3 +130,39 @@ def test_batch_contract(env_id):
         assert done.all(), f"not finished after max_steps={core.max_steps}"
     finally:
         core.close()
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_a_list_of_seeds_gives_each_env_its_single_episode(env_id):
+    """reset(seed=[s_0, .., s_B-1]) plays env b as a single env seeded s_b (how runs share one batch)."""
+    seeds = [11, 2, 40]
+    core = make_batch_env(env_id, len(seeds), **_short(env_id))
+    rng = np.random.default_rng(0)
+    try:
+        obs, _ = core.reset(seed=seeds)
+        frames, actions = [obs.copy()], []
+        for _ in range(core.max_steps):
+            actions.append(rng.integers(0, core.n_actions, (len(seeds), core.n_agents)))
+            res = core.step(actions[-1])
+            frames.append((res.obs.copy(), res.rewards.copy(), res.done.copy()))
+            if res.done.all():
+                break
+        for bad in ([1, 2], [1, -2, 3], [1, 2.5, 3]):
+            with pytest.raises(ValueError, match="one per env"):
+                core.reset(seed=bad)
+    finally:
+        core.close()
+    for b, seed in enumerate(seeds):
+        single = make_batch_env(env_id, 1, **_short(env_id))
+        try:
+            obs, _ = single.reset(seed=seed)
+            assert np.array_equal(obs[0], frames[0][b])
+            for t, act in enumerate(actions):
+                res = single.step(act[b:b + 1])
+                batch_obs, batch_rew, batch_done = frames[t + 1]
+                assert np.array_equal(res.obs[0], batch_obs[b]) and np.array_equal(res.rewards[0], batch_rew[b])
+                if res.done[0]:
+                    assert batch_done[b]
+                    break
+        finally:
+            single.close()

@@ -23,10 +23,16 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--env", dest="env_id", metavar="ENV_ID", help="an env id from 'imanet-sumo envs' (required unless --resume)")
     p.add_argument("--agent", choices=tuple(AGENTS), help="agent model (required unless --resume)")
-    p.add_argument("--seed", type=int, default=0, help="run seed: weights, env seeds and action sampling (default: 0)")
-    p.add_argument("--out", metavar="DIR", help="run folder (default: runs/ENV_ID/AGENT-seedSEED)")
-    p.add_argument("--resume", metavar="RUN_DIR", help="continue this stopped run with its saved config "
-                   "(only --epochs may change it)")
+    seeds = p.add_mutually_exclusive_group()
+    seeds.add_argument("--seed", type=int, default=None, help="run seed: weights, env seeds and action sampling "
+                       "(default: 0)")
+    seeds.add_argument("--seeds", metavar="LIST", type=parse_seeds, help="train one run per seed in this process, "
+                       "stacked into one model (faster per core; each run is the one its seed gives alone): e.g. "
+                       "0-4 or 0,2,7")
+    p.add_argument("--out", metavar="DIR", help="run folder (default: runs/ENV_ID/AGENT-seedSEED); with --seeds, the "
+                   "folder that holds AGENT-seedSEED for each seed")
+    p.add_argument("--resume", metavar="RUN_DIR", nargs="+", help="continue these stopped runs with their saved "
+                   "configs (only --epochs may change them); runs that differ only in the seed are stacked")
     p.add_argument("--hidden-size", type=int, default=128, help="encoder and LSTM width H (default: 128)")
     p.add_argument("--scale-scores", action="store_true", help="IMANet only: divide attention scores by sqrt(H)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -46,23 +52,52 @@ def add_parser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from imanet_sumo.cli import UsageError
-    from imanet_sumo.train import TrainConfig, resume, train
+    from imanet_sumo.train import TrainConfig, resume, resume_seeds, train, train_seeds
 
     given = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if getattr(args, f.name) is not None}
     if args.resume:
         extra = sorted(k for k in given if k != "epochs")
-        if args.env_id or args.agent or args.out or args.overrides or extra:
+        if args.env_id or args.agent or args.out or args.overrides or extra or args.seed is not None or args.seeds:
             raise UsageError("--resume continues a run with its saved config; only --epochs may be given with it")
-        run_dir = resume(args.resume, epochs=given.get("epochs"), progress=not args.no_progress)
-    else:
-        if not args.env_id or not args.agent:
-            raise UsageError("--env and --agent are required (or --resume RUN_DIR)")
-        model = {"hidden_size": args.hidden_size}
-        if args.scale_scores:
-            model["scale_scores"] = True
-        run_dir = train(
-            args.env_id, args.agent, seed=args.seed, out=args.out, config=TrainConfig(**given),
-            model_options=model, overrides=parse_overrides(args.overrides), progress=not args.no_progress,
-        )
-    print(f"run folder: {run_dir}")
-    return 0
+        if len(args.resume) == 1:
+            return _done([resume(args.resume[0], epochs=given.get("epochs"), progress=not args.no_progress)])
+        result = resume_seeds(args.resume, epochs=given.get("epochs"), progress=not args.no_progress)
+        return _done(result.run_dirs, result.failed)
+    if not args.env_id or not args.agent:
+        raise UsageError("--env and --agent are required (or --resume RUN_DIR)")
+    model = {"hidden_size": args.hidden_size}
+    if args.scale_scores:
+        model["scale_scores"] = True
+    options = dict(config=TrainConfig(**given), model_options=model, overrides=parse_overrides(args.overrides),
+                   progress=not args.no_progress)
+    if args.seeds is None:
+        return _done([train(args.env_id, args.agent, seed=args.seed or 0, out=args.out, **options)])
+    result = train_seeds(args.env_id, args.agent, args.seeds, out=args.out, **options)
+    return _done(result.run_dirs, result.failed)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,2,7"`` and mixes such as ``"0-2,9"`` too."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            low, dash, high = part.strip().partition("-")
+            first, last = int(low), int(high) if dash else int(low)
+            if first < 0 or last < first:
+                raise ValueError
+            seeds.extend(range(first, last + 1))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give seeds as non-negative integers and ranges, e.g. 0-4 or 0,2,7") from None
+    if len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"{text!r}: a seed is given more than once")
+    return seeds
+
+
+def _done(run_dirs, failed=None) -> int:
+    """Print each run folder (and each failure); exit status 1 if any run failed."""
+    for run_dir in run_dirs:
+        print(f"run folder: {run_dir}")
+    for run_dir, message in (failed or {}).items():
+        print(f"failed: {run_dir}: {message}")
+    return 1 if failed else 0
