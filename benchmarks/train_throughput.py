@@ -2,8 +2,8 @@
 
 For each env and agent, times training updates (default batch of 500 env steps
 per seed) of one seed alone (the baseline, the same code a solo ``train`` runs)
-and of K seeds stacked into one model (``train --seeds``), in this process,
-interleaved so that both see the same machine. Prints env steps per CPU second
+and of K seeds stacked into one model on one batch of K*B envs (``train --seeds``),
+in this process, one after the other. Prints env steps per CPU second
 summed over the seeds, the ratio to solo, and the share of the time spent in the
 env (reset + step), in the model's forward pass (with action sampling) and in
 the update (returns, losses, backward, RMSProp step). Times are CPU seconds of
@@ -40,11 +40,12 @@ class Case:
         probe = make_batch_env(env_id, num_envs=1)
         max_steps = probe.max_steps
         probe.close()
-        self.envs = [make_batch_env(env_id, num_envs=num_envs_for(config, max_steps)) for _ in range(stack)]
+        self.batch = num_envs_for(config, max_steps)
+        self.env = make_batch_env(env_id, num_envs=self.batch * stack)  # the K seeds' envs in one core
         models = []
         for seed in range(stack):
             torch.manual_seed(seed)
-            models.append(build_agent(agent, self.envs[0].obs_dim, self.envs[0].n_actions))
+            models.append(build_agent(agent, self.env.obs_dim, self.env.n_actions))
         self.model = stack_agents(models)
         self.optimizer = torch.optim.RMSprop(self.model.parameters(), lr=config.lr, alpha=config.rmsprop_alpha,
                                              eps=config.rmsprop_eps)
@@ -57,7 +58,7 @@ class Case:
     def run_update(self, timed: bool = True) -> None:
         timers: dict[str, float] = {}
         start = time.process_time()
-        batches = collect_batches(self.model, self.envs, self.config, list(range(self.stack)), [0] * self.stack,
+        batches = collect_batches(self.model, self.env, self.config, list(range(self.stack)), [0] * self.stack,
                                   self.update, timers=timers)
         tick = time.process_time()
         losses = [update_losses(b, self.config, self.mode)[0] for b in batches]
@@ -77,8 +78,7 @@ class Case:
             self.steps += sum(ro.env_steps for b in batches for ro in b)
 
     def close(self) -> None:
-        for env in self.envs:
-            env.close()
+        self.env.close()
 
 
 def matmul_gflops(env_id: str, agent: str, config: TrainConfig) -> tuple[float, float]:
@@ -96,7 +96,7 @@ def matmul_gflops(env_id: str, agent: str, config: TrainConfig) -> tuple[float, 
         case.run_update(timed=False)
     matmul_us = sum(e.self_cpu_time_total for e in prof.key_averages()
                     if e.key in ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::mv", "aten::addmv"))
-    rows = case.envs[0].num_envs * case.envs[0].n_agents
+    rows = case.batch * case.env.n_agents
     width = case.model.lstm.weight_ih.shape[1]
     case.close()
     a, b = torch.randn(rows, width), torch.randn(width, 4 * case.model.hidden_size)
@@ -125,19 +125,22 @@ def main() -> None:
     print(f"{'env':<22}{'agent':<9}{'K':>3}{'B':>4}{'steps/s':>10}{'vs solo':>9}{'env':>7}{'forward':>9}{'update':>8}")
     for env_id in args.envs:
         for agent in args.agents:
-            cases = {k: Case(env_id, agent, k, config) for k in sorted(set([1, *args.stack]))}
-            for case in cases.values():
-                case.run_update(timed=False)  # warm-up: allocators and caches
-            for _ in range(args.updates):  # interleaved, so both see the same machine
-                for case in cases.values():
-                    case.run_update()
-            solo = cases[1].steps / cases[1].cpu
-            for k, case in cases.items():
+            solo = None
+            for k in sorted(set([1, *args.stack])):
+                # One case at a time: a process holds one libsumo simulation.
+                case = Case(env_id, agent, k, config)
+                try:
+                    case.run_update(timed=False)  # warm-up: allocators and caches
+                    for _ in range(args.updates):
+                        case.run_update()
+                finally:
+                    case.close()
                 rate = case.steps / case.cpu
+                solo = solo or rate
                 t = case.timers
-                print(f"{env_id:<22}{agent:<9}{k:>3}{case.envs[0].num_envs:>4}{rate:>10.0f}{rate / solo:>8.2f}x"
-                      f"{t['env'] / case.cpu:>7.0%}{t['forward'] / case.cpu:>9.0%}{t['update'] / case.cpu:>8.0%}")
-                case.close()
+                print(f"{env_id:<22}{agent:<9}{k:>3}{case.batch:>4}{rate:>10.0f}{rate / solo:>8.2f}x"
+                      f"{t['env'] / case.cpu:>7.0%}{t['forward'] / case.cpu:>9.0%}{t['update'] / case.cpu:>8.0%}",
+                      flush=True)
             if not args.no_gflops:
                 inside, plain = matmul_gflops(env_id, agent, config)
                 print(f"{'':<31}matmuls in a solo update: {inside:.0f} GFLOP/s; plain torch.mm: {plain:.0f} GFLOP/s "

@@ -8,6 +8,7 @@ A sweep file names what to cross and how to train::
     envs = ["predator-prey-small", "predator-prey-medium"]
     seeds = [0, 1, 2, 3, 4]
     order = "seeds"                       # optional: "envs" (default) or "seeds", see below
+    stack_seeds = true                    # optional (default true): a cell's seeds in one process
 
     [overrides]        # env parameters; a list sweeps its values, a scalar is fixed
     vision = [1, 2]
@@ -29,8 +30,12 @@ or seed x env x override set x agent (``order = "seeds"``): then a sweep stopped
 part-way has every agent of its first seeds, pairs to compare, rather than all
 seeds of its first agents.
 
-Each run is its own process running the train command (and the evaluate command
-if the file asks for it) in its own folder ``OUT/<env>[+<overrides>]/<agent>/seed-<s>``.
+Each run has its own folder ``OUT/<env>[+<overrides>]/<agent>/seed-<s>``. The seeds
+of one cell (env, override set, agent) train in one process, stacked into one model
+(``train --seeds``, ``stack_seeds = true``, the default): each run is exactly the
+run its seed gives alone, in less CPU time (benchmarks/train_throughput.py); a seed
+whose numbers or checkpoint fail fails alone. With ``stack_seeds = false`` each run
+trains in a process of its own. Evaluations run one process per run and env.
 The coupling to the trainer is only its command line and the run folder layout of
 ``docs/CONTRACTS.md``, which is also what makes a sweep resumable: a rerun looks at
 each folder, skips finished runs, resumes interrupted ones with ``--resume`` and
@@ -79,7 +84,8 @@ from imanet_sumo import runs
 BACKENDS = ("local", "ray")
 RAY_INSTALL_HINT = "pip install 'imanet-sumo[ray]'"
 
-_TOP_KEYS = ("name", "out", "agents", "envs", "seeds", "order", "overrides", "train", "evaluate", "quick")
+_TOP_KEYS = ("name", "out", "agents", "envs", "seeds", "order", "stack_seeds", "overrides", "train", "evaluate",
+             "quick")
 ORDERS = ("envs", "seeds")
 _QUICK_KEYS = ("out", "agents", "envs", "seeds", "overrides", "train", "evaluate")
 # train/evaluate flags that the sweep sets itself for every run
@@ -125,6 +131,8 @@ class Sweep:
         eval_envs: env ids to evaluate on; empty means each run's own env.
         source: the file it came from.
         order: ``"envs"`` or ``"seeds"``, the outermost loop of :meth:`runs`.
+        stack_seeds: train the seeds of one cell in one process, stacked
+            (``train --seeds``: the same runs, faster per core).
     """
 
     name: str
@@ -138,6 +146,7 @@ class Sweep:
     eval_envs: tuple[str, ...] = ()
     source: Path | None = None
     order: str = "envs"
+    stack_seeds: bool = True
 
     @property
     def epochs(self) -> int:
@@ -326,6 +335,9 @@ def load_sweep(
     order = data.get("order", "envs")
     if order not in ORDERS:
         _fail(source, f"order = {order!r}: must be one of {', '.join(map(repr, ORDERS))}")
+    stack_seeds = data.get("stack_seeds", True)
+    if not isinstance(stack_seeds, bool):
+        _fail(source, f"stack_seeds = {stack_seeds!r}: must be true or false")
     sets = _override_sets(source, data.get("overrides", {}))
     _check_overrides(source, envs, sets)
 
@@ -350,7 +362,7 @@ def load_sweep(
         check_options(source, "evaluate", evaluate, _SWEEP_EVAL_FLAGS)
     return Sweep(
         name=name, out=Path(out_dir), agents=agents, envs=envs, seeds=seeds, overrides=sets,
-        train=train, evaluate=evaluate, eval_envs=eval_envs, source=path, order=order,
+        train=train, evaluate=evaluate, eval_envs=eval_envs, source=path, order=order, stack_seeds=stack_seeds,
     )
 
 
@@ -718,60 +730,140 @@ def execute_run(plan: RunPlan, stop: threading.Event | None = None) -> RunOutcom
     A stop request (``stop`` set, or KeyboardInterrupt) kills the run's processes
     and gives ``interrupted``; the run keeps its last checkpoint for a rerun.
     """
+    return execute_group([plan], stop)[0]
+
+
+def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None) -> list[RunOutcome]:
+    """:func:`execute_run` for the runs of one cell (one env, override set and agent; several seeds).
+
+    The runs that need training train in one process, stacked (``train --seeds``
+    for new runs, ``train --resume A B ..`` for stopped ones), which is each
+    run's solo result in less time; then each is evaluated in its own process.
+    A run that ends short of its epochs gets its own ``failed.json``; the others
+    are unaffected. Outcomes come in the order of ``plans``.
+    """
     start = time.monotonic()
-    run_dir, name = plan.run_dir, plan.run.name
-    command = list(plan.command) if plan.command is not None else default_command()
-    env = child_env(plan.threads)
-    log_base = plan.log_dir / name
+    outcomes: dict[str, RunOutcome] = {}
+    actions: dict[str, str] = {}
+    fresh: list[RunPlan] = []
+    stopped: list[RunPlan] = []
+    ready: list[RunPlan] = []
+    first = plans[0]
+    command = list(first.command) if first.command is not None else default_command()
+    env = child_env(first.threads)
     try:
-        check_run_folder(run_dir, plan.run, plan.train_options)
-        state = run_state(run_dir, plan.epochs, plan.eval_envs)
-        if state == "failed":
-            if not plan.retry_failed:
-                return RunOutcome(name, "skipped-failed", error=_failure_message(run_dir), action="failed")
-            (run_dir / "failed.json").unlink()
-            state = run_state(run_dir, plan.epochs, plan.eval_envs)
-        if state == "done":
-            return RunOutcome(name, "skipped", action="done")
-        action = state
-        if state in ("new", "restart", "resume"):
-            if state == "restart":
-                # stopped before its config was written; the trainer takes an empty
-                # folder and refuses one with files (reported as a failure)
-                _remove_empty_dirs(run_dir)
-            if state == "resume":
-                argv = [*command, "train", "--resume", str(run_dir), *plan.resume_argv]
-            else:
-                run_dir.parent.mkdir(parents=True, exist_ok=True)
-                argv = [
-                    *command, "train", "--env", plan.run.env_id, "--agent", plan.run.agent,
-                    "--seed", str(plan.run.seed), "--out", str(run_dir),
-                    *_set_argv(plan.run.overrides), *plan.train_argv,
-                ]
-            rc, tail = _run_process(argv, log_base.with_name(log_base.name + ".train"), env, stop)
-            if rc != 0:
-                _record_failure(run_dir, argv, rc, tail, f"train exited with code {rc}")
-                return RunOutcome(name, "failed", time.monotonic() - start, f"train exited with code {rc}", action)
-            got = min(progress_epochs(run_dir), checkpoint_epoch(run_dir))
-            if got < plan.epochs:
-                msg = f"train exited 0 but the run has {got} of {plan.epochs} epochs"
-                _record_failure(run_dir, argv, rc, tail, msg)
-                return RunOutcome(name, "failed", time.monotonic() - start, msg, action)
-        for eval_env in plan.eval_envs:
-            if (run_dir / "eval" / eval_env / "episodes.csv").exists():
+        for plan in plans:
+            name, run_dir = plan.run.name, plan.run_dir
+            try:
+                check_run_folder(run_dir, plan.run, plan.train_options)
+                state = run_state(run_dir, plan.epochs, plan.eval_envs)
+                if state == "failed":
+                    if not plan.retry_failed:
+                        outcomes[name] = RunOutcome(name, "skipped-failed", error=_failure_message(run_dir),
+                                                    action="failed")
+                        continue
+                    (run_dir / "failed.json").unlink()
+                    state = run_state(run_dir, plan.epochs, plan.eval_envs)
+            except (ValueError, OSError, RuntimeError) as err:
+                # a folder we must not touch, a disk error: the sweep reports it and goes on
+                outcomes[name] = RunOutcome(name, "failed", time.monotonic() - start, str(err))
                 continue
-            argv = [*command, "evaluate", str(run_dir), "--env", eval_env, *(plan.eval_argv or ())]
-            rc, tail = _run_process(argv, log_base.with_name(f"{log_base.name}.evaluate-{eval_env}"), env, stop)
-            if rc != 0 or not (run_dir / "eval" / eval_env / "episodes.csv").exists():
-                msg = f"evaluate on {eval_env} exited with code {rc}" + ("" if rc else " without episodes.csv")
-                _record_failure(run_dir, argv, rc, tail, msg)
-                return RunOutcome(name, "failed", time.monotonic() - start, msg, action)
-        return RunOutcome(name, "done", time.monotonic() - start, action=action)
+            actions[name] = state
+            if state == "done":
+                outcomes[name] = RunOutcome(name, "skipped", action="done")
+            elif state == "resume":
+                stopped.append(plan)
+            elif state in ("new", "restart"):
+                if state == "restart":
+                    # stopped before its config was written; the trainer takes an empty
+                    # folder and refuses one with files (reported as a failure)
+                    _remove_empty_dirs(run_dir)
+                run_dir.parent.mkdir(parents=True, exist_ok=True)
+                fresh.append(plan)
+            else:
+                ready.append(plan)
+        for group, argv in ((fresh, _train_argv(command, fresh)), (stopped, _resume_argv(command, stopped))):
+            if not group:
+                continue
+            rc, tail = _run_process(argv, _log_base(group).with_name(_log_base(group).name + ".train"), env, stop)
+            for plan in group:
+                got = min(progress_epochs(plan.run_dir), checkpoint_epoch(plan.run_dir))
+                if got >= plan.epochs:
+                    ready.append(plan)
+                    continue
+                msg = f"train exited with code {rc}" if rc else \
+                    f"train exited 0 but the run has {got} of {plan.epochs} epochs"
+                _record_failure(plan.run_dir, argv, rc, tail, msg)
+                outcomes[plan.run.name] = RunOutcome(plan.run.name, "failed", time.monotonic() - start, msg,
+                                                     actions[plan.run.name])
+        for plan in sorted(ready, key=plans.index):
+            outcomes[plan.run.name] = _evaluate(plan, command, env, stop, start, actions[plan.run.name])
     except (_Stopped, KeyboardInterrupt):
-        return RunOutcome(name, "interrupted", time.monotonic() - start)
+        for plan in plans:
+            outcomes.setdefault(plan.run.name, RunOutcome(plan.run.name, "interrupted", time.monotonic() - start))
     except (ValueError, OSError, RuntimeError) as err:
-        # a folder we must not touch, a disk error: the sweep reports it and goes on
-        return RunOutcome(name, "failed", time.monotonic() - start, str(err))
+        for plan in plans:
+            outcomes.setdefault(plan.run.name, RunOutcome(plan.run.name, "failed", time.monotonic() - start,
+                                                          str(err)))
+    return [outcomes[plan.run.name] for plan in plans]
+
+
+def _train_argv(command: list[str], plans: Sequence[RunPlan]) -> list[str]:
+    """The train command of new runs of one cell: ``--seed`` for one, ``--seeds`` (stacked) for several."""
+    if not plans:
+        return []
+    run = plans[0].run
+    if len(plans) == 1:
+        where = ["--seed", str(run.seed), "--out", str(plans[0].run_dir)]
+    else:
+        pattern = plans[0].run_dir.parent / "seed-{seed}"
+        if any(pattern.with_name(f"seed-{p.run.seed}") != p.run_dir for p in plans):
+            raise ValueError("stacked runs must share one folder, seed-S per seed")  # run_name's layout
+        where = ["--seeds", ",".join(str(p.run.seed) for p in plans), "--out", str(pattern)]
+    return [*command, "train", "--env", run.env_id, "--agent", run.agent, *where, *_set_argv(run.overrides),
+            *plans[0].train_argv]
+
+
+def _resume_argv(command: list[str], plans: Sequence[RunPlan]) -> list[str]:
+    """The command that resumes stopped runs of one cell together."""
+    if not plans:
+        return []
+    return [*command, "train", "--resume", *(str(p.run_dir) for p in plans), *plans[0].resume_argv]
+
+
+def _log_base(plans: Sequence[RunPlan]) -> Path:
+    """``logs/<run>`` for one run; ``logs/<cell>/seeds-0-1-2`` for a stacked group."""
+    if len(plans) == 1:
+        return plans[0].log_dir / plans[0].run.name
+    cell = plans[0].run.name.rsplit("/", 1)[0]
+    return plans[0].log_dir / cell / ("seeds-" + "-".join(str(p.run.seed) for p in plans))
+
+
+def _evaluate(plan: RunPlan, command: list[str], env: dict, stop, start: float, action: str) -> RunOutcome:
+    """Evaluate a trained run on each of its eval envs (those without episodes.csv)."""
+    run_dir, name = plan.run_dir, plan.run.name
+    log_base = plan.log_dir / name
+    for eval_env in plan.eval_envs:
+        if (run_dir / "eval" / eval_env / "episodes.csv").exists():
+            continue
+        argv = [*command, "evaluate", str(run_dir), "--env", eval_env, *(plan.eval_argv or ())]
+        rc, tail = _run_process(argv, log_base.with_name(f"{log_base.name}.evaluate-{eval_env}"), env, stop)
+        if rc != 0 or not (run_dir / "eval" / eval_env / "episodes.csv").exists():
+            msg = f"evaluate on {eval_env} exited with code {rc}" + ("" if rc else " without episodes.csv")
+            _record_failure(run_dir, argv, rc, tail, msg)
+            return RunOutcome(name, "failed", time.monotonic() - start, msg, action)
+    return RunOutcome(name, "done", time.monotonic() - start, action=action)
+
+
+def group_plans(plans: Sequence[RunPlan], stack: bool) -> list[list[RunPlan]]:
+    """The plans of each cell (env, override set, agent) together, in order of first appearance;
+    one plan per group when ``stack`` is off."""
+    if not stack:
+        return [[plan] for plan in plans]
+    groups: dict[str, list[RunPlan]] = {}
+    for plan in plans:
+        groups.setdefault(plan.run.name.rsplit("/", 1)[0], []).append(plan)
+    return list(groups.values())
 
 
 def _failure_message(run_dir: Path) -> str:
@@ -798,33 +890,35 @@ def threads_per_run(workers: int, cpus: int | None = None) -> int:
 Callback = Callable[[RunOutcome], None]
 
 
-def run_local(plans: Sequence[RunPlan], workers: int, on_done: Callback, stop: threading.Event) -> None:
-    """Run ``plans`` on a local pool of ``workers`` slots, one process per run.
+def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callback, stop: threading.Event) -> None:
+    """Run the groups of :func:`group_plans` on a local pool of ``workers`` slots.
 
-    Each slot is a thread that starts its run's process and waits on it, so a
+    Each slot is a thread that starts its group's processes and waits on them, so a
     stop (``stop`` set, e.g. by a signal) reaches every running process at once.
-    ``on_done`` gets each outcome, also those of runs a stop interrupted.
+    ``on_done`` gets each run's outcome, also those of runs a stop interrupted.
     """
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="sweep-run")
 
-    def job(plan: RunPlan) -> RunOutcome:
+    def job(group: Sequence[RunPlan]) -> list[RunOutcome]:
         if stop.is_set():
-            return RunOutcome(plan.run.name, "interrupted")
-        return execute_run(plan, stop)
+            return [RunOutcome(plan.run.name, "interrupted") for plan in group]
+        return execute_group(group, stop)
 
-    pending = {pool.submit(job, plan) for plan in plans}
+    pending = {pool.submit(job, group) for group in groups}
     try:
         while pending:
             finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
             for fut in finished:
-                on_done(fut.result())
+                for outcome in fut.result():
+                    on_done(outcome)
     finally:
         # on the way out by an exception (a signal): running runs kill their processes
         stop.set()
         pool.shutdown(wait=True, cancel_futures=True)
         for fut in pending:
             if fut.done() and not fut.cancelled():
-                on_done(fut.result())
+                for outcome in fut.result():
+                    on_done(outcome)
 
 
 def _import_ray():
@@ -835,19 +929,19 @@ def _import_ray():
     return ray
 
 
-def _ray_execute(plan: RunPlan) -> RunOutcome:
-    return execute_run(plan, None)
+def _ray_execute(group: Sequence[RunPlan]) -> list[RunOutcome]:
+    return execute_group(group, None)
 
 
 def run_ray(
-    plans: Sequence[RunPlan],
+    groups: Sequence[Sequence[RunPlan]],
     workers: int | None,
     threads: int,
     on_done: Callback,
     stop: threading.Event,
     address: str | None = None,
 ) -> None:
-    """Run ``plans`` as Ray tasks, each declaring ``num_cpus=threads``.
+    """Run the groups of :func:`group_plans` as Ray tasks, each declaring ``num_cpus=threads``.
 
     Without ``address`` a local Ray instance with ``workers * threads`` CPUs is
     started (and shut down at the end); with it, the sweep joins that cluster,
@@ -863,18 +957,18 @@ def run_ray(
     else:
         ray.init(address=address, log_to_driver=False, configure_logging=False)
     remote = ray.remote(num_cpus=threads, max_retries=0)(_ray_execute)
-    queue = list(plans)
+    queue = [list(group) for group in groups]
     limit = workers if workers and not own else len(queue)
     in_flight: dict = {}
     try:
         while queue or in_flight:
             while queue and len(in_flight) < limit:
-                plan = queue.pop(0)
-                in_flight[remote.remote(plan)] = plan
+                group = queue.pop(0)
+                in_flight[remote.remote(group)] = group
             ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=0.5)
             for ref in ready:
-                plan = in_flight.pop(ref)
-                on_done(_ray_outcome(ray, ref, plan))
+                for outcome in _ray_outcomes(ray, ref, in_flight.pop(ref)):
+                    on_done(outcome)
             if stop.is_set():
                 raise KeyboardInterrupt
     except BaseException:
@@ -886,19 +980,20 @@ def run_ray(
         while in_flight and time.monotonic() < deadline:
             ready, _ = ray.wait(list(in_flight), num_returns=len(in_flight), timeout=0.5)
             for ref in ready:
-                on_done(_ray_outcome(ray, ref, in_flight.pop(ref)))
+                for outcome in _ray_outcomes(ray, ref, in_flight.pop(ref)):
+                    on_done(outcome)
         raise
     finally:
         ray.shutdown()
 
 
-def _ray_outcome(ray, ref, plan: RunPlan) -> RunOutcome:
+def _ray_outcomes(ray, ref, group: Sequence[RunPlan]) -> list[RunOutcome]:
     try:
         return ray.get(ref)
     except ray.exceptions.TaskCancelledError:
-        return RunOutcome(plan.run.name, "interrupted")
+        return [RunOutcome(plan.run.name, "interrupted") for plan in group]
     except ray.exceptions.RayError as err:
-        return RunOutcome(plan.run.name, "failed", error=f"ray task failed: {err}")
+        return [RunOutcome(plan.run.name, "failed", error=f"ray task failed: {err}") for plan in group]
 
 
 # ------------------------------------------------------------------- the whole sweep
@@ -1047,11 +1142,12 @@ def run_sweep(
         bar.set_postfix(done=counts.get("done", 0), skipped=counts.get("skipped", 0),
                         failed=counts.get("failed", 0) + counts.get("skipped-failed", 0))
 
+    groups = group_plans(plans, sweep.stack_seeds)
     try:
         if backend == "local":
-            run_local(plans, min(pool, max(1, len(plans))), on_done, stop)
+            run_local(groups, min(pool, max(1, len(groups))), on_done, stop)
         else:
-            run_ray(plans, pool if address is None else workers, threads, on_done, stop, address)
+            run_ray(groups, pool if address is None else workers, threads, on_done, stop, address)
     finally:
         bar.close()
         write_index(sweep, outcomes)

@@ -469,7 +469,8 @@ def train_seeds(
 
     Args:
         seeds: distinct run seeds.
-        out: the folder that holds ``AGENT-seedS`` for each seed S; default:
+        out: the folder that holds ``AGENT-seedS`` for each seed S, or a path
+            with ``{seed}`` in it (e.g. ``runs/x/seed-{seed}``); default:
             :func:`default_run_dir` of each.
         on_epoch: called with (run folder, epoch, progress row) after each saved epoch.
         The other arguments are :func:`train`'s.
@@ -481,6 +482,8 @@ def train_seeds(
     seeds = check_seeds(seeds)
     if out is None:
         run_dirs = [default_run_dir(env_id, agent, s) for s in seeds]
+    elif "{seed}" in str(out):
+        run_dirs = [Path(str(out).replace("{seed}", str(s))) for s in seeds]
     else:
         run_dirs = [Path(out) / f"{agent}-seed{s}" for s in seeds]
     return _train_runs(env_id, agent, seeds, run_dirs, config=config, model_options=model_options,

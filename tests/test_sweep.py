@@ -18,7 +18,9 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
+from imanet_sumo import runs
 from imanet_sumo import sweep as sw
 
 EPOCHS = 4
@@ -101,6 +103,38 @@ def test_local_sweep_finishes_every_run_and_aggregates(reference):
     assert again.counts == {"skipped": 4}
 
 
+def test_stacked_seeds_give_the_solo_runs_and_a_failing_seed_fails_alone(reference, tmp_path):
+    ref_spec, _ = reference  # stacked: each cell's two seeds trained in one process
+    for cell in ("predator-prey-small/nc", "predator-prey-small/imanet"):
+        log = (ref_spec.out / "logs" / cell / "seeds-0-1.train.stdout").read_text()
+        assert "--seeds 0,1" in log.splitlines()[0]
+    solo = sw.load_sweep(write_sweep(tmp_path, TINY.replace("seeds = [0, 1]", "seeds = [0, 1]\nstack_seeds = false")))
+    assert sw.run_sweep(solo, workers=2, progress=False).counts == {"done": 4}
+    assert not (solo.out / "logs" / "predator-prey-small" / "nc" / "seeds-0-1.train.stdout").exists()
+    for name in NAMES:
+        assert results(solo.out, name) == results(ref_spec.out, name), name
+        ours, theirs = (runs.load_checkpoint(out / name, "last")["model"] for out in (solo.out, ref_spec.out))
+        assert all(torch.equal(ours[k], theirs[k]) for k in ours)
+
+    # A stopped group with one seed's checkpoint damaged: that seed fails, the other finishes.
+    text = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').split("[evaluate]")[0]
+    short = sw.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 1"), "short.toml"),
+                          out=tmp_path / "group")
+    assert sw.run_sweep(short, workers=1, progress=False).counts == {"done": 2}
+    runs.checkpoint_path(tmp_path / "group" / "predator-prey-small/nc/seed-0", "last").write_bytes(b"damaged")
+    longer = sw.load_sweep(write_sweep(tmp_path, text, "longer.toml"), out=tmp_path / "group")
+    result = sw.run_sweep(longer, workers=1, progress=False)
+    assert result.counts == {"done": 1, "failed": 1}, result.summary()
+    record = json.loads((tmp_path / "group" / "predator-prey-small/nc/seed-0" / "failed.json").read_text())
+    assert "--resume" in record["command"] and "cannot be loaded" in record["stderr_tail"]
+    assert sw.progress_epochs(tmp_path / "group" / "predator-prey-small/nc/seed-1") == EPOCHS
+
+
+def test_stack_seeds_must_be_a_bool(tmp_path):
+    with pytest.raises(ValueError, match="stack_seeds = 'yes'"):
+        sw.load_sweep(write_sweep(tmp_path, TINY.replace("seeds = [0, 1]", 'seeds = [0, 1]\nstack_seeds = "yes"')))
+
+
 def _sweep_processes(marker: str) -> list[int]:
     """Pids of live processes whose command line mentions ``marker``."""
     pids = []
@@ -161,7 +195,9 @@ def test_failed_run_is_recorded_and_the_others_go_on(tmp_path, monkeypatch):
     wrapper = tmp_path / "wrapper.py"
     wrapper.write_text(FAILING_WRAPPER)
     text = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').replace("seeds = [0, 1]", "seeds = [0, 1, 2]")
-    text = text.replace(f"epochs = {EPOCHS}", "epochs = 2").split("[evaluate]")[0]
+    # One process per run: a crash of a stacked group's process would take all its seeds.
+    text = text.replace(f"epochs = {EPOCHS}", "epochs = 2").split("[evaluate]")[0].replace(
+        "seeds = [0, 1, 2]", "seeds = [0, 1, 2]\nstack_seeds = false")
     spec = sw.load_sweep(write_sweep(tmp_path, text))
     command = [sys.executable, str(wrapper)]
     monkeypatch.setenv("SWEEP_TEST_FAIL", "1")

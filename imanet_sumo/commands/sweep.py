@@ -61,6 +61,8 @@ def _dry_run(spec, args) -> int:
     runs = spec.runs()
     print(f"{spec.name}: {len(runs)} runs into {spec.out} ({args.backend}, {workers} workers, "
           f"{sw.run_threads(spec, workers)} threads each, {spec.epochs} epochs)")
+    if spec.stack_seeds:
+        print("  the seeds of each env x overrides x agent cell train in one process, stacked")
     for run in runs:
         run_dir = spec.out / run.name
         state = sw.run_state(run_dir, spec.epochs, spec.eval_envs_of(run))
