@@ -16,6 +16,13 @@ torch's FLOP counter) over its time, against a plain ``torch.mm`` of the
 LSTM's input shape in the same process, the CPU's practical limit.
 
     .venv/bin/python benchmarks/train_throughput.py [--updates 6] [--stack 1 2 5] [--envs ...] [--agents ...]
+
+With ``--estimate SWEEP.toml ...`` it instead times every cell (env x agent) of
+those sweep files, solo and stacked with the file's seeds, and prints what the
+files cost at their full length: core-hours, and hours on ``--cores`` cores
+(cells spread over the cores, the way ``imanet-sumo sweep --workers`` does).
+
+    .venv/bin/python benchmarks/train_throughput.py --estimate sweeps/paper-*.toml --cores 2
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ ENVS = ("grid-junction-easy", "grid-junction-hard", "predator-prey-large", "sumo
 class Case:
     """K seeds of one agent on one env, stacked, with their optimizer: one update at a time."""
 
-    def __init__(self, env_id: str, agent: str, stack: int, config: TrainConfig):
+    def __init__(self, env_id: str, agent: str, stack: int, config: TrainConfig, device: str = "cpu"):
         probe = make_batch_env(env_id, num_envs=1)
         max_steps = probe.max_steps
         probe.close()
@@ -46,7 +53,7 @@ class Case:
         for seed in range(stack):
             torch.manual_seed(seed)
             models.append(build_agent(agent, self.env.obs_dim, self.env.n_actions))
-        self.model = stack_agents(models)
+        self.model = stack_agents(models).to(device)
         self.optimizer = torch.optim.RMSprop(self.model.parameters(), lr=config.lr, alpha=config.rmsprop_alpha,
                                              eps=config.rmsprop_eps)
         self.config, self.mode, self.stack = config, resolve_reward_mode(config.reward_mode, agent), stack
@@ -109,6 +116,50 @@ def matmul_gflops(env_id: str, agent: str, config: TrainConfig) -> tuple[float, 
     return flops / (matmul_us * 1e-6) / 1e9, plain / 1e9
 
 
+def estimate(files: list[str], updates: int, cores: int) -> None:
+    """Time each cell of the sweep files (solo and stacked) and print the cost of the files at full length."""
+    from imanet_sumo.sweep import load_sweep
+
+    print(f"{'sweep':<24}{'env':<24}{'agent':<9}{'K':>3}{'steps/run':>11}{'solo/s':>9}{'stack/s':>9}"
+          f"{'solo h':>9}{'stack h':>9}")
+    totals = {"solo": 0.0, "stack": 0.0}
+    cells: list[float] = []
+    for path in files:
+        sweep = load_sweep(path)
+        if sweep.overrides != ({},):
+            raise SystemExit(f"{path}: override sweeps are not estimated")
+        options = {k: v for k, v in sweep.train.items() if k in ("updates_per_epoch", "batch_size", "num_envs")}
+        config = TrainConfig(**options)
+        k = len(sweep.seeds)
+        for env_id in sweep.envs:
+            for agent in sweep.agents:
+                rates, per_update = {}, 0.0
+                for stack in (1, k):
+                    case = Case(env_id, agent, stack, config)
+                    try:
+                        case.run_update(timed=False)
+                        for _ in range(updates):
+                            case.run_update()
+                    finally:
+                        case.close()
+                    rates[stack] = case.steps / case.cpu
+                    per_update = case.steps / (updates * stack)  # a seed's env steps per update
+                steps = per_update * config.updates_per_epoch * sweep.epochs
+                solo_h, stack_h = k * steps / rates[1] / 3600, k * steps / rates[k] / 3600
+                totals["solo"] += solo_h
+                totals["stack"] += stack_h
+                cells.append(stack_h)
+                print(f"{sweep.name:<24}{env_id:<24}{agent:<9}{k:>3}{steps:>11.3g}{rates[1]:>9.0f}{rates[k]:>9.0f}"
+                      f"{solo_h:>9.2f}{stack_h:>9.2f}", flush=True)
+    # cells to the least loaded core, longest first: what a pool of `cores` workers does at best
+    load = [0.0] * cores
+    for hours in sorted(cells, reverse=True):
+        load[load.index(min(load))] += hours
+    print(f"total: {totals['solo']:.1f} core-hours solo, {totals['stack']:.1f} stacked "
+          f"({totals['solo'] / totals['stack']:.2f}x); on {cores} cores: {totals['solo'] / cores:.1f} h solo, "
+          f"{max(load):.1f} h stacked (longest core)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=6, help="timed updates per case, after one warm-up (default: 6)")
@@ -117,8 +168,15 @@ def main() -> None:
     parser.add_argument("--envs", nargs="+", default=list(ENVS), help=f"env ids (default: {' '.join(ENVS)})")
     parser.add_argument("--agents", nargs="+", default=list(AGENTS), help="agents (default: all)")
     parser.add_argument("--no-gflops", action="store_true", help="skip the matmul GFLOP/s lines")
+    parser.add_argument("--estimate", nargs="+", metavar="SWEEP.toml", help="estimate these sweep files instead")
+    parser.add_argument("--cores", type=int, default=2, help="cores for --estimate (default: 2)")
+    parser.add_argument("--device", default="cpu", help="cpu, or cuda where a GPU exists: the GPU's figures "
+                        "(times are then this process's CPU seconds plus the GPU waits they include)")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.estimate:
+        estimate(args.estimate, args.updates, args.cores)
+        return
     config = TrainConfig(batch_size=args.batch_size)
     print(f"torch {torch.__version__}, 1 thread, batch {args.batch_size} env steps per seed, "
           f"{args.updates} updates per case; env steps per CPU second, summed over the K seeds")
@@ -128,7 +186,7 @@ def main() -> None:
             solo = None
             for k in sorted(set([1, *args.stack])):
                 # One case at a time: a process holds one libsumo simulation.
-                case = Case(env_id, agent, k, config)
+                case = Case(env_id, agent, k, config, args.device)
                 try:
                     case.run_update(timed=False)  # warm-up: allocators and caches
                     for _ in range(args.updates):
@@ -141,7 +199,7 @@ def main() -> None:
                 print(f"{env_id:<22}{agent:<9}{k:>3}{case.batch:>4}{rate:>10.0f}{rate / solo:>8.2f}x"
                       f"{t['env'] / case.cpu:>7.0%}{t['forward'] / case.cpu:>9.0%}{t['update'] / case.cpu:>8.0%}",
                       flush=True)
-            if not args.no_gflops:
+            if not args.no_gflops and args.device == "cpu":
                 inside, plain = matmul_gflops(env_id, agent, config)
                 print(f"{'':<31}matmuls in a solo update: {inside:.0f} GFLOP/s; plain torch.mm: {plain:.0f} GFLOP/s "
                       f"({inside / plain:.0%})")

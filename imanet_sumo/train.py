@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import re
 import sys
 import time
 from dataclasses import asdict, dataclass, field, fields
@@ -65,6 +67,9 @@ class TrainConfig:
         "normalise advantages over the live entries of each batch (mean 0, std 1), so the entropy "
         "weight means the same on every task")})
     threads: int = field(default=1, metadata={"help": "torch CPU threads (1 keeps runs bit-for-bit repeatable)"})
+    device: str = field(default="cpu", metadata={"help": (
+        "where the model runs: cpu, or cuda / cuda:N where torch sees a GPU (a run repeats bit for bit on the "
+        "same kind of device; CPU and GPU runs of one seed differ in rounding)")})
 
     def __post_init__(self) -> None:
         check_int("epochs", self.epochs, 1)
@@ -83,6 +88,22 @@ class TrainConfig:
             raise ValueError(f"reward_mode={self.reward_mode!r}: must be auto, individual or team")
         if not isinstance(self.normalize_advantages, bool):
             raise ValueError(f"normalize_advantages={self.normalize_advantages!r}: must be true or false")
+        check_device(self.device)
+
+
+def check_device(device: Any) -> torch.device:
+    """``device`` as a torch device: cpu, or a CUDA GPU that torch can see; a ValueError says why not."""
+    if not isinstance(device, str) or not re.fullmatch(r"cpu|cuda(:\d+)?", device):
+        raise ValueError(f"device={device!r}: must be cpu, cuda or cuda:N")
+    if device.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise ValueError(f"device={device!r}: torch sees no CUDA GPU here (torch {torch.__version__}, "
+                             f"torch.cuda.is_available() is False); use --device cpu")
+        index = int(device.partition(":")[2] or 0)
+        if index >= torch.cuda.device_count():
+            raise ValueError(f"device={device!r}: torch sees {torch.cuda.device_count()} GPU(s), cuda:0 to "
+                             f"cuda:{torch.cuda.device_count() - 1}")
+    return torch.device(device)
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -204,6 +225,7 @@ def run_rounds(
         except Exception as err:  # one seed's bad numbers must not take the others down
             raise MemberError(k, err) from err
 
+    device = next(model.parameters()).device
     tick = time.perf_counter()
     if stack == 1:
         obs, alive = member(0, lambda: env.reset(seed=env_seeds[0]))
@@ -222,12 +244,13 @@ def run_rounds(
     env_steps = {k: 0 for k in playing}
     for t in range(env.max_steps):
         tick = time.perf_counter()
-        alive_t = torch.from_numpy(np.asarray(alive, dtype=bool))
-        logits, value, state, info = model(torch.from_numpy(np.asarray(obs, dtype=np.float32)), state, alive_t)
+        alive_t = torch.from_numpy(np.asarray(alive, dtype=bool)).to(device)
+        obs_t = torch.from_numpy(np.asarray(obs, dtype=np.float32)).to(device)
+        logits, value, state, info = model(obs_t, state, alive_t)
         if stack == 1:
             actions = member(0, lambda: select_actions(logits, greedy, generators[0]))
         else:
-            actions = torch.zeros(env.num_envs, n_agents, dtype=torch.long)
+            actions = torch.zeros(env.num_envs, n_agents, dtype=torch.long, device=device)
             for k in running:
                 rows = slice(k * batch, (k + 1) * batch)
                 actions[rows] = member(k, lambda k=k, rows=rows: select_actions(logits[rows], greedy, generators[k]))
@@ -241,13 +264,13 @@ def run_rounds(
         mid = time.perf_counter()
         for k in running:
             env_steps[k] += int((~done[k * batch:(k + 1) * batch]).sum())
-        res = member(0, lambda: env.step(actions.numpy().astype(np.int64))) if stack == 1 else \
-            env.step(actions.numpy().astype(np.int64))
+        actions_np = actions.cpu().numpy().astype(np.int64)
+        res = member(0, lambda: env.step(actions_np)) if stack == 1 else env.step(actions_np)
         if timers is not None:
             now = time.perf_counter()
             timers["forward"] = timers.get("forward", 0.0) + mid - tick
             timers["env"] = timers.get("env", 0.0) + now - mid
-        rews.append(torch.from_numpy(np.asarray(res.rewards, dtype=np.float32)))
+        rews.append(torch.from_numpy(np.asarray(res.rewards, dtype=np.float32)).to(device))
         _collect_infos(res.infos, episodes, extras)
         obs, alive, done = res.obs, res.alive, np.asarray(res.done, dtype=bool)
         for k in list(running):
@@ -327,7 +350,9 @@ def collect_batches(
     Seed k's rounds are seeded from (seeds[k], epochs[k], update, round) as in a
     solo run; a seed that has its batch sits out the group's later rounds.
     """
-    generators = [torch.Generator().manual_seed(derive_seed(s, e, update, 1_000_003)) for s, e in zip(seeds, epochs)]
+    device = next(model.parameters()).device
+    generators = [torch.Generator(device=device).manual_seed(derive_seed(s, e, update, 1_000_003))
+                  for s, e in zip(seeds, epochs)]
     rollouts: list[list[Rollout]] = [[] for _ in seeds]
     steps = [0] * len(seeds)
     while any(n < config.batch_size for n in steps):
@@ -375,7 +400,10 @@ def default_run_dir(env_id: str, agent: str, seed: int) -> Path:
     return Path("runs") / env_id / f"{agent}-seed{seed}"
 
 
-def _setup_torch(seed: int, threads: int) -> None:
+def _setup_torch(seed: int, threads: int, device: str = "cpu") -> None:
+    if device.startswith("cuda"):
+        # cuBLAS is deterministic only with a fixed workspace; it must be set before CUDA starts.
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
     torch.set_num_threads(threads)
     torch.use_deterministic_algorithms(True)
     torch.manual_seed(seed)
@@ -507,7 +535,7 @@ def _train_runs(
         raise ValueError("two seeds would train into one run folder")
     for run_dir in run_dirs:
         runs.check_new_run_dir(run_dir)  # before any work, so a clash fails fast
-    _setup_torch(seeds[0], config.threads)
+    _setup_torch(seeds[0], config.threads, config.device)
     batch = num_envs_for(config, max_steps)
     env: BatchCore | None = make_batch_env(env_id, num_envs=batch * len(seeds), **overrides)
     try:
@@ -599,7 +627,7 @@ def resume_seeds(
         groups.setdefault(json.dumps([shared, member.start], sort_keys=True, default=str), []).append(member)
     for group in groups.values():
         config = _config_of(group[0].run_config)
-        _setup_torch(group[0].seed, config.threads)
+        _setup_torch(group[0].seed, config.threads, config.device)
         failed.update(_run_group(group, config, progress=progress, on_epoch=on_epoch))
     return GroupResult([p for p in paths if p not in failed], failed)
 
@@ -672,7 +700,7 @@ def _stacked(members: list[_Member], config: TrainConfig) -> tuple[BaseAgent, to
             model = build_agent(first["agent"], first["obs_dim"], first["n_actions"], **first["model"])
             model.load_state_dict(member.model_state)
             models.append(model)
-    model = stack_agents(models)
+    model = stack_agents(models).to(check_device(config.device))
     optimizer = _optimizer(model, config)
     if members[0].optimizer_state is not None:
         load_member_optimizer_states(optimizer, model, [m.optimizer_state for m in members])  # type: ignore[misc]

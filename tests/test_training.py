@@ -447,3 +447,17 @@ def test_recorded_attention_goes_to_disk_batch_by_batch(tmp_path):
     for key in ("attention", "alive", "cells"):
         np.testing.assert_array_equal(np.load(tmp_path / f"{key}.npy")[:50], in_memory[key])
     assert on_disk["metrics"][:50] == in_memory["metrics"]
+
+
+def test_device_option_is_checked_and_recorded(tmp_path):
+    for bad, match in (("gpu", "must be cpu, cuda or cuda:N"), (3, "must be cpu"), ("cuda:x", "must be cpu")):
+        with pytest.raises(ValueError, match=match):
+            TrainConfig(device=bad)
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="sees no CUDA GPU"):
+            TrainConfig(device="cuda")
+    a = train("grid-junction-easy", "nc", seed=1, out=tmp_path / "a", config=TINY, progress=False)
+    b = train("grid-junction-easy", "nc", seed=1, out=tmp_path / "b", progress=False,
+              config=TrainConfig(**{**TINY.__dict__, "device": "cpu"}))
+    assert runs.load_config(a)["train"]["device"] == "cpu" and _progress(a) == _progress(b)
+    assert _same_weights(_weights(a), _weights(b))

@@ -72,7 +72,7 @@ class BaseAgent(nn.Module, abc.ABC):
 
     def initial_state(self, num_envs: int, n_agents: int) -> AgentState:
         """The all-zero state every agent starts an episode with."""
-        zeros = torch.zeros(num_envs, n_agents, self.hidden_size)
+        zeros = torch.zeros(num_envs, n_agents, self.hidden_size, device=self.policy_head.weight.device)
         return AgentState(zeros, zeros.clone())
 
     @abc.abstractmethod

@@ -132,10 +132,10 @@ def num_stacked(model: nn.Module) -> int:
 
 
 def member_state(model: nn.Module, k: int) -> dict[str, torch.Tensor]:
-    """Seed k's weights as the ``state_dict`` of its solo model."""
+    """Seed k's weights as the ``state_dict`` of its solo model, on the CPU."""
     if num_stacked(model) == 1:
-        return {name: value.clone() for name, value in model.state_dict().items()}
-    return {name: value[k].clone() for name, value in model.state_dict().items()}
+        return {name: value.detach().to("cpu", copy=True) for name, value in model.state_dict().items()}
+    return {name: value[k].detach().to("cpu", copy=True) for name, value in model.state_dict().items()}
 
 
 def load_member_states(model: nn.Module, states: list[dict[str, torch.Tensor]]) -> None:
@@ -158,14 +158,18 @@ def member_optimizer_state(optimizer: torch.optim.Optimizer, model: nn.Module, k
     step count) is the same for every seed and copied.
     """
     full = optimizer.state_dict()
-    if num_stacked(model) == 1:
-        return copy.deepcopy(full)
+    stacked = num_stacked(model) > 1
     shapes = [p.shape for p in model.parameters()]
-    state = {
-        index: {key: (value[k].clone() if torch.is_tensor(value) and value.shape == shapes[index] else
-                      copy.deepcopy(value)) for key, value in per_param.items()}
-        for index, per_param in full["state"].items()
-    }
+
+    def part(index: int, value: Any) -> Any:
+        if not torch.is_tensor(value):
+            return copy.deepcopy(value)
+        if stacked and value.shape == shapes[index]:
+            value = value[k]
+        return value.detach().to("cpu", copy=True)
+
+    state = {index: {key: part(index, value) for key, value in per_param.items()}
+             for index, per_param in full["state"].items()}
     return {"state": state, "param_groups": copy.deepcopy(full["param_groups"])}
 
 
