@@ -48,8 +48,8 @@ NETWORK_FAMILY = "sumo-intersection"
 RUN_COLUMNS = ("run", "run_name", "env_id", "family", "level", "scenario", "agent", "setting", "seed", "overrides")
 #: config["train"] keys that are not part of a run's setting: threads changes speed, not
 #: results; num_envs is derived from batch_size and the env's T_max, so it differs between
-#: envs of one sweep without being a choice.
-SETTING_IGNORED = ("threads", "num_envs")
+#: envs of one sweep without being a choice; the device changes rounding, not the experiment.
+SETTING_IGNORED = ("threads", "num_envs", "device")
 
 
 class BrokenRunWarning(UserWarning):
@@ -241,8 +241,12 @@ def _prepend(frame: pd.DataFrame, cols: dict[str, Any]) -> pd.DataFrame:
 
 
 def _settings(info: RunInfo) -> dict[str, Any]:
+    from imanet_sumo.agent_info import AGENT_INFO
+
     settings = {k: v for k, v in info.train.items() if k not in SETTING_IGNORED}
-    settings.update({(f"model.{k}" if k in settings else k): v for k, v in info.model.items()})
+    known = AGENT_INFO[info.agent].model_defaults if info.agent in AGENT_INFO else {}
+    model = {**known, **info.model}  # an option the config leaves out has its default value
+    settings.update({(f"model.{k}" if k in settings else k): v for k, v in model.items()})
     return settings
 
 

@@ -264,7 +264,8 @@ def run_rounds(
         mid = time.perf_counter()
         for k in running:
             env_steps[k] += int((~done[k * batch:(k + 1) * batch]).sum())
-        actions_np = actions.cpu().numpy().astype(np.int64)
+        state = model.after_actions(state, actions)  # e.g. IC3Net's choice to speak next step
+        actions_np = model.env_actions(actions).cpu().numpy().astype(np.int64)
         res = member(0, lambda: env.step(actions_np)) if stack == 1 else env.step(actions_np)
         if timers is not None:
             now = time.perf_counter()

@@ -18,10 +18,12 @@ def _model(name, **kw):
     return build_agent(name, D, A, hidden_size=H, **kw)
 
 
-def _random_state(batch, n, alive):
+def _random_state(batch, n, alive, gate=None):
     g = torch.Generator().manual_seed(1)
     h = torch.randn(batch, n, H, generator=g) * alive.unsqueeze(-1)
-    return AgentState(h, torch.randn(batch, n, H, generator=g) * alive.unsqueeze(-1))
+    # every agent speaks, so that IC3Net's channel is open in the tests of communication
+    return AgentState(h, torch.randn(batch, n, H, generator=g) * alive.unsqueeze(-1),
+                      torch.ones(batch, n) if gate is None else gate)
 
 
 @pytest.mark.parametrize("name", list(AGENTS))
@@ -30,11 +32,15 @@ def test_forward_shapes_and_dead_slots_zeroed(name):
     alive = torch.tensor([[True, True, False, True], [False, False, False, True]])
     obs = torch.randn(2, 4, D) * alive.unsqueeze(-1)
     logits, value, state, info = model(obs, _random_state(2, 4, alive), alive)
-    assert logits.shape == (2, 4, A) and value.shape == (2, 4)
+    # IC3Net draws an action and a gate together: 2A logits, the env gets the action.
+    choices = 2 * A if name == "ic3net" else A
+    assert logits.shape == (2, 4, choices) and value.shape == (2, 4)
+    drawn = torch.arange(2 * 4).view(2, 4) % choices
+    assert torch.equal(model.env_actions(drawn), drawn // 2 if name == "ic3net" else drawn)
     assert state.h.shape == state.s.shape == (2, 4, H)
     assert torch.all(state.h[~alive] == 0) and torch.all(state.s[~alive] == 0)
     assert torch.all(state.h[alive].abs().sum(-1) > 0)
-    if name == "imanet":
+    if model.has_attention:
         assert info["attention"].shape == (2, 4, 4)
     else:
         assert info["attention"] is None
@@ -49,12 +55,15 @@ def test_permuting_agents_permutes_outputs(name):
     state = _random_state(1, 5, alive)
     perm = torch.tensor([3, 0, 4, 2, 1])
     out = model(obs, state, alive)
-    out_p = model(obs[:, perm], AgentState(state.h[:, perm], state.s[:, perm]), alive[:, perm])
+    out_p = model(obs[:, perm], AgentState(state.h[:, perm], state.s[:, perm], state.gate[:, perm]), alive[:, perm])
     assert torch.allclose(out[0][:, perm], out_p[0], atol=1e-6)
     assert torch.allclose(out[1][:, perm], out_p[1], atol=1e-6)
 
 
-@pytest.mark.parametrize("name", ["commnet", "imanet"])
+COMMUNICATING = [name for name in AGENTS if name != "nc"]
+
+
+@pytest.mark.parametrize("name", COMMUNICATING)
 def test_dead_slot_content_never_reaches_live_agents(name):
     model = _model(name)
     alive = torch.tensor([[True, True, False]])
@@ -64,11 +73,11 @@ def test_dead_slot_content_never_reaches_live_agents(name):
     obs2, h2 = obs.clone(), state.h.clone()
     obs2[0, 2] += 5.0
     h2[0, 2] += 5.0
-    other = model(obs2, AgentState(h2, state.s), alive)[0]
+    other = model(obs2, state._replace(h=h2), alive)[0]
     assert torch.allclose(base[0, :2], other[0, :2])
 
 
-@pytest.mark.parametrize("name", ["commnet", "imanet"])
+@pytest.mark.parametrize("name", COMMUNICATING)
 def test_communication_changes_what_an_agent_does(name):
     # The other live agent's hidden state must matter (else there is no channel).
     model = _model(name)
@@ -78,7 +87,7 @@ def test_communication_changes_what_an_agent_does(name):
     h2 = state.h.clone()
     h2[0, 1] = -h2[0, 1] * 3.0
     a = model(obs, state, alive)[0][0, 0]
-    b = model(obs, AgentState(h2, state.s), alive)[0][0, 0]
+    b = model(obs, state._replace(h=h2), alive)[0][0, 0]
     assert not torch.allclose(a, b)
 
 
@@ -154,7 +163,80 @@ def test_registry_errors_and_options():
         build_agent("nc", D, A, scale_scores=True)
     with pytest.raises(ValueError, match="hidden_size=0"):
         build_agent("nc", D, A, hidden_size=0)
-    assert model_options("imanet") == {"hidden_size": 128, "scale_scores": False}
+    assert model_options("imanet") == {"hidden_size": 128, "scale_scores": False, "attention": "dot"}
+    assert model_options("tarmac") == {"hidden_size": 128, "comm_rounds": 1, "key_size": 16, "value_size": 32}
+    for bad, match in (({"comm_rounds": 0}, "comm_rounds=0"), ({"key_size": True}, "key_size=True")):
+        with pytest.raises(ValueError, match=match):
+            build_agent("tarmac", D, A, **bad)
+    with pytest.raises(ValueError, match="attention='soft'.*dot, uniform, qk"):
+        build_agent("imanet", D, A, attention="soft")
     model = _model("imanet")
     with pytest.raises(ValueError, match="observation size 7"):
         model(torch.zeros(1, 2, 7), model.initial_state(1, 2), torch.ones(1, 2, dtype=torch.bool))
+
+
+# ------------------------------------------------------------ IC3Net and TarMAC
+
+
+def test_ic3net_gate_silences_an_agent_and_is_drawn_with_the_action():
+    model = _model("ic3net")
+    alive = torch.ones(1, 2, dtype=torch.bool)
+    obs = torch.randn(1, 2, D)
+    silent = _random_state(1, 2, alive, gate=torch.tensor([[1.0, 0.0]]))
+    h2 = silent.h.clone()
+    h2[0, 1] *= -3.0  # agent 1 is silent: agent 0 cannot hear the change
+    assert torch.allclose(model(obs, silent, alive)[0][0, 0], model(obs, silent._replace(h=h2), alive)[0][0, 0])
+    speaking = silent._replace(gate=torch.ones(1, 2))
+    assert not torch.allclose(model(obs, speaking, alive)[0][0, 0],
+                              model(obs, speaking._replace(h=h2), alive)[0][0, 0])
+    # log p(a, g) = log pi(a) + log sigma(g): the pair's softmax factorises
+    logits, _, state, _ = model(obs, speaking, alive)
+    h = state.h
+    joint = torch.log_softmax(logits, -1).view(1, 2, A, 2)
+    want = torch.log_softmax(model.policy_head(h), -1).unsqueeze(-1) + torch.log_softmax(model.gate_head(h), -1).unsqueeze(-2)
+    assert torch.allclose(joint, want, atol=1e-6)
+    drawn = torch.tensor([[2 * 1 + 1, 2 * 2 + 0]])
+    assert torch.equal(model.env_actions(drawn), torch.tensor([[1, 2]]))
+    assert torch.equal(model.after_actions(state, drawn).gate, torch.tensor([[1.0, 0.0]]))
+    assert torch.equal(model.initial_state(3, 2).gate, torch.zeros(3, 2))
+
+
+def test_tarmac_attention_is_a_softmax_of_signatures_over_the_other_live_agents():
+    model = _model("tarmac")
+    alive = torch.tensor([[True, True, False, True], [True, False, False, False]])
+    h = torch.randn(2, 4, H)
+    comm, weights = model.communicate(h, alive)
+    assert comm.shape == (2, 4, 32)
+    scores = model.query(h[0]) @ model.key(h[0]).T / math.sqrt(16)
+    live = [0, 1, 3]
+    want = torch.softmax(scores[0, [1, 3]], -1)
+    assert torch.allclose(weights[0, 0, [1, 3]], want, atol=1e-6) and weights[0, 0, [0, 2]].abs().sum() == 0
+    assert torch.allclose(weights[0, live].sum(-1), torch.ones(3)) and weights[0, 2].abs().sum() == 0
+    assert weights[1].abs().sum() == 0 and comm[1].abs().sum() == 0  # a lone agent hears nothing
+    assert torch.allclose(comm[0, 0], want @ model.value(h[0])[[1, 3]], atol=1e-6)
+
+
+def test_tarmac_second_round_hears_the_first_rounds_states():
+    torch.manual_seed(0)
+    one = build_agent("tarmac", D, A, hidden_size=H)
+    two = build_agent("tarmac", D, A, hidden_size=H, comm_rounds=2)
+    two.load_state_dict(one.state_dict())
+    alive = torch.ones(1, 3, dtype=torch.bool)
+    obs, state = torch.randn(1, 3, D), _random_state(1, 3, alive)
+    out_one, out_two = one(obs, state, alive), two(obs, state, alive)
+    # round 2 = round 1 applied again to round 1's states
+    again = one(obs, out_one[2], alive)
+    assert torch.allclose(out_two[0], again[0], atol=1e-6) and not torch.allclose(out_one[0], out_two[0])
+
+
+def test_imanet_ablations_uniform_weights_and_qk_starting_as_the_paper():
+    alive = torch.tensor([[True, True, False, True]])
+    h = torch.randn(1, 4, H)
+    uniform = _model("imanet", attention="uniform")
+    w = uniform.attention_weights(h, alive)
+    assert torch.allclose(w[0, 0], torch.tensor([0.0, 0.5, 0.0, 0.5])) and w[0, 2].abs().sum() == 0
+    dot, qk = _model("imanet"), _model("imanet", attention="qk")
+    qk.load_state_dict({**qk.state_dict(), **dot.state_dict()})
+    assert torch.allclose(dot.attention_weights(h, alive), qk.attention_weights(h, alive), atol=1e-6)
+    assert dot.model_config() == {"hidden_size": H, "scale_scores": False}  # the paper's model: config as before
+    assert qk.model_config()["attention"] == "qk" and len(list(qk.parameters())) == len(list(dot.parameters())) + 2

@@ -251,9 +251,10 @@ def _random_success(env_id, episodes=300):
 
 
 @pytest.mark.slow
-def test_learns_predator_prey_small(tmp_path):
+@pytest.mark.parametrize("agent", ["imanet", "ic3net", "tarmac"])
+def test_learns_predator_prey_small(tmp_path, agent):
     # Random play: about 10% success in 19.4 steps (500 episodes).
-    run = train("predator-prey-small", "imanet", out=tmp_path / "r", config=TrainConfig(epochs=8), progress=False)
+    run = train("predator-prey-small", agent, out=tmp_path / "r", config=TrainConfig(epochs=8), progress=False)
     summary = evaluate(run, episodes=200, seed=10_000, checkpoint="last")
     random_success = _random_success("predator-prey-small")
     assert summary["metrics"]["success"]["mean"] >= random_success + 0.5

@@ -12,13 +12,17 @@ from typing import Any
 from imanet_sumo.agent_info import AGENT_INFO
 from imanet_sumo.agents.base import AgentState, BaseAgent
 from imanet_sumo.agents.commnet import CommNetAgent
+from imanet_sumo.agents.ic3net import IC3NetAgent
 from imanet_sumo.agents.imanet import IMANetAgent
 from imanet_sumo.agents.nc import NCAgent
+from imanet_sumo.agents.tarmac import TarMACAgent
 
 AGENTS: dict[str, type[BaseAgent]] = {
     "nc": NCAgent,
     "commnet": CommNetAgent,
     "imanet": IMANetAgent,
+    "ic3net": IC3NetAgent,
+    "tarmac": TarMACAgent,
 }
 
 if set(AGENTS) != set(AGENT_INFO):  # one table of agent facts: every model has its entry

@@ -25,10 +25,12 @@ from torch import nn
 
 
 class AgentState(NamedTuple):
-    """Recurrent state of every slot: hidden h and memory cell s, each [B, N, H]."""
+    """Recurrent state of every slot: hidden h and memory cell s, each [B, N, H]; ``gate``
+    [B, N] is IC3Net's choice to speak at the next step (None for agents without one)."""
 
     h: torch.Tensor
     s: torch.Tensor
+    gate: torch.Tensor | None = None
 
 
 class BaseAgent(nn.Module, abc.ABC):
@@ -52,6 +54,9 @@ class BaseAgent(nn.Module, abc.ABC):
     name: str = ""
     #: Whether ``info["attention"]`` holds attention weights [B, N, N] (what an evaluation records).
     has_attention: bool = False
+    #: Communication rounds per step: the LSTM reads [e(o), c] this many times, c formed
+    #: anew from its latest h each time (TarMAC's multi-round communication).
+    comm_rounds: int = 1
 
     def __init__(self, obs_dim: int, n_actions: int, hidden_size: int = 128, comm_size: int = 0):
         super().__init__()
@@ -77,7 +82,24 @@ class BaseAgent(nn.Module, abc.ABC):
 
     @abc.abstractmethod
     def communicate(self, h: torch.Tensor, alive: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor | None]:
-        """The communication vectors c^t [B, N, C] (None for none) and attention [B, N, N] or None."""
+        """The communication vectors c^t [B, N, C] (None for none) and attention [B, N, N] or None,
+        from ``h``: what each agent says (:meth:`spoken`)."""
+
+    def spoken(self, h: torch.Tensor, state: AgentState) -> torch.Tensor:
+        """What each agent puts on the channel: its hidden state (IC3Net silences agents by their gate)."""
+        return h
+
+    def action_logits(self, h_next: torch.Tensor) -> torch.Tensor:
+        """The logits of the actions the trainer samples, [B, N, *]: the env's actions pi(h)."""
+        return self.policy_head(h_next)
+
+    def after_actions(self, state: AgentState, actions: torch.Tensor) -> AgentState:
+        """The state once ``actions`` (indices into :meth:`action_logits`) are drawn; most agents keep none."""
+        return state
+
+    def env_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        """The env's part of the drawn ``actions`` (all of it, unless the agent also chooses to speak)."""
+        return actions
 
     def forward(
         self, obs: torch.Tensor, state: AgentState, alive: torch.Tensor
@@ -101,17 +123,18 @@ class BaseAgent(nn.Module, abc.ABC):
             raise ValueError(f"alive of shape {tuple(alive.shape)}: must be {(batch, n_agents)}")
         alive_f = alive.to(obs.dtype).unsqueeze(-1)
         # Dead slots hold no agent: their state is zero and they say nothing.
-        h, s = state.h * alive_f, state.s * alive_f
+        h_next, s_next = state.h * alive_f, state.s * alive_f
         encoded = self.encoder(obs)  # e(o_j^t)
-        comm, attention = self.communicate(h, alive)  # c_j^t from h_i^t
-        lstm_in = encoded if comm is None else torch.cat([encoded, comm], dim=-1)
         flat = batch * n_agents
-        h_next, s_next = self.lstm(lstm_in.reshape(flat, -1), (h.reshape(flat, -1), s.reshape(flat, -1)))
-        h_next = h_next.view(batch, n_agents, -1) * alive_f
-        s_next = s_next.view(batch, n_agents, -1) * alive_f
-        logits = self.policy_head(h_next)  # pi(h_j^{t+1}), see module docstring
+        for _ in range(self.comm_rounds):
+            comm, attention = self.communicate(self.spoken(h_next, state), alive)  # c_j^t from h_i^t
+            lstm_in = encoded if comm is None else torch.cat([encoded, comm], dim=-1)
+            h_next, s_next = self.lstm(lstm_in.reshape(flat, -1), (h_next.reshape(flat, -1), s_next.reshape(flat, -1)))
+            h_next = h_next.view(batch, n_agents, -1) * alive_f
+            s_next = s_next.view(batch, n_agents, -1) * alive_f
+        logits = self.action_logits(h_next)  # pi(h_j^{t+1}), see module docstring
         value = self.value_head(h_next).squeeze(-1)
-        return logits, value, AgentState(h_next, s_next), {"attention": attention, "comm": comm}
+        return logits, value, state._replace(h=h_next, s=s_next), {"attention": attention, "comm": comm}
 
 
 def other_live_mask(alive: torch.Tensor) -> torch.Tensor:

@@ -11,11 +11,12 @@ from imanet_sumo.commands.common import add_override_argument, parse_overrides
 
 def add_parser(subparsers) -> None:
     from imanet_sumo.agents import AGENTS
+    from imanet_sumo.agents.imanet import ATTENTIONS
     from imanet_sumo.train import TrainConfig, field_docs
 
     p = subparsers.add_parser(
         "train",
-        help="train NC, CommNet or IMANet on an env (policy gradient with a value baseline)",
+        help="train an agent (NC, CommNet, IMANet, IC3Net, TarMAC) on an env (policy gradient with a value baseline)",
         description="Train AGENT on ENV_ID with REINFORCE and a learned value baseline (paper eqs. "
         "13-15). Writes a run folder: config.json, progress.csv (one row per epoch), "
         "checkpoints/last.pt and best.pt. An existing, non-empty folder is never overwritten; "
@@ -35,6 +36,11 @@ def add_parser(subparsers) -> None:
                    "configs (only --epochs may change them); runs that differ only in the seed are stacked")
     p.add_argument("--hidden-size", type=int, default=128, help="encoder and LSTM width H (default: 128)")
     p.add_argument("--scale-scores", action="store_true", help="IMANet only: divide attention scores by sqrt(H)")
+    p.add_argument("--attention", choices=ATTENTIONS, default=None, help="IMANet only: dot (the paper's inner "
+                   "product of hidden states, default), uniform (the same weight for every other live agent) or qk "
+                   "(learned query and key maps that start as the identity)")
+    p.add_argument("--comm-rounds", type=int, default=None, help="TarMAC only: communication rounds per step "
+                   "(default: 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     # One flag per TrainConfig field, typed by the field's (resolved) annotation, with its help.
     docs, hints = field_docs(TrainConfig), typing.get_type_hints(TrainConfig)
@@ -68,6 +74,10 @@ def run(args: argparse.Namespace) -> int:
     model = {"hidden_size": args.hidden_size}
     if args.scale_scores:
         model["scale_scores"] = True
+    if args.attention is not None:
+        model["attention"] = args.attention
+    if args.comm_rounds is not None:
+        model["comm_rounds"] = args.comm_rounds
     options = dict(config=TrainConfig(**given), model_options=model, overrides=parse_overrides(args.overrides),
                    progress=not args.no_progress)
     if args.seeds is None:

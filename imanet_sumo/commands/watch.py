@@ -138,7 +138,9 @@ def _policy(args, core, model, seed: int):
         with torch.no_grad():
             logits, _, state["h"], _ = model(torch.from_numpy(np.asarray(obs, dtype=np.float32)), state["h"],
                                              torch.from_numpy(np.asarray(alive, dtype=bool)))
-        return select_actions(logits, not args.sample, generator).numpy().astype(np.int64)
+        actions = select_actions(logits, not args.sample, generator)
+        state["h"] = model.after_actions(state["h"], actions)
+        return model.env_actions(actions).numpy().astype(np.int64)
 
     policy.reset = lambda: state.update(h=None)  # type: ignore[attr-defined]
     return policy
