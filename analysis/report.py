@@ -123,26 +123,34 @@ def short_overrides(text: str) -> str:
     return ", ".join(f"{k}={v}" for k, v in sorted(shown.items()))
 
 
-def evaluation_over_seeds(episodes: pd.DataFrame) -> pd.DataFrame:
+def evaluation_over_seeds(episodes: pd.DataFrame, greedy: pd.DataFrame | None = None) -> pd.DataFrame:
     """Mean and sample std over runs (seeds) of each run's mean of :data:`EVAL_METRICS`, per
-    agent, setting, training env and overrides, and evaluation env (columns ``<m>`` and ``<m>_std``)."""
+    agent, setting, training env and overrides, and evaluation env (columns ``<m>`` and ``<m>_std``),
+    from sampled actions; with ``greedy`` (the greedy replays, ``load_episodes(..., actions="greedy")``)
+    also ``success_greedy`` and ``success_greedy_std``, over the runs that have a replay."""
     keys = ["agent", "setting", "train_env", "overrides", "eval_env"]
     metrics = [m for m in EVAL_METRICS if m in episodes.columns]
     if episodes.empty:
         return pd.DataFrame(columns=[*keys, "runs", *metrics])
-    per_run = episodes.groupby([*keys, "run"], sort=True)[metrics].mean().reset_index()
-    g = per_run.groupby(keys, sort=True)
-    out = g[metrics].mean()
-    std = g[metrics].std(ddof=1).add_suffix("_std")
-    out = pd.concat([out, std], axis=1)[[c for m in metrics for c in (m, f"{m}_std")]]
-    out.insert(0, "runs", g.size())
+
+    def over(frame: pd.DataFrame, names: list[str]) -> tuple[pd.DataFrame, pd.Series]:
+        per_run = frame.groupby([*keys, "run"], sort=True)[names].mean().reset_index()
+        g = per_run.groupby(keys, sort=True)
+        stats = pd.concat([g[names].mean(), g[names].std(ddof=1).add_suffix("_std")], axis=1)
+        return stats[[c for m in names for c in (m, f"{m}_std")]], g.size()
+
+    out, count = over(episodes, metrics)
+    out.insert(0, "runs", count)
+    if greedy is not None and not greedy.empty and "success" in greedy.columns:
+        replay, _ = over(greedy, ["success"])
+        out = out.join(replay.rename(columns={"success": "success_greedy", "success_std": "success_greedy_std"}))
     return out.reset_index()
 
 
 def _over_seeds_markdown(table: pd.DataFrame) -> pd.DataFrame:
     shown = table[["agent", "setting", "train_env", "overrides", "eval_env", "runs"]].copy()
     shown["overrides"] = shown["overrides"].map(short_overrides)
-    for m in ("success", "collisions", "conflicts", "throughput", "cars_completed", "hard_brakes"):
+    for m in ("success", "success_greedy", "collisions", "conflicts", "throughput", "cars_completed", "hard_brakes"):
         if m in table:
             shown[m] = [("" if pd.isna(a) else f"{a:.3g}" + ("" if pd.isna(b) else f" ± {b:.2g}"))
                         for a, b in zip(table[m], table[f"{m}_std"])]
@@ -198,6 +206,7 @@ def build_report(
         warnings.simplefilter("always", BrokenRunWarning)
         runs = load_runs(run_paths)
         episodes = load_episodes(run_paths)
+        greedy = load_episodes(run_paths, actions="greedy")
         events = col.load_collisions(run_paths)
     skipped: list[str] = []
     for w in caught:  # each loader meets the same broken run: pass each on once, list it in the index
@@ -251,11 +260,13 @@ def build_report(
         write_table(summary, out / "evaluation.csv")
         md += ["## Evaluation", "", "Mean per evaluation episode, by run and evaluation env.", "",
                markdown_table(summary), "File: [evaluation.csv](evaluation.csv).", ""]
-        over = evaluation_over_seeds(episodes)
+        over = evaluation_over_seeds(episodes, greedy)
         over["agent"] = over["agent"].map(lambda a: AGENT_NAMES.get(str(a).lower(), a))
         write_table(over, out / "evaluation_over_seeds.csv")
         md += ["Over seeds: mean ± sample std of the runs' means, per agent, training env and overrides, "
-               "and evaluation env.", "", markdown_table(_over_seeds_markdown(over)),
+               "and evaluation env; sampled actions, and `success_greedy` for the same episodes replayed "
+               "with each agent's most likely action (runs evaluated with a replay).", "",
+               markdown_table(_over_seeds_markdown(over)),
                "File: [evaluation_over_seeds.csv](evaluation_over_seeds.csv).", ""]
         if episodes["eval_env"].nunique() > 1:
             matrix = evaluation_matrix(episodes, "success").reset_index()

@@ -34,7 +34,7 @@ import pandas as pd
 
 from imanet_sumo.registry import SUMO_FAMILIES  # noqa: F401 - re-exported: the families that run SUMO
 from imanet_sumo.runs import (CONFIG_FILE, EPISODES_FILE, EVAL_DIR, FAILED_FILE,  # noqa: F401 - re-exported
-                              PROGRESS_FILE, network_name)
+                              GREEDY_EPISODES_FILE, PROGRESS_FILE, network_name)
 
 #: progress.csv columns a run must have to be usable (the rest are optional).
 REQUIRED_PROGRESS = ("epoch", "success", "steps", "reward")
@@ -329,8 +329,11 @@ def load_runs(paths) -> pd.DataFrame:
     return out.sort_values(["run", "epoch"], kind="stable", ignore_index=True)
 
 
-def load_episodes(paths) -> pd.DataFrame:
+def load_episodes(paths, actions: str = "sampled") -> pd.DataFrame:
     """Every evaluation episode (``eval/<env_id>/episodes.csv``) of the runs at ``paths``.
+
+    ``actions="greedy"`` reads the greedy replays of the same episodes instead
+    (``episodes_greedy.csv``, where an evaluation has one).
 
     Returns:
         One row per run, evaluation env and episode: the run columns of
@@ -340,9 +343,12 @@ def load_episodes(paths) -> pd.DataFrame:
         episodes.csv. A run without evaluations adds nothing; an unreadable
         episodes.csv is skipped with a :class:`BrokenRunWarning`.
     """
+    if actions not in ("sampled", "greedy"):
+        raise ValueError(f"actions={actions!r}: must be sampled or greedy")
     frames = []
     for info in read_runs(paths):
-        for folder in sorted((info.path / EVAL_DIR).glob(f"*/{EPISODES_FILE}")):
+        name = EPISODES_FILE if actions == "sampled" else GREEDY_EPISODES_FILE
+        for folder in sorted((info.path / EVAL_DIR).glob(f"*/{name}")):
             eval_env = folder.parent.name
             try:
                 episodes = read_csv_checked(folder, REQUIRED_EPISODES)

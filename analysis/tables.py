@@ -359,9 +359,10 @@ def paper_table(final: pd.DataFrame, key: str, k: int = 10, ddof: int = 1) -> Pa
     n_eval = int((used["basis"] == "eval").sum())
     n_prog = int((used["basis"] == "progress").sum())
     if n_eval and n_prog:
-        how = f"final = mean over evaluation episodes ({n_eval} run(s)) or of the last {k} epochs ({n_prog} run(s) without evaluation)"
+        how = (f"final = mean over evaluation episodes, sampled actions ({n_eval} run(s)) or of the last {k} "
+               f"epochs ({n_prog} run(s) without evaluation)")
     elif n_eval:
-        how = "final = mean over evaluation episodes on the training env"
+        how = "final = mean over evaluation episodes on the training env, sampled actions"
     else:
         how = f"final = mean of the last {k} training epochs"
     ours = cells[(cells.source == "ours") & (cells.n_seeds > 0)]

@@ -5,7 +5,10 @@
 
 - ``episodes.csv``: one row per episode (``episode, seed`` then every metric the
   env reports), episode i played on env seed ``seed + i``;
-- ``summary.json``: mean and std of every metric, and what was evaluated;
+- ``episodes_greedy.csv``: the same episodes (same env seeds) replayed with the
+  most likely action of every agent, beside the sampled ones (unless asked not to);
+- ``summary.json``: mean and std of every metric (``metrics``; ``greedy_metrics``
+  for the replay), and what was evaluated (``greedy``: whether ``metrics`` are greedy);
 - ``collisions.csv``: one row per collision event, where the env reports them in
   ``infos[b]["collision_events"]`` (the SUMO junctions); other list-valued extras
   go to ``<key>.csv``, among them ``conflicts.csv``: one row per SSM conflict
@@ -289,7 +292,7 @@ def _stats(rows: list[dict]) -> dict[str, dict[str, float | None]]:
 def evaluate(
     run_dir: str | Path, env_id: str | None = None, episodes: int = 100, seed: int = 0, greedy: bool = False,
     checkpoint: str = "best", overrides: dict[str, Any] | None = None, num_envs: int = 50,
-    save_attention: bool = True,
+    save_attention: bool = True, greedy_replay: bool = True,
 ) -> dict[str, Any]:
     """Evaluate a run and write ``RUN_DIR/eval/<env_id>/`` (see module docstring).
 
@@ -303,6 +306,9 @@ def evaluate(
         overrides: env overrides (default: the run's, when ``env_id`` is the run's env).
         num_envs: envs stepped together.
         save_attention: also write ``attention.npz`` when the model has attention.
+        greedy_replay: with sampled actions, also replay the same episodes
+            greedily (``episodes_greedy.csv``, ``greedy_metrics``): a policy's
+            sampled and most-likely behaviour can differ a lot.
 
     Returns:
         The summary dict written to ``summary.json`` (with ``"extras"``, the per
@@ -327,24 +333,30 @@ def evaluate(
         try:
             played = play_episodes(model, env, episodes, seed, greedy, record_attention=save_attention,
                                    record_to=records if save_attention else None)
+            replay = play_episodes(model, env, episodes, seed, True) if greedy_replay and not greedy else None
         finally:
             env.close()
         summary = _write_evaluation(fresh, out_dir.name, run_dir, run_config, env_id, overrides, episodes, seed,
-                                    greedy, checkpoint, played, save_attention)
+                                    greedy, checkpoint, played, save_attention, replay)
         if save_attention:
             shutil.rmtree(records)
     return {**summary, "extras": played["extras"]}
 
 
 def _write_evaluation(fresh: Path, folder: str, run_dir, run_config, env_id, overrides, episodes, seed, greedy,
-                      checkpoint, played, save_attention) -> dict[str, Any]:
+                      checkpoint, played, save_attention, replay=None) -> dict[str, Any]:
     """Write an evaluation's files into ``fresh`` (the folder that becomes ``eval/<folder>``)."""
     rows = [{"episode": i, "seed": seed + i, **m} for i, m in enumerate(played["metrics"])]
+    greedy_rows = None if replay is None else [
+        {"episode": i, "seed": seed + i, **m} for i, m in enumerate(replay["metrics"])]
     summary = {
         "run_dir": str(run_dir), "env_id": env_id, "trained_on": run_config["env_id"], "agent": run_config["agent"],
         "overrides": overrides, "episodes": episodes, "seed": seed, "greedy": greedy, "checkpoint": checkpoint,
         "checkpoint_epoch": int(runs.load_checkpoint(run_dir, checkpoint)["epoch"]), "metrics": _stats(rows),
     }
+    if greedy_rows is not None:
+        summary["greedy_metrics"] = _stats(greedy_rows)
+        runs.atomic_write_csv(fresh / runs.GREEDY_EPISODES_FILE, greedy_rows, _columns(greedy_rows))
     if folder != env_id:
         summary["folder"] = folder  # a transfer to another network
     write_episode_tables(fresh, rows, played["extras"])

@@ -63,6 +63,8 @@ CONFIG_FILE = "config.json"
 PROGRESS_FILE = "progress.csv"
 EVAL_DIR = "eval"  # eval/<env id>[@<network>]/ per evaluation
 EPISODES_FILE = "episodes.csv"
+#: The same episodes replayed with greedy actions (beside sampled ones, the default).
+GREEDY_EPISODES_FILE = "episodes_greedy.csv"
 SUMMARY_FILE = "summary.json"  # an evaluation's last file: with it the evaluation is whole
 FAILED_FILE = "failed.json"  # left by imanet_sumo.sweep when a run's process failed
 CHECKPOINT_DIR = "checkpoints"

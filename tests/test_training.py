@@ -462,3 +462,25 @@ def test_device_option_is_checked_and_recorded(tmp_path):
               config=TrainConfig(**{**TINY.__dict__, "device": "cpu"}))
     assert runs.load_config(a)["train"]["device"] == "cpu" and _progress(a) == _progress(b)
     assert _same_weights(_weights(a), _weights(b))
+
+
+def test_evaluation_replays_the_same_episodes_greedily(tmp_path):
+    run = train("predator-prey-small", "tarmac", out=tmp_path / "r", config=SMALL, progress=False)
+    both = evaluate(run, episodes=6, seed=40, num_envs=4)
+    with open(run / "eval" / "predator-prey-small" / runs.GREEDY_EPISODES_FILE) as fh:
+        replay = list(csv.DictReader(fh))
+    assert [r["seed"] for r in replay] == [str(40 + i) for i in range(6)]
+    assert both["greedy"] is False and set(both["greedy_metrics"]) == set(both["metrics"])
+    greedy = evaluate(run, episodes=6, seed=40, num_envs=4, greedy=True)  # the greedy replay, as the main run
+    assert greedy["metrics"] == both["greedy_metrics"] and "greedy_metrics" not in greedy
+    assert not (run / "eval" / "predator-prey-small" / runs.GREEDY_EPISODES_FILE).exists()
+    evaluate(run, episodes=6, seed=40, num_envs=4, greedy_replay=False)
+    assert not (run / "eval" / "predator-prey-small" / runs.GREEDY_EPISODES_FILE).exists()
+    evaluate(run, episodes=6, seed=40, num_envs=4)
+    from analysis.report import evaluation_over_seeds
+    from analysis.runs import load_episodes
+
+    over = evaluation_over_seeds(load_episodes(run), load_episodes(run, actions="greedy"))
+    assert over["success_greedy"].iloc[0] == pytest.approx(both["greedy_metrics"]["success"]["mean"])
+    with pytest.raises(ValueError, match="actions='best'"):
+        load_episodes(run, actions="best")

@@ -21,6 +21,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--episodes", type=int, default=100, help="number of episodes (default: 100)")
     p.add_argument("--seed", type=int, default=0, help="env seed of episode 0; episode i gets SEED+i (default: 0)")
     p.add_argument("--greedy", action="store_true", help="take the most likely action instead of sampling")
+    p.add_argument("--no-greedy-replay", action="store_true", help="with sampled actions, do not also replay the "
+                   "same episodes greedily (episodes_greedy.csv, summary.json's greedy_metrics)")
     p.add_argument("--checkpoint", choices=("best", "last"), default="best", help="which weights (default: best)")
     p.add_argument("--num-envs", type=int, default=50, help="envs stepped together (default: 50)")
     p.add_argument("--no-attention", action="store_true", help="do not write attention.npz")
@@ -41,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     summary = evaluate(
         args.run_dir, env_id=args.env_id, episodes=args.episodes, seed=args.seed, greedy=args.greedy,
         checkpoint=args.checkpoint, overrides=parse_overrides(args.overrides) if args.overrides else None,
-        num_envs=args.num_envs, save_attention=not args.no_attention,
+        num_envs=args.num_envs, save_attention=not args.no_attention, greedy_replay=not args.no_greedy_replay,
     )
     mode = "greedy" if args.greedy else "sampled"
     print(f"{summary['env_id']}: {summary['episodes']} episodes, {summary['agent']} ({mode}, "
@@ -49,6 +51,10 @@ def run(args: argparse.Namespace) -> int:
     import pandas as pd
 
     table = pd.DataFrame(summary["metrics"]).T[["mean", "std"]]
+    if "greedy_metrics" in summary:  # the same episodes, most likely actions
+        table.columns = ["sampled mean", "sampled std"]
+        greedy = pd.DataFrame(summary["greedy_metrics"]).T[["mean", "std"]]
+        table[["greedy mean", "greedy std"]] = greedy[["mean", "std"]]
     print(table.to_string(float_format=lambda v: f"{v:.4f}"))
     print(f"written to {Path(args.run_dir) / 'eval' / summary.get('folder', summary['env_id'])}/")
     if args.collisions:
