@@ -225,7 +225,6 @@ def test_failed_run_is_recorded_and_the_others_go_on(tmp_path, monkeypatch):
 
 
 def test_ray_backend_gives_the_local_results(reference, tmp_path):
-    pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'imanet-sumo[ray]')")
     ref_spec, _ = reference
     spec = sw.load_sweep(write_sweep(tmp_path))
     result = sw.run_sweep(spec, backend="ray", workers=2, progress=False)
