@@ -1046,7 +1046,9 @@ def plan_runs(
     eval_parser = subcommand_parser("evaluate") if sweep.evaluate is not None else None
     quiet = ["--no-progress"] if "no_progress" in _flag_actions(train_parser) else []
     train_argv = tuple(options_to_argv({**sweep.train, "threads": threads}, train_parser) + quiet)
-    resume_argv = tuple(options_to_argv({"epochs": sweep.epochs}, train_parser) + quiet)
+    # A resume keeps the run's saved settings; only these may be given again.
+    again = {k: v for k, v in sweep.train.items() if k == "logger"}
+    resume_argv = tuple(options_to_argv({"epochs": sweep.epochs, **again}, train_parser) + quiet)
     eval_argv = None if sweep.evaluate is None else tuple(options_to_argv(sweep.evaluate, eval_parser))
     return [
         RunPlan(

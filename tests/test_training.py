@@ -484,3 +484,21 @@ def test_evaluation_replays_the_same_episodes_greedily(tmp_path):
     assert over["success_greedy"].iloc[0] == pytest.approx(both["greedy_metrics"]["success"]["mean"])
     with pytest.raises(ValueError, match="actions='best'"):
         load_episodes(run, actions="best")
+
+
+def test_tensorboard_logger_mirrors_progress(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    base = ["train", "--env", "grid-junction-easy", "--agent", "nc", "--epochs", "2", "--updates-per-epoch", "1",
+            "--batch-size", "20", "--no-progress", "--logger", "tensorboard"]
+    assert main([*base, "--out", str(tmp_path / "solo")]) == 0
+    assert main([*base, "--seeds", "0-1", "--out", str(tmp_path / "group")]) == 0
+    assert main(["train", "--resume", str(tmp_path / "solo"), "--epochs", "3", "--logger", "tensorboard",
+                 "--no-progress"]) == 0
+    for run_dir in (tmp_path / "solo", tmp_path / "group" / "nc-seed1"):
+        events = EventAccumulator(str(run_dir / "tensorboard"))
+        events.Reload()
+        rows = runs.read_progress(run_dir)
+        got = {e.step: e.value for e in events.Scalars("train/success")}
+        assert got == {int(r["epoch"]): pytest.approx(float(r["success"])) for r in rows}
+        assert "train/policy_loss" in events.Tags()["scalars"]

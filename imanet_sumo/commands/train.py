@@ -12,6 +12,7 @@ from imanet_sumo.commands.common import add_override_argument, parse_overrides
 def add_parser(subparsers) -> None:
     from imanet_sumo.agents import AGENTS
     from imanet_sumo.agents.imanet import ATTENTIONS
+    from imanet_sumo.tensorboard_log import LOGGERS
     from imanet_sumo.train import TrainConfig, field_docs
 
     p = subparsers.add_parser(
@@ -42,6 +43,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--comm-rounds", type=int, default=None, help="TarMAC only: communication rounds per step "
                    "(default: 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--logger", choices=LOGGERS, default="csv", help="csv: progress.csv only (default); "
+                   "tensorboard: also each epoch's row as TensorBoard scalars in RUN_DIR/tensorboard/ "
+                   "(needs pip install 'imanet-sumo[tensorboard]')")
     # One flag per TrainConfig field, typed by the field's (resolved) annotation, with its help.
     docs, hints = field_docs(TrainConfig), typing.get_type_hints(TrainConfig)
     group = p.add_argument_group("training hyper-parameters")
@@ -57,17 +61,38 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from imanet_sumo.cli import UsageError
-    from imanet_sumo.train import TrainConfig, resume, resume_seeds, train, train_seeds
+    from imanet_sumo.train import TrainConfig
 
     given = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if getattr(args, f.name) is not None}
+    logger = None
+    if args.logger == "tensorboard":
+        from imanet_sumo.tensorboard_log import TensorBoardLogger
+
+        logger = TensorBoardLogger()  # before any work: a missing package fails fast
+    try:
+        return _run(args, given, logger)
+    finally:
+        if logger is not None:
+            logger.close()
+
+
+def _run(args: argparse.Namespace, given: dict, logger) -> int:
+    from imanet_sumo.cli import UsageError
+    from imanet_sumo.train import TrainConfig, default_run_dir, resume, resume_seeds, train, train_seeds
+
+    def solo_hook(run_dir):
+        return None if logger is None else (lambda epoch, row: logger(run_dir, epoch, row))
+
     if args.resume:
         extra = sorted(k for k in given if k != "epochs")
         if args.env_id or args.agent or args.out or args.overrides or extra or args.seed is not None or args.seeds:
-            raise UsageError("--resume continues a run with its saved config; only --epochs may be given with it")
+            raise UsageError("--resume continues a run with its saved config; only --epochs (and --logger, "
+                             "--no-progress) may be given with it")
         if len(args.resume) == 1:
-            return _done([resume(args.resume[0], epochs=given.get("epochs"), progress=not args.no_progress)])
-        result = resume_seeds(args.resume, epochs=given.get("epochs"), progress=not args.no_progress)
+            return _done([resume(args.resume[0], epochs=given.get("epochs"), progress=not args.no_progress,
+                                 on_epoch=solo_hook(args.resume[0]))])
+        result = resume_seeds(args.resume, epochs=given.get("epochs"), progress=not args.no_progress,
+                              on_epoch=logger)
         return _done(result.run_dirs, result.failed)
     if not args.env_id or not args.agent:
         raise UsageError("--env and --agent are required (or --resume RUN_DIR)")
@@ -81,8 +106,10 @@ def run(args: argparse.Namespace) -> int:
     options = dict(config=TrainConfig(**given), model_options=model, overrides=parse_overrides(args.overrides),
                    progress=not args.no_progress)
     if args.seeds is None:
-        return _done([train(args.env_id, args.agent, seed=args.seed or 0, out=args.out, **options)])
-    result = train_seeds(args.env_id, args.agent, args.seeds, out=args.out, **options)
+        seed = args.seed or 0
+        run_dir = args.out if args.out is not None else default_run_dir(args.env_id, args.agent, seed)
+        return _done([train(args.env_id, args.agent, seed=seed, out=run_dir, on_epoch=solo_hook(run_dir), **options)])
+    result = train_seeds(args.env_id, args.agent, args.seeds, out=args.out, on_epoch=logger, **options)
     return _done(result.run_dirs, result.failed)
 
 
