@@ -1,7 +1,11 @@
-"""Fixed-policy rollouts (random, always-forward) over a batch core.
+"""Rollouts of a policy ``(obs, alive) -> actions`` over a batch core, and the fixed policies.
 
-Used by ``imanet-sumo rollout`` and ``make demo`` as the baseline every learned
-policy must beat, and by tests as an independent driver of the envs.
+:func:`run_episodes` is the one episode loop for any policy that is not being
+trained: the fixed ones (random, always-forward: ``imanet-sumo rollout`` and
+``make demo``'s baselines, and tests' independent driver of the envs) and a
+trained model shown by ``imanet-sumo watch``. Training and evaluation play
+through :func:`imanet_sumo.train.run_rounds`, which also records what the
+policy gradient needs.
 """
 
 from __future__ import annotations
@@ -10,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from gridworld.core import BatchCore
+from gridworld.core import BatchCore, StepResult
 
 Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -36,19 +40,31 @@ def make_policy(name: str, core: BatchCore, seed: int) -> Policy:
     return lambda obs, alive: rng.integers(0, core.n_actions, size=alive.shape)
 
 
-def run_episodes(core: BatchCore, policy: Policy, episodes: int, seed: int) -> list[dict]:
+def run_episodes(
+    core: BatchCore, policy: Policy, episodes: int, seed: int,
+    before_step: Callable[[], None] | None = None, after_step: Callable[[StepResult], None] | None = None,
+) -> list[dict]:
     """Play ``episodes`` episodes, ``core.num_envs`` at a time; return their metrics.
 
     Each batch of episodes is reset with its own seed (``seed + k * num_envs``),
-    so episode i always sees env seed ``seed + i`` whatever the batch size.
+    so episode i always sees env seed ``seed + i`` whatever the batch size. A
+    policy with a ``reset()`` method (one that keeps state, such as a model's
+    LSTM) is reset with each batch. ``before_step()`` runs before every step
+    (e.g. to show a frame) and ``after_step(result)`` after it.
     """
     results: list[dict] = []
     k = 0
     while len(results) < episodes:
+        if hasattr(policy, "reset"):
+            policy.reset()
         obs, alive = core.reset(seed=seed + k * core.num_envs)
         finished: dict[int, dict] = {}
         while len(finished) < core.num_envs:
+            if before_step is not None:
+                before_step()
             res = core.step(policy(obs, alive))
+            if after_step is not None:
+                after_step(res)
             obs, alive = res.obs, res.alive
             for b, info in enumerate(res.infos):
                 if "metrics" in info:

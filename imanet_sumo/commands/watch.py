@@ -95,9 +95,14 @@ def _watch(args: argparse.Namespace) -> int:
                 f"{env_id}: observations of {core.obs_dim} values for {core.n_agents} cars, but the run "
                 f"{args.run_dir} was trained on {run_config['obs_dim']} for {run_config['n_agents']}"
             )
+        from imanet_sumo.rollout import run_episodes
+
         policy = _policy(args, core, model, seed)
         for k in range(episodes):
-            metrics, events = _episode(core, policy, seed + k, quiet=args.quiet)
+            events: list[dict] = []
+            frame = None if args.quiet else (lambda: print(core.render_text(0)))
+            [metrics] = run_episodes(core, policy, 1, seed + k, before_step=frame,
+                                     after_step=lambda res: events.extend(res.infos[0].get("collision_events", [])))
             print(f"episode {k + 1}/{episodes} (seed {seed + k}): "
                   + ", ".join(f"{name} {value:.3g}" for name, value in metrics.items()))
             for e in events:
@@ -144,19 +149,3 @@ def _policy(args, core, model, seed: int):
 
     policy.reset = lambda: state.update(h=None)  # type: ignore[attr-defined]
     return policy
-
-
-def _episode(core, policy, seed: int, quiet: bool) -> tuple[dict, list[dict]]:
-    """Play one episode; return its metrics and collision events."""
-    if hasattr(policy, "reset"):
-        policy.reset()
-    obs, alive = core.reset(seed=seed)
-    events: list[dict] = []
-    while True:
-        if not quiet:
-            print(core.render_text(0))
-        res = core.step(policy(obs, alive))
-        events += res.infos[0].get("collision_events", [])
-        obs, alive = res.obs, res.alive
-        if res.done[0]:
-            return res.infos[0]["metrics"], events
