@@ -38,12 +38,14 @@ def _assert_same_run(a, b):
 
 
 @pytest.mark.parametrize("agent", list(AGENTS))
-def test_a_stacked_model_computes_each_seeds_numbers(agent):
-    batch, n_agents, obs_dim = 6, 5, 11
+@pytest.mark.parametrize("hidden, batch", [(32, 6), (16, 1), (8, 2), (64, 1)])
+def test_a_stacked_model_computes_each_seeds_numbers(agent, hidden, batch):
+    # Small layers and few rows are where batched kernels stop matching solo ones.
+    n_agents, obs_dim = 5, 11
     models = []
     for seed in range(3):
         torch.manual_seed(seed)
-        models.append(build_agent(agent, obs_dim, 3, hidden_size=32))
+        models.append(build_agent(agent, obs_dim, 3, hidden_size=hidden))
     stacked = stack_agents(models)
     for k, model in enumerate(models):  # the solo weights come back
         state = member_state(stacked, k)
@@ -109,12 +111,17 @@ def test_optimizer_states_round_trip_through_the_solo_format():
     ("imanet", "grid-junction-easy", SMALL),
     ("commnet", "predator-prey-small", TrainConfig(epochs=2, updates_per_epoch=2, batch_size=80, grad_clip=0.5)),
     ("nc", "sumo-junction-easy", TrainConfig(epochs=2, updates_per_epoch=1, batch_size=40)),
+    ("ic3net", "grid-junction-easy", TrainConfig(epochs=2, updates_per_epoch=1, batch_size=20, num_envs=1)),
 ])
 def test_each_seed_of_a_group_is_its_solo_run(tmp_path, agent, env_id, config):
-    result = train_seeds(env_id, agent, [3, 1, 4], out=tmp_path / "group", config=config, progress=False)
+    # ic3net: a small model with one env per seed, whose products take other kernels batched than solo
+    options = {"hidden_size": 16} if agent == "ic3net" else {}
+    result = train_seeds(env_id, agent, [3, 1, 4], out=tmp_path / "group", config=config, progress=False,
+                         model_options=options)
     assert result.failed == {} and [p.name for p in result.run_dirs] == [f"{agent}-seed{s}" for s in (3, 1, 4)]
     for seed in (1, 4):
-        solo = train(env_id, agent, seed=seed, out=tmp_path / f"solo{seed}", config=config, progress=False)
+        solo = train(env_id, agent, seed=seed, out=tmp_path / f"solo{seed}", config=config, progress=False,
+                     model_options=options)
         _assert_same_run(tmp_path / "group" / f"{agent}-seed{seed}", solo)
         assert runs.load_config(solo) == {**runs.load_config(tmp_path / "group" / f"{agent}-seed{seed}")}
 

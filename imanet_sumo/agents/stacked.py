@@ -13,10 +13,12 @@ the env axis ([K*B, N, ...]), communication only ever mixes slots of one env,
 and a stacked layer applies seed k's weights to seed k's rows. So a new agent
 stacks with no code of its own as long as its parameters live in those layers.
 
-The stacked layers use the same kernels, in the same order, as the layers they
-replace (``baddbmm`` slices are the ``addmm`` of one seed on this CPU; the
-LSTM cell is ATen's CPU cell written out), so seed k's numbers are those of
-its solo model: tests compare a stacked run with the solo runs bit for bit.
+Seed k's numbers are those of its solo model, bit for bit (tests compare
+stacked runs with solo runs): a stacked layer runs the K seeds as one batched
+product (the LSTM cell as ATen's CPU cell written out) only where a check on
+that input shape finds the batched kernels give each seed its solo numbers,
+forward and backward; elsewhere (small layers, one-output layers, another
+device's kernels) it makes one solo call per seed.
 """
 
 from __future__ import annotations
@@ -36,14 +38,49 @@ def _rows_of(x: torch.Tensor, k: int) -> torch.Tensor:
 
 
 def _linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
-    """Seed k's ``x[k] @ weight[k].T + bias[k]`` for every k: x [K, M, in] -> [K, M, out]."""
+    """Seed k's ``x[k] @ weight[k].T + bias[k]`` for every k, batched: x [K, M, in] -> [K, M, out]."""
     if bias is None:
         return torch.bmm(x, weight.transpose(1, 2))
     return torch.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))
 
 
+def _linear_per_seed(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+    """The same, one solo ``F.linear`` per seed: the solo layer's own kernel."""
+    biases = [None] * x.shape[0] if bias is None else bias.unbind(0)
+    return torch.stack([nn.functional.linear(xk, wk, bk) for xk, wk, bk in zip(x.unbind(0), weight.unbind(0), biases)])
+
+
+def _same_numbers(batched, per_seed, shapes: list[torch.Size | None], like: torch.Tensor) -> bool:
+    """Whether ``batched(*args)`` equals ``per_seed(*args)`` bit for bit, outputs and gradients,
+    on random arguments of ``shapes`` (None: the argument is None).
+
+    Which kernel a product uses depends on its shapes and the machine, not on the
+    numbers: one check per shape tells whether the batched path gives each seed
+    its solo numbers (on this CPU it does at the default sizes, not for every
+    small one). Random numbers come from a generator of their own, so torch's
+    global random state is left as it was.
+    """
+    generator = torch.Generator().manual_seed(0)
+    args = [None if shape is None else
+            torch.randn(shape, generator=generator).to(like).requires_grad_() for shape in shapes]
+    leaves = [a for a in args if a is not None]
+    with torch.enable_grad():
+        outs = [batched(*args), per_seed(*args)]
+        outs = [o if isinstance(o, tuple) else (o,) for o in outs]
+        upstream = [torch.randn(o.shape, generator=generator).to(like) for o in outs[0]]
+        grads = [torch.autograd.grad(o, leaves, upstream) for o in outs]
+    return all(torch.equal(a, b) for a, b in zip(outs[0], outs[1])) and \
+        all(torch.equal(a, b) for a, b in zip(*grads))
+
+
 class StackedLinear(nn.Module):
-    """K ``nn.Linear`` layers of one shape; input [K*M..., in] with seed k's rows in block k."""
+    """K ``nn.Linear`` layers of one shape; input [K*M..., in] with seed k's rows in block k.
+
+    Runs as one batched product where that gives each seed its solo numbers
+    (checked once per input shape, :func:`_same_numbers`), else one solo call
+    per seed (e.g. a one-output layer such as the value head: a matrix-vector
+    product, whose solo kernel differs from a batched one).
+    """
 
     def __init__(self, layers: list[nn.Linear]):
         super().__init__()
@@ -51,25 +88,41 @@ class StackedLinear(nn.Module):
         self.weight = nn.Parameter(torch.stack([layer.weight.detach() for layer in layers]))
         has_bias = layers[0].bias is not None
         self.bias = nn.Parameter(torch.stack([layer.bias.detach() for layer in layers])) if has_bias else None
+        self._batched_ok: dict[tuple, bool] = {}
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         rows = _rows_of(x, self.k)
-        if self.weight.shape[1] == 1:
-            # A one-output layer (the value head) is a matrix-vector product, for which
-            # the solo layer's kernel differs from a batched one; one call per seed keeps its numbers.
-            bias = [None] * self.k if self.bias is None else self.bias
-            out = torch.stack([nn.functional.linear(rows[k], self.weight[k], bias[k]) for k in range(self.k)])
-        else:
-            out = _linear(rows, self.weight, self.bias)
+        key = (tuple(rows.shape), rows.dtype, rows.device)
+        if key not in self._batched_ok:
+            shapes = [rows.shape, self.weight.shape, None if self.bias is None else self.bias.shape]
+            self._batched_ok[key] = _same_numbers(_linear, _linear_per_seed, shapes, rows)
+        path = _linear if self._batched_ok[key] else _linear_per_seed
+        out = path(rows, self.weight, self.bias)
         return out.reshape(*x.shape[:-1], out.shape[-1])
 
 
-class StackedLSTMCell(nn.Module):
-    """K ``nn.LSTMCell`` layers of one shape, computed as ATen's CPU cell does.
+def _lstm_cell(x, h, c, weight_ih, weight_hh, bias_ih, bias_hh) -> tuple[torch.Tensor, torch.Tensor]:
+    """K LSTM cells, batched, computed as ATen's CPU cell does: x [K, M, in], h, c [K, M, H].
 
     gates = (h W_hh^T + b_hh) + (x W_ih^T + b_ih); i, f, g, o = the four quarters;
     c' = sigmoid(f) * c + sigmoid(i) * tanh(g); h' = sigmoid(o) * tanh(c').
     """
+    gates = _linear(h, weight_hh, bias_hh).add_(_linear(x, weight_ih, bias_ih))
+    in_gate, forget_gate, cell_gate, out_gate = gates.unsafe_chunk(4, -1)
+    c_next = (forget_gate.sigmoid() * c).add_(in_gate.sigmoid() * cell_gate.tanh())
+    return out_gate.sigmoid() * c_next.tanh(), c_next
+
+
+def _lstm_cell_per_seed(x, h, c, weight_ih, weight_hh, bias_ih, bias_hh) -> tuple[torch.Tensor, torch.Tensor]:
+    """The same, one solo ``lstm_cell`` per seed (what ``nn.LSTMCell`` calls)."""
+    out = [torch.lstm_cell(*args) for args in zip(x.unbind(0), zip(h.unbind(0), c.unbind(0)), weight_ih.unbind(0),
+                                                   weight_hh.unbind(0), bias_ih.unbind(0), bias_hh.unbind(0))]
+    return torch.stack([o[0] for o in out]), torch.stack([o[1] for o in out])
+
+
+class StackedLSTMCell(nn.Module):
+    """K ``nn.LSTMCell`` layers of one shape: batched (:func:`_lstm_cell`) where that gives each
+    seed its solo numbers (checked once per input shape), else one solo cell per seed."""
 
     def __init__(self, cells: list[nn.LSTMCell]):
         super().__init__()
@@ -78,16 +131,19 @@ class StackedLSTMCell(nn.Module):
             raise TypeError("stacking an nn.LSTMCell without biases is not supported")
         for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh"):
             setattr(self, name, nn.Parameter(torch.stack([getattr(cell, name).detach() for cell in cells])))
+        self._batched_ok: dict[tuple, bool] = {}
 
     def forward(self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         h, c = state
-        k = self.k
-        gates = _linear(_rows_of(h, k), self.weight_hh, self.bias_hh).add_(
-            _linear(_rows_of(x, k), self.weight_ih, self.bias_ih))
-        gates = gates.reshape(h.shape[0], -1)
-        in_gate, forget_gate, cell_gate, out_gate = gates.unsafe_chunk(4, 1)
-        c_next = (forget_gate.sigmoid() * c).add_(in_gate.sigmoid() * cell_gate.tanh())
-        return out_gate.sigmoid() * c_next.tanh(), c_next
+        rows_x, rows_h, rows_c = _rows_of(x, self.k), _rows_of(h, self.k), _rows_of(c, self.k)
+        params = (self.weight_ih, self.weight_hh, self.bias_ih, self.bias_hh)
+        key = (tuple(rows_x.shape), tuple(rows_h.shape), rows_x.dtype, rows_x.device)
+        if key not in self._batched_ok:
+            shapes = [rows_x.shape, rows_h.shape, rows_c.shape, *(p.shape for p in params)]
+            self._batched_ok[key] = _same_numbers(_lstm_cell, _lstm_cell_per_seed, shapes, rows_x)
+        path = _lstm_cell if self._batched_ok[key] else _lstm_cell_per_seed
+        h_next, c_next = path(rows_x, rows_h, rows_c, *params)
+        return h_next.reshape(h.shape), c_next.reshape(c.shape)
 
 
 _STACKED = {nn.Linear: StackedLinear, nn.LSTMCell: StackedLSTMCell}
