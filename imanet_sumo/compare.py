@@ -264,7 +264,8 @@ def compare(
                 row.update({(env_id, name): float("nan") for name in METRICS.values()})
                 continue
             evaluate(run_dir, env_id=env_id, episodes=episodes, seed=seed, greedy=greedy, checkpoint=checkpoint,
-                     overrides=overrides, num_envs=min(num_envs, episodes), save_attention=save_attention)
+                     overrides=overrides, num_envs=min(num_envs, episodes), save_attention=save_attention,
+                     greedy_replay=False)  # compare reads the evaluation's own episodes only
             frame = pd.read_csv(run_dir / "eval" / env_id / "episodes.csv")
             for column, name in METRICS.items():
                 row[(env_id, name)] = float(frame[column].mean()) if column in frame else float("nan")

@@ -41,13 +41,17 @@ The coupling to the trainer is only its command line and the run folder layout o
 each folder, skips finished runs, resumes interrupted ones with ``--resume`` and
 skips runs that left a ``failed.json`` unless asked to retry them.
 
-Two backends run the same :func:`execute_run`: a local pool (one thread per slot,
-each waiting on its run's process) and Ray (one task per run, ``num_cpus``
-declared), so both give the same results for the same sweep.
+Two backends run the same :func:`execute_group`: a local pool (one thread per slot,
+each waiting on its group's processes) and Ray (one task per group, ``num_cpus``
+declared), so both give the same results for the same sweep. A cell's seeds are
+split into several groups when there are fewer cells than workers, so that every
+worker has a share (stacking gives the same runs whatever the grouping). With
+stacking, ``order`` orders the cells; all seeds of a cell finish together.
 
 The output folder holds the run folders (a failed one also ``failed.json``:
-command, exit code, stderr tail, time), ``logs/<run>.train.stdout|stderr`` (and
-``.evaluate-<env>.*``; appended to, one header line per attempt), ``runs.csv``
+command, exit code, stderr tail, time), ``logs/<run>.train.stdout|stderr``
+(``logs/<cell>/seeds-<s>-<s>.train.*`` for a stacked group) and
+``.evaluate-<env>.*`` (appended to, one header line per attempt), ``runs.csv``
 (every run's status and last epoch) and ``report/`` (:func:`analysis.build_report`).
 
 A run's processes get their own session: a stop signals the whole group (SUMO's
@@ -89,7 +93,7 @@ _TOP_KEYS = ("name", "out", "agents", "envs", "seeds", "order", "stack_seeds", "
 ORDERS = ("envs", "seeds")
 _QUICK_KEYS = ("out", "agents", "envs", "seeds", "overrides", "train", "evaluate")
 # train/evaluate flags that the sweep sets itself for every run
-_SWEEP_TRAIN_FLAGS = ("env", "agent", "seed", "out", "resume", "set", "no_progress")
+_SWEEP_TRAIN_FLAGS = ("env", "agent", "seed", "seeds", "out", "resume", "set", "no_progress")
 _SWEEP_EVAL_FLAGS = ("env", "set")
 _STDERR_TAIL_LINES = 40
 _KILL_GRACE_S = 10.0
@@ -739,8 +743,10 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None)
     The runs that need training train in one process, stacked (``train --seeds``
     for new runs, ``train --resume A B ..`` for stopped ones), which is each
     run's solo result in less time; then each is evaluated in its own process.
-    A run that ends short of its epochs gets its own ``failed.json``; the others
-    are unaffected. Outcomes come in the order of ``plans``.
+    If the group's process fails (a crashed env takes the whole group), the runs
+    it left short are trained again one process each, from their checkpoints, so
+    that only the run that really fails gets a ``failed.json``. Outcomes come in
+    the order of ``plans``.
     """
     start = time.monotonic()
     outcomes: dict[str, RunOutcome] = {}
@@ -778,6 +784,12 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None)
                     # stopped before its config was written; the trainer takes an empty
                     # folder and refuses one with files (reported as a failure)
                     _remove_empty_dirs(run_dir)
+                try:
+                    runs.check_new_run_dir(run_dir)  # one foreign file must not fail its cell's other seeds
+                except FileExistsError as err:
+                    _record_failure(run_dir, [], None, "", str(err))
+                    outcomes[name] = RunOutcome(name, "failed", time.monotonic() - start, str(err), state)
+                    continue
                 run_dir.parent.mkdir(parents=True, exist_ok=True)
                 fresh.append(plan)
             else:
@@ -786,16 +798,21 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None)
             if not group:
                 continue
             rc, tail = _run_process(argv, _log_base(group).with_name(_log_base(group).name + ".train"), env, stop)
+            short = [plan for plan in group if _trained_epochs(plan) < plan.epochs]
+            if rc != 0 and len(group) > 1:
+                for plan in short:  # alone now: a failure names its own run
+                    solo = _resume_argv(command, [plan]) if (plan.run_dir / "config.json").exists() else \
+                        _train_argv(command, [plan])
+                    rc_solo, tail_solo = _run_process(solo, _log_base([plan]).with_name(
+                        _log_base([plan]).name + ".train"), env, stop)
+                    if _trained_epochs(plan) < plan.epochs:
+                        _fail_short(plan, solo, rc_solo, tail_solo, outcomes, start, actions)
+                short = []
             for plan in group:
-                got = min(progress_epochs(plan.run_dir), checkpoint_epoch(plan.run_dir))
-                if got >= plan.epochs:
+                if _trained_epochs(plan) >= plan.epochs:
                     ready.append(plan)
-                    continue
-                msg = f"train exited with code {rc}" if rc else \
-                    f"train exited 0 but the run has {got} of {plan.epochs} epochs"
-                _record_failure(plan.run_dir, argv, rc, tail, msg)
-                outcomes[plan.run.name] = RunOutcome(plan.run.name, "failed", time.monotonic() - start, msg,
-                                                     actions[plan.run.name])
+                elif plan in short:
+                    _fail_short(plan, argv, rc, tail, outcomes, start, actions)
         for plan in sorted(ready, key=plans.index):
             outcomes[plan.run.name] = _evaluate(plan, command, env, stop, start, actions[plan.run.name])
     except (_Stopped, KeyboardInterrupt):
@@ -806,6 +823,21 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None)
             outcomes.setdefault(plan.run.name, RunOutcome(plan.run.name, "failed", time.monotonic() - start,
                                                           str(err)))
     return [outcomes[plan.run.name] for plan in plans]
+
+
+def _trained_epochs(plan: RunPlan) -> int:
+    """The epochs a run has whole: both in progress.csv and in its last checkpoint."""
+    return min(progress_epochs(plan.run_dir), checkpoint_epoch(plan.run_dir))
+
+
+def _fail_short(plan: RunPlan, argv: list[str], rc: int, tail: str, outcomes: dict, start: float,
+                actions: dict) -> None:
+    """Record that ``plan``'s training ended short of its epochs (``failed.json`` and its outcome)."""
+    msg = f"train exited with code {rc}" if rc else \
+        f"train exited 0 but the run has {_trained_epochs(plan)} of {plan.epochs} epochs"
+    _record_failure(plan.run_dir, argv, rc, tail, msg)
+    outcomes[plan.run.name] = RunOutcome(plan.run.name, "failed", time.monotonic() - start, msg,
+                                         actions[plan.run.name])
 
 
 def _train_argv(command: list[str], plans: Sequence[RunPlan]) -> list[str]:
@@ -836,7 +868,10 @@ def _log_base(plans: Sequence[RunPlan]) -> Path:
     if len(plans) == 1:
         return plans[0].log_dir / plans[0].run.name
     cell = plans[0].run.name.rsplit("/", 1)[0]
-    return plans[0].log_dir / cell / ("seeds-" + "-".join(str(p.run.seed) for p in plans))
+    seeds = "-".join(str(p.run.seed) for p in plans)
+    if len(seeds) > 60:  # a file name has at most 255 bytes
+        seeds = f"{plans[0].run.seed}-to-{plans[-1].run.seed}-{len(plans)}-{hashlib.sha1(seeds.encode()).hexdigest()[:8]}"
+    return plans[0].log_dir / cell / f"seeds-{seeds}"
 
 
 def _evaluate(plan: RunPlan, command: list[str], env: dict, stop, start: float, action: str) -> RunOutcome:
@@ -855,15 +890,26 @@ def _evaluate(plan: RunPlan, command: list[str], env: dict, stop, start: float, 
     return RunOutcome(name, "done", time.monotonic() - start, action=action)
 
 
-def group_plans(plans: Sequence[RunPlan], stack: bool) -> list[list[RunPlan]]:
+def group_plans(plans: Sequence[RunPlan], stack: bool, workers: int = 1) -> list[list[RunPlan]]:
     """The plans of each cell (env, override set, agent) together, in order of first appearance;
-    one plan per group when ``stack`` is off."""
+    one plan per group when ``stack`` is off.
+
+    With fewer cells than ``workers``, the largest groups are halved (seeds in
+    order) until every worker has one, or every group is one run: a worker
+    left idle costs more than the stacking saves.
+    """
     if not stack:
         return [[plan] for plan in plans]
-    groups: dict[str, list[RunPlan]] = {}
+    cells: dict[str, list[RunPlan]] = {}
     for plan in plans:
-        groups.setdefault(plan.run.name.rsplit("/", 1)[0], []).append(plan)
-    return list(groups.values())
+        cells.setdefault(plan.run.name.rsplit("/", 1)[0], []).append(plan)
+    groups = list(cells.values())
+    while len(groups) < workers and any(len(g) > 1 for g in groups):
+        largest = max(range(len(groups)), key=lambda i: len(groups[i]))
+        group = groups[largest]
+        half = (len(group) + 1) // 2
+        groups[largest:largest + 1] = [group[:half], group[half:]]
+    return groups
 
 
 def _failure_message(run_dir: Path) -> str:
@@ -1144,7 +1190,7 @@ def run_sweep(
         bar.set_postfix(done=counts.get("done", 0), skipped=counts.get("skipped", 0),
                         failed=counts.get("failed", 0) + counts.get("skipped-failed", 0))
 
-    groups = group_plans(plans, sweep.stack_seeds)
+    groups = group_plans(plans, sweep.stack_seeds, pool)
     try:
         if backend == "local":
             run_local(groups, min(pool, max(1, len(groups))), on_done, stop)

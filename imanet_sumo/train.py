@@ -88,14 +88,15 @@ class TrainConfig:
             raise ValueError(f"reward_mode={self.reward_mode!r}: must be auto, individual or team")
         if not isinstance(self.normalize_advantages, bool):
             raise ValueError(f"normalize_advantages={self.normalize_advantages!r}: must be true or false")
-        check_device(self.device)
+        check_device(self.device, available=False)  # the format here; whether it exists when training starts
 
 
-def check_device(device: Any) -> torch.device:
-    """``device`` as a torch device: cpu, or a CUDA GPU that torch can see; a ValueError says why not."""
+def check_device(device: Any, available: bool = True) -> torch.device:
+    """``device`` as a torch device: cpu, or (with ``available``) a CUDA GPU that torch can
+    see here; a ValueError says why not."""
     if not isinstance(device, str) or not re.fullmatch(r"cpu|cuda(:\d+)?", device):
         raise ValueError(f"device={device!r}: must be cpu, cuda or cuda:N")
-    if device.startswith("cuda"):
+    if available and device.startswith("cuda"):
         if not torch.cuda.is_available():
             raise ValueError(f"device={device!r}: torch sees no CUDA GPU here (torch {torch.__version__}, "
                              f"torch.cuda.is_available() is False); use --device cpu")
@@ -151,7 +152,10 @@ def select_actions(logits: torch.Tensor, greedy: bool, generator: torch.Generato
 
 
 class MemberError(Exception):
-    """A failure of one seed of a stacked group (bad numbers, a crashed env), raised as ``error``."""
+    """A failure of one seed of a stacked group (bad numbers at its action sampling), raised as ``error``.
+
+    The envs of a group share one batch core, so an env that fails stops the
+    whole group (a sweep then trains the group's short runs one by one)."""
 
     def __init__(self, index: int, error: BaseException):
         super().__init__(f"seed {index} of the group: {type(error).__name__}: {error}")
@@ -493,8 +497,9 @@ def train_seeds(
     Seed k's run folder, progress and checkpoints are those that
     ``train(env_id, agent, seed=seeds[k])`` writes alone, bit for bit (its own
     weights, optimizer state, env seeds and action sampling); only the time
-    differs. A seed whose numbers or env fail is reported in the result and
-    the others go on. One seed behaves as :func:`train`: its errors are raised.
+    differs. A seed whose numbers go bad is reported in the result and the
+    others go on; an env that fails (their envs share one batch core) stops all.
+    One seed behaves as :func:`train`: its errors are raised.
 
     Args:
         seeds: distinct run seeds.
@@ -534,6 +539,7 @@ def _train_runs(
     max_steps = spec.config(**overrides).max_steps
     if len({d.resolve() for d in run_dirs}) != len(run_dirs):
         raise ValueError("two seeds would train into one run folder")
+    check_device(config.device)  # before anything is written
     for run_dir in run_dirs:
         runs.check_new_run_dir(run_dir)  # before any work, so a clash fails fast
     _setup_torch(seeds[0], config.threads, config.device)
@@ -613,6 +619,11 @@ def resume_seeds(
     configs = [runs.load_config(p) for p in paths]  # every folder is a run folder, before any work
     if epochs is not None:
         check_int("epochs", epochs, 1)
+    for path, run_config in zip(paths, configs):
+        try:
+            check_device(run_config.get("train", {}).get("device", "cpu"))
+        except ValueError as err:
+            raise ValueError(f"{path}: {err}") from None
     failed: dict[Path, str] = {}
     groups: dict[str, list[_Member]] = {}
     for path, run_config in zip(paths, configs):
@@ -744,6 +755,7 @@ def _run_group(
     bar = None
     try:
         members = list(members)
+        alone = len(members) == 1  # a solo run raises its error; a group reports it and goes on
         failed: dict[Path, str] = {}
         first = members[0].run_config
         reward_mode = first["train"]["reward_mode"]
@@ -782,11 +794,12 @@ def _run_group(
                             episodes[k].extend(ro.episodes)
                             steps[k] += ro.env_steps
             except MemberError as failure:
-                if len(members) == 1:
+                if alone:
                     raise failure.error
                 bad = members.pop(failure.index)
                 failed[bad.run_dir] = f"failed in epoch {epoch + 1}: {type(failure.error).__name__}: {failure.error}"
-                _report(f"{bad.run_dir}: {failed[bad.run_dir]}; its folder keeps epoch {epoch}'s checkpoint; "
+                kept = f"keeps epoch {epoch}'s checkpoint" if epoch else "has no checkpoint yet"
+                _report(f"{bad.run_dir}: {failed[bad.run_dir]}; its folder {kept}; "
                         f"the other {len(members)} seed(s) go on")
                 if members:
                     model, optimizer = _stacked(members, config)  # back to this epoch's start

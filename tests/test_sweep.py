@@ -130,6 +130,66 @@ def test_stacked_seeds_give_the_solo_runs_and_a_failing_seed_fails_alone(referen
     assert sw.progress_epochs(tmp_path / "group" / "predator-prey-small/nc/seed-1") == EPOCHS
 
 
+CRASHING_WRAPPER = textwrap.dedent(
+    """
+    import os, sys
+    from imanet_sumo.cli import main
+
+    argv = sys.argv[1:]
+    flag = "--seeds" if "--seeds" in argv else "--seed" if "--seed" in argv else None
+    seeds = argv[argv.index(flag) + 1].split(",") if flag else []
+    if argv[0] == "train" and os.environ["SWEEP_TEST_FAIL"] in seeds:
+        raise RuntimeError("planted crash of the process that trains this seed")
+    sys.exit(main(argv))
+    """
+)
+
+
+def test_a_crashed_group_is_retried_one_run_at_a_time(tmp_path, monkeypatch):
+    wrapper = tmp_path / "wrapper.py"
+    wrapper.write_text(CRASHING_WRAPPER)
+    text = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').replace("seeds = [0, 1]", "seeds = [0, 1, 2]")
+    spec = sw.load_sweep(write_sweep(tmp_path, text.split("[evaluate]")[0]))
+    monkeypatch.setenv("SWEEP_TEST_FAIL", "1")
+    result = sw.run_sweep(spec, workers=1, command=[sys.executable, str(wrapper)], progress=False)
+    assert result.counts == {"done": 2, "failed": 1}, result.summary()
+    record = json.loads((spec.out / "predator-prey-small/nc/seed-1" / "failed.json").read_text())
+    assert "--seed" in record["command"] and "planted crash" in record["stderr_tail"]
+    for seed in (0, 2):
+        assert sw.progress_epochs(spec.out / f"predator-prey-small/nc/seed-{seed}") == EPOCHS
+    log = (spec.out / "logs" / "predator-prey-small" / "nc" / "seeds-0-1-2.train.stdout").read_text()
+    assert "--seeds 0,1,2" in log
+
+
+def test_a_foreign_file_fails_only_its_own_seed(tmp_path):
+    text = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').split("[evaluate]")[0]
+    spec = sw.load_sweep(write_sweep(tmp_path, text))
+    (spec.out / "predator-prey-small/nc/seed-1").mkdir(parents=True)
+    (spec.out / "predator-prey-small/nc/seed-1/notes.txt").write_text("mine")
+    result = sw.run_sweep(spec, workers=1, progress=False)
+    assert result.counts == {"done": 1, "failed": 1}, result.summary()
+    assert (spec.out / "predator-prey-small/nc/seed-1/notes.txt").read_text() == "mine"
+    assert "not empty" in json.loads((spec.out / "predator-prey-small/nc/seed-1/failed.json").read_text())["error"]
+    assert sw.progress_epochs(spec.out / "predator-prey-small/nc/seed-0") == EPOCHS
+
+
+def test_groups_are_cells_split_to_fill_the_workers(tmp_path):
+    text = TINY.replace("seeds = [0, 1]", "seeds = [0, 1, 2, 3, 4]")
+    spec = sw.load_sweep(write_sweep(tmp_path, text))
+    plans = sw.plan_runs(spec, threads=1)
+
+    def shape(groups):
+        return [[(p.run.agent, p.run.seed) for p in g] for g in groups]
+
+    assert shape(sw.group_plans(plans, True, 2)) == [[("nc", s) for s in range(5)], [("imanet", s) for s in range(5)]]
+    assert shape(sw.group_plans(plans, True, 4)) == [
+        [("nc", 0), ("nc", 1), ("nc", 2)], [("nc", 3), ("nc", 4)], [("imanet", 0), ("imanet", 1), ("imanet", 2)],
+        [("imanet", 3), ("imanet", 4)]]
+    assert len(sw.group_plans(plans, True, 64)) == 10 and len(sw.group_plans(plans, False, 1)) == 10
+    with pytest.raises(ValueError, match="seeds"):
+        sw.load_sweep(write_sweep(tmp_path, TINY.replace("batch_size = 40", 'batch_size = 40\nseeds = "5-6"'), "b.toml"))
+
+
 def test_stack_seeds_must_be_a_bool(tmp_path):
     with pytest.raises(ValueError, match="stack_seeds = 'yes'"):
         sw.load_sweep(write_sweep(tmp_path, TINY.replace("seeds = [0, 1]", 'seeds = [0, 1]\nstack_seeds = "yes"')))

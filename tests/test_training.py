@@ -454,9 +454,11 @@ def test_device_option_is_checked_and_recorded(tmp_path):
     for bad, match in (("gpu", "must be cpu, cuda or cuda:N"), (3, "must be cpu"), ("cuda:x", "must be cpu")):
         with pytest.raises(ValueError, match=match):
             TrainConfig(device=bad)
-    if not torch.cuda.is_available():
+    if not torch.cuda.is_available():  # a sweep file may name a GPU; training without one is refused up front
+        config = TrainConfig(**{**TINY.__dict__, "device": "cuda"})
         with pytest.raises(ValueError, match="sees no CUDA GPU"):
-            TrainConfig(device="cuda")
+            train("grid-junction-easy", "nc", out=tmp_path / "gpu", config=config, progress=False)
+        assert not (tmp_path / "gpu").exists()
     a = train("grid-junction-easy", "nc", seed=1, out=tmp_path / "a", config=TINY, progress=False)
     b = train("grid-junction-easy", "nc", seed=1, out=tmp_path / "b", progress=False,
               config=TrainConfig(**{**TINY.__dict__, "device": "cpu"}))
@@ -502,3 +504,17 @@ def test_tensorboard_logger_mirrors_progress(tmp_path):
         got = {e.step: e.value for e in events.Scalars("train/success")}
         assert got == {int(r["epoch"]): pytest.approx(float(r["success"])) for r in rows}
         assert "train/policy_loss" in events.Tags()["scalars"]
+
+
+
+def test_training_leaves_torchs_global_random_state_alone(tmp_path):
+    # Action sampling has generators of its own; resume and stacked seeds rely on
+    # nothing drawing from the global stream once the weights exist.
+    from imanet_sumo.agents import build_agent
+
+    train("predator-prey-small", "ic3net", seed=2, out=tmp_path / "r", config=SMALL, progress=False)
+    after_training = torch.get_rng_state()
+    torch.manual_seed(2)  # what the run's setup does: seed, then build the model, then only train
+    build_agent("ic3net", runs.load_config(tmp_path / "r")["obs_dim"], 5)
+    assert torch.equal(after_training, torch.get_rng_state())
+    assert torch.equal(runs.load_checkpoint(tmp_path / "r", "last")["torch_rng"], after_training)
