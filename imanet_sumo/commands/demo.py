@@ -24,7 +24,9 @@ def add_parser(subparsers) -> None:
         "About 2 minutes on 2 cores with the defaults; rerunning reuses or resumes the training in OUT.",
     )
     p.add_argument("--out", default="demo-out", help="output folder (default: demo-out)")
-    p.add_argument("--agent", default="imanet", choices=("nc", "commnet", "imanet"), help="agent (default: imanet)")
+    from imanet_sumo.agent_info import AGENT_INFO  # the agent table without loading torch
+
+    p.add_argument("--agent", default="imanet", choices=tuple(AGENT_INFO), help="agent (default: imanet)")
     p.add_argument("--epochs", type=int, default=100, help="training epochs of 10 updates of 500 env steps (default: 100)")
     p.add_argument("--episodes", type=int, default=200, help="evaluation episodes per env (default: 200)")
     p.add_argument("--seed", type=int, default=0, help="training seed (default: 0)")
