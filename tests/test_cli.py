@@ -177,3 +177,14 @@ def test_compare_over_seeds_keeps_agents_and_obs_speed_apart():
     assert nc[("grid-junction-easy", "success", "mean")] == pytest.approx(0.75)
     assert nc[("sumo-kinematic-easy", "success", "std")] == pytest.approx(0.1767767, abs=1e-6)  # ddof 1
     assert nc[("seeds", "", "")] == 2 and table.loc[("nc", "sumo-kinematic-easy", True), ("seeds", "", "")] == 1
+
+
+@pytest.mark.sumo
+def test_demo_runs_end_to_end_at_a_small_size(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--epochs", "1", "--episodes", "4", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "[4/4] report" in printed and "sumo-kinematic-easy" in printed
+    assert (out / "report" / "index.md").is_file() and (out / "collisions.csv").is_file()
+    # a rerun reuses the finished training
+    assert main(["demo", "--epochs", "1", "--episodes", "4", "--out", str(out)]) == 0
