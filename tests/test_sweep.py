@@ -47,6 +47,10 @@ NAMES = [f"predator-prey-small/{a}/seed-{s}" for a in ("nc", "imanet") for s in 
 REPO = Path(__file__).resolve().parent.parent
 
 
+#: The tiny sweep with one agent and three seeds: one cell, for the failure tests.
+NC_THREE_SEEDS = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').replace("seeds = [0, 1]", "seeds = [0, 1, 2]")
+
+
 def write_sweep(tmp_path: Path, text: str = TINY, name: str = "tiny.toml") -> Path:
     path = tmp_path / name
     path.write_text(text.replace('"OUT"', json.dumps(str(tmp_path / "out"))))
@@ -148,7 +152,7 @@ CRASHING_WRAPPER = textwrap.dedent(
 def test_a_crashed_group_is_retried_one_run_at_a_time(tmp_path, monkeypatch):
     wrapper = tmp_path / "wrapper.py"
     wrapper.write_text(CRASHING_WRAPPER)
-    text = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').replace("seeds = [0, 1]", "seeds = [0, 1, 2]")
+    text = NC_THREE_SEEDS
     spec = sw.load_sweep(write_sweep(tmp_path, text.split("[evaluate]")[0]))
     monkeypatch.setenv("SWEEP_TEST_FAIL", "1")
     result = sw.run_sweep(spec, workers=1, command=[sys.executable, str(wrapper)], progress=False)
@@ -254,7 +258,7 @@ FAILING_WRAPPER = textwrap.dedent(
 def test_failed_run_is_recorded_and_the_others_go_on(tmp_path, monkeypatch):
     wrapper = tmp_path / "wrapper.py"
     wrapper.write_text(FAILING_WRAPPER)
-    text = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').replace("seeds = [0, 1]", "seeds = [0, 1, 2]")
+    text = NC_THREE_SEEDS
     # One process per run: a crash of a stacked group's process would take all its seeds.
     text = text.replace(f"epochs = {EPOCHS}", "epochs = 2").split("[evaluate]")[0].replace(
         "seeds = [0, 1, 2]", "seeds = [0, 1, 2]\nstack_seeds = false")
