@@ -24,8 +24,6 @@ from __future__ import annotations
 import argparse
 import csv
 import os
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -70,9 +68,13 @@ def short_run(env_id: str, agent: str, sweep: sw.Sweep, updates: int, tmp: Path)
     """
     out = tmp / "throughput" / env_id / agent
     train = {**sweep.train, "epochs": 2, "updates_per_epoch": updates, "threads": 1}
-    argv = [sys.executable, "-m", "imanet_sumo.cli", "train", "--env", env_id, "--agent", agent,
-            "--out", str(out), *sw.options_to_argv(train, sw.subcommand_parser("train")), "--no-progress"]
-    subprocess.run(argv, check=True, cwd=REPO, env=sw.child_env(1), stdout=subprocess.DEVNULL)
+    # one run of a sweep, in a process of its own as there
+    run = sw.RunSpec(env_id, agent, 0, {}, "seed-0")
+    outcome = sw.execute_run(sw.RunPlan(run, out / "seed-0", tmp / "logs" / env_id / agent, 2, train, None, (),
+                                        threads=1))
+    if outcome.status != "done":
+        raise SystemExit(f"the short run of {env_id}/{agent} failed: {outcome.error}")
+    out = out / "seed-0"
     with open(out / "progress.csv", newline="") as fh:
         first, second = list(csv.DictReader(fh))[-2:]
     steps = float(second["env_steps"]) - float(first["env_steps"])

@@ -289,6 +289,26 @@ def _stats(rows: list[dict]) -> dict[str, dict[str, float | None]]:
     return out
 
 
+#: The keyword options of :func:`evaluate` besides the run and the env (a sweep's ``[evaluate]`` table).
+OPTIONS = ("episodes", "seed", "greedy", "checkpoint", "num_envs", "save_attention", "greedy_replay")
+CHECKPOINTS = ("best", "last")
+
+
+def check_options(**options: Any) -> None:
+    """Check keyword options of :func:`evaluate` (any of :data:`OPTIONS`); a ValueError names a bad one."""
+    for key in options:
+        if key not in OPTIONS:
+            raise ValueError(f"unknown option {key!r}; evaluate takes: {', '.join(OPTIONS)}")
+    for key, low in (("episodes", 1), ("seed", 0), ("num_envs", 1)):
+        if key in options:
+            check_int(key, options[key], low)
+    for key in ("greedy", "save_attention", "greedy_replay"):
+        if key in options and not isinstance(options[key], bool):
+            raise ValueError(f"{key}={options[key]!r}: must be true or false")
+    if "checkpoint" in options and options["checkpoint"] not in CHECKPOINTS:
+        raise ValueError(f"checkpoint={options['checkpoint']!r}: must be one of {', '.join(CHECKPOINTS)}")
+
+
 def evaluate(
     run_dir: str | Path, env_id: str | None = None, episodes: int = 100, seed: int = 0, greedy: bool = False,
     checkpoint: str = "best", overrides: dict[str, Any] | None = None, num_envs: int = 50,
@@ -318,10 +338,10 @@ def evaluate(
         FileNotFoundError: not a run folder, or no such checkpoint.
         ValueError: unknown env, different observation size or action count.
     """
-    episodes = check_int("episodes", episodes, 1)
-    seed = check_int("seed", seed, 0)
+    check_options(episodes=episodes, seed=seed, greedy=greedy, checkpoint=checkpoint, num_envs=num_envs,
+                  save_attention=save_attention, greedy_replay=greedy_replay)
     model, run_config = load_model(run_dir, checkpoint)
-    env, env_id, overrides = _open_env(run_config, env_id, overrides, min(check_int("num_envs", num_envs, 1), episodes))
+    env, env_id, overrides = _open_env(run_config, env_id, overrides, min(num_envs, episodes))
     save_attention = save_attention and model.has_attention  # only models that attend have weights to keep
     out_dir = Path(run_dir) / "eval" / eval_folder_name(run_config, env_id, overrides)
     with runs.replaced_folder(out_dir) as fresh:

@@ -337,9 +337,19 @@ def make_batch(spec, num_envs: int, batching: str, copies_allowed: bool = True):
     """
     if num_envs > 1 and batching == "copies" and copies_allowed:
         return CopiesBatch(spec, num_envs)
-    if num_envs > 1 and spec.backend == "libsumo":
+    if worker_processes(num_envs, batching, spec.backend, copies_allowed):
         return WorkerBatch(spec, num_envs)
     return LocalBatch(spec, num_envs)
+
+
+def worker_processes(num_envs: int, batching: str, backend: str, copies_allowed: bool = True) -> int:
+    """How many SUMO worker processes :func:`make_batch` starts beside the run's own (B or 0).
+
+    They step at once, so a run with them uses that many more cores; copies run in
+    the run's process, and TraCI servers are stepped one after another.
+    """
+    copies = batching == "copies" and copies_allowed
+    return num_envs if num_envs > 1 and backend == "libsumo" and not copies else 0
 
 
 if __name__ == "__main__":

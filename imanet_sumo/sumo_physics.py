@@ -143,6 +143,14 @@ class SumoSettings:
         check_bool("ssm", self.ssm)
         self.ssm_settings()  # validates the thresholds
 
+    def worker_processes(self, num_envs: int) -> int:
+        """SUMO worker processes that ``num_envs`` envs of this config start beside the run's own
+        (:func:`imanet_sumo.sumo_batching.worker_processes`): what a sweep declares besides threads."""
+        from imanet_sumo.sumo_batching import worker_processes
+
+        # a junction on networks of the user's folder cannot copy them (sumo_junction.make_batch)
+        return worker_processes(num_envs, self.batching, self.backend, copies_allowed=not getattr(self, "net_dir", ""))
+
     @property
     def decision_seconds(self) -> float:
         """SUMO seconds per decision step."""

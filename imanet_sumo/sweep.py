@@ -13,12 +13,12 @@ A sweep file names what to cross and how to train::
     [overrides]        # env parameters; a list sweeps its values, a scalar is fixed
     vision = [1, 2]
 
-    [train]            # flags of `imanet-sumo train` (dashes or underscores)
+    [train]            # TrainConfig fields, model options, logger (dashes or underscores)
     epochs = 1000      # required: a run is finished when it has trained them all
     threads = 1        # torch threads per run; default: cores // workers
 
-    [evaluate]         # optional: `imanet-sumo evaluate RUN_DIR` after training
-    episodes = 100     # flags of `imanet-sumo evaluate`, plus
+    [evaluate]         # optional: evaluate each run after training
+    episodes = 100     # keywords of imanet_sumo.evaluate.evaluate, plus
     envs = ["grid-junction-easy"]   # the env ids to evaluate on (default: the run's)
 
     [quick]            # what --quick changes, for a smoke run
@@ -30,54 +30,64 @@ or seed x env x override set x agent (``order = "seeds"``): then a sweep stopped
 part-way has every agent of its first seeds, pairs to compare, rather than all
 seeds of its first agents.
 
+Every value of ``[train]`` and ``[evaluate]`` is checked when the file loads, by
+the types and checks of the trainer's own configs (``TrainConfig``, each agent's
+model, :func:`imanet_sumo.evaluate.check_options`): a bad one never waits for its run.
+
 Each run has its own folder ``OUT/<env>[+<overrides>]/<agent>/seed-<s>``. The seeds
 of one cell (env, override set, agent) train in one process, stacked into one model
-(``train --seeds``, ``stack_seeds = true``, the default): each run is exactly the
-run its seed gives alone, in less CPU time (benchmarks/train_throughput.py); a seed
-whose numbers or checkpoint fail fails alone. With ``stack_seeds = false`` each run
-trains in a process of its own. Evaluations run one process per run and env.
-The coupling to the trainer is only its command line and the run folder layout of
-``docs/CONTRACTS.md``, which is also what makes a sweep resumable: a rerun looks at
-each folder, skips finished runs, resumes interrupted ones with ``--resume`` and
-skips runs that left a ``failed.json`` unless asked to retry them.
+(:func:`imanet_sumo.train.train_seeds`, ``stack_seeds = true``, the default): each
+run is exactly the run its seed gives alone, in less CPU time
+(benchmarks/train_throughput.py); a seed whose numbers or checkpoint fail fails
+alone. With ``stack_seeds = false`` each run trains in a process of its own.
+Evaluations run one process per run and env. A process is a Python call
+(:class:`Call`: train, resume or evaluate) in a fresh interpreter (multiprocessing's
+spawn), so runs share no state and a crash takes only its own. The run folder
+layout of ``docs/CONTRACTS.md`` is what makes a sweep resumable: a rerun looks at
+each folder, skips finished runs, resumes interrupted ones and skips runs that left
+a ``failed.json`` unless asked to retry them.
 
-Two backends run the same :func:`execute_group`: a local pool (one thread per slot,
-each waiting on its group's processes) and Ray (one task per group, ``num_cpus``
-declared), so both give the same results for the same sweep. A cell's seeds are
+Two backends run the same :func:`execute_group`: a local pool (``concurrent.futures``
+threads, each waiting on its group's processes) and Ray (one task per group), so
+both give the same results for the same sweep. A cell's seeds are
 split into several groups when there are fewer cells than workers, so that every
 worker has a share (stacking gives the same runs whatever the grouping). With
 stacking, ``order`` orders the cells; all seeds of a cell finish together.
 
 The output folder holds the run folders (a failed one also ``failed.json``:
-command, exit code, stderr tail, time), ``logs/<run>.train.stdout|stderr``
+the call, exit code, stderr tail, time), ``logs/<run>.train.stdout|stderr``
 (``logs/<cell>/seeds-<s>-<s>.train.*`` for a stacked group) and
 ``.evaluate-<env>.*`` (appended to, one header line per attempt), ``runs.csv``
 (every run's status and last epoch) and ``report/`` (:func:`analysis.build_report`).
 
-A run's processes get their own session: a stop signals the whole group (SUMO's
+A run's process gets its own session: a stop signals the whole session (SUMO's
 worker processes too), and on Linux the kernel ends a run whose sweep died even
-by SIGKILL. ``threads`` bounds torch/OpenMP. A SUMO run keeps its B envs in one libsumo
-simulation in its own process (``batching=copies``, the default), so it needs one
-core like a grid run; only ``--set batching=workers`` adds B SUMO worker
-processes, which ``threads`` (and Ray's ``num_cpus``) do not count.
+by SIGKILL. ``threads`` bounds torch/OpenMP. A group declares the cores it uses
+(:func:`group_cpus`): ``threads``, since a SUMO run keeps its B envs in one libsumo
+simulation in its own process (``batching=copies``, the default), plus one per SUMO
+worker process where it runs them as workers (``batching = "workers"`` in
+``[overrides]``). Ray schedules by it; the local pool starts a group only when
+that many of its ``workers * threads`` cores are free.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
+import dataclasses
 import hashlib
 import io
 import itertools
 import json
+import multiprocessing
 import os
 import re
 import signal
-import subprocess
 import sys
 import threading
 import time
 import tomllib
+import types
+import typing
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -92,9 +102,10 @@ _TOP_KEYS = ("name", "out", "agents", "envs", "seeds", "order", "stack_seeds", "
              "quick")
 ORDERS = ("envs", "seeds")
 _QUICK_KEYS = ("out", "agents", "envs", "seeds", "overrides", "train", "evaluate")
-# train/evaluate flags that the sweep sets itself for every run
-_SWEEP_TRAIN_FLAGS = ("env", "agent", "seed", "seeds", "out", "resume", "set", "no_progress")
-_SWEEP_EVAL_FLAGS = ("env", "set")
+# train/evaluate settings that the sweep sets itself for every run
+_RESERVED_TRAIN = ("env", "env_id", "agent", "seed", "seeds", "out", "resume", "set", "overrides", "progress",
+                   "no_progress")
+_RESERVED_EVAL = ("env", "env_id", "set", "overrides", "run_dir")
 _STDERR_TAIL_LINES = 40
 _KILL_GRACE_S = 10.0
 
@@ -361,122 +372,122 @@ def load_sweep(
         evaluate = {k.replace("-", "_"): v for k, v in evaluate.items()}
         if "envs" in evaluate:
             eval_envs = _str_list(source, evaluate.pop("envs"), "evaluate.envs", ENV_IDS)
-    check_options(source, "train", train, _SWEEP_TRAIN_FLAGS)
+    _check_train(source, train, agents)
     if evaluate is not None:
-        check_options(source, "evaluate", evaluate, _SWEEP_EVAL_FLAGS)
+        _check_evaluate(source, evaluate)
     return Sweep(
         name=name, out=Path(out_dir), agents=agents, envs=envs, seeds=seeds, overrides=sets,
         train=train, evaluate=evaluate, eval_envs=eval_envs, source=path, order=order, stack_seeds=stack_seeds,
     )
 
 
-# -------------------------------------------------------- options -> command lines
 
 
-def subcommand_parser(command: str) -> argparse.ArgumentParser:
-    """The parser of ``imanet-sumo COMMAND`` (for checking and spelling its flags)."""
-    from imanet_sumo.cli import build_parser
+# ------------------------------------------------- [train] and [evaluate] options
 
-    parser = build_parser()
-    for action in parser._actions:  # argparse has no public accessor for subparsers
-        if isinstance(action, argparse._SubParsersAction):
-            if command not in action.choices:
-                raise ValueError(
-                    f"'imanet-sumo {command}' is not available in this installation; "
-                    f"commands: {', '.join(action.choices)}"
-                )
-            return action.choices[command]
-    raise ValueError("imanet-sumo has no subcommands")
+#: [train] keys that are neither a TrainConfig field nor a model option.
+_TRAIN_EXTRAS = ("logger",)
 
 
-def _flag_actions(parser: argparse.ArgumentParser) -> dict[str, argparse.Action]:
-    flags = {}
-    for action in parser._actions:
-        for opt in action.option_strings:
-            if opt.startswith("--") and opt != "--help":
-                flags[opt[2:].replace("-", "_")] = action
-    return flags
+def _kind_name(kind: type) -> str:
+    return {int: "an integer", float: "a number", bool: "true or false", str: "a string"}.get(kind, str(kind))
 
 
-def check_options(source: str, command: str, options: dict[str, Any], reserved: Sequence[str]) -> None:
-    """Check sweep-file options against the flags of ``imanet-sumo COMMAND``."""
-    flags = _flag_actions(subcommand_parser(command))
-    allowed = [k for k in flags if k not in reserved and not k.startswith("no_")]
-    for key, value in options.items():
-        if key in reserved:
-            _fail(source, f"[{command}] {key}: set by the sweep for each run, not in the file")
-        if key not in flags:
-            _fail(source, f"[{command}] unknown option {key!r}; `imanet-sumo {command}` takes: {', '.join(allowed)}")
-        action = flags[key]
-        if action.nargs == 0 and not isinstance(value, bool):
-            _fail(source, f"[{command}] {key} = {value!r}: a switch, must be true or false")
-        if action.choices is not None and action.nargs != 0 and value not in action.choices:
-            _fail(source, f"[{command}] {key} = {value!r}: must be one of {', '.join(map(str, action.choices))}")
-        if action.nargs != 0 and callable(action.type):
-            # the value as the command will read it: a bad one fails now, not when its run starts
-            # (or, for an [evaluate] option, after the whole training)
-            for item in value if isinstance(value, list) else [value]:
-                if isinstance(item, bool) and action.type is not bool:
-                    _fail(source, f"[{command}] {key} = {value!r}: must be a {getattr(action.type, '__name__', 'value')}, "
-                                  "not true/false")
-                try:
-                    action.type(str(item))
-                except (TypeError, ValueError, argparse.ArgumentTypeError) as err:
-                    what = getattr(action.type, "__name__", "value")
-                    _fail(source, f"[{command}] {key} = {value!r}: not a valid {what} ({err})")
-    if command == "train":
-        _check_train_config(source, options)
+def _check_type(source: str, table: str, key: str, value: Any, kind: Any) -> None:
+    """A TOML value against a field's annotation: the bad value fails when the file loads,
+    not when each run starts (or, for [evaluate], after the whole training)."""
+    kinds = typing.get_args(kind) if typing.get_origin(kind) in (typing.Union, types.UnionType) else (kind,)
+    ok = False
+    for k in kinds:
+        if k is type(None):
+            ok = ok or value is None
+        elif k is bool:
+            ok = ok or isinstance(value, bool)
+        elif k is float:
+            ok = ok or (isinstance(value, (int, float)) and not isinstance(value, bool))
+        elif isinstance(k, type):
+            ok = ok or (isinstance(value, k) and not isinstance(value, bool))
+        else:
+            ok = True  # an annotation this check does not know: the config's own check decides
+    if not ok:
+        what = " or ".join(_kind_name(k) for k in kinds if k is not type(None))
+        _fail(source, f"[{table}] {key} = {value!r}: must be {what}")
 
 
-def _check_train_config(source: str, options: dict[str, Any]) -> None:
-    """The training settings through the trainer's own config, so its ranges apply too."""
-    from dataclasses import fields
+def _model_fields(agent: str) -> dict[str, Any]:
+    """The model options of ``agent`` with their annotations (the model's ``__init__``)."""
+    from imanet_sumo.agents import agent_class, model_options
 
+    hints = typing.get_type_hints(agent_class(agent).__init__)
+    return {name: hints.get(name, Any) for name in model_options(agent)}
+
+
+def _check_train(source: str, train: dict[str, Any], agents: Sequence[str]) -> None:
+    """[train] through the trainer's own types: TrainConfig (fields and ranges), each agent's
+    model options (built once, small, so its checks run) and the logger."""
+    from imanet_sumo.agents import build_agent
+    from imanet_sumo.tensorboard_log import LOGGERS
+    from imanet_sumo.train import TrainConfig
+
+    config_fields = typing.get_type_hints(TrainConfig)
+    model_fields: dict[str, Any] = {}
+    for agent in agents:
+        model_fields.update(_model_fields(agent))
+    allowed = [*config_fields, *model_fields, *_TRAIN_EXTRAS]
+    for key, value in train.items():
+        if key in _RESERVED_TRAIN:
+            _fail(source, f"[train] {key}: set by the sweep for each run, not in the file")
+        if key not in allowed:
+            _fail(source, f"[train] unknown option {key!r}; training takes: {', '.join(allowed)}")
+        if key in config_fields:
+            _check_type(source, "train", key, value, config_fields[key])
+        elif key in model_fields:
+            _check_type(source, "train", key, value, model_fields[key])
+    if train.get("logger", "csv") not in LOGGERS:
+        _fail(source, f"[train] logger = {train['logger']!r}: must be one of {', '.join(LOGGERS)}")
     try:
-        from imanet_sumo.train import TrainConfig
-    except ImportError:  # torch missing here: the run reports it
-        return
-    known = {f.name for f in fields(TrainConfig)}
-    try:
-        TrainConfig(**{k: v for k, v in options.items() if k in known})
+        TrainConfig(**{k: v for k, v in train.items() if k in config_fields})
     except (TypeError, ValueError) as err:
         _fail(source, f"[train] {err}")
+    for agent in agents:
+        options = {k: v for k, v in train.items() if k in model_fields}
+        taken = _model_fields(agent)
+        for key in options:
+            if key not in taken:
+                _fail(source, f"[train] {key}: agent {agent!r} has no such option (it takes: {', '.join(taken)}); "
+                              "give it a sweep file of its own")
+        try:
+            build_agent(agent, 1, 2, **options)  # the model's own checks (a small model: milliseconds)
+        except (TypeError, ValueError) as err:
+            _fail(source, f"[train] {agent}: {err}")
 
 
-def options_to_argv(options: dict[str, Any], parser: argparse.ArgumentParser | None = None) -> list[str]:
-    """``{"batch_size": 64, "greedy": True}`` -> ``["--batch-size", "64", "--greedy"]``.
+def _check_evaluate(source: str, evaluate: dict[str, Any]) -> None:
+    """[evaluate] through :func:`imanet_sumo.evaluate.check_options` (names, types, ranges)."""
+    from imanet_sumo import evaluate as ev
 
-    With the command's ``parser``, switches are spelled the way it declares them
-    (``store_true``/``store_false``/``--x``/``--no-x``); without it, ``true`` gives
-    ``--x`` and ``false`` nothing.
-    """
-    flags = _flag_actions(parser) if parser is not None else {}
-    argv: list[str] = []
-    for key, value in options.items():
-        flag = "--" + key.replace("_", "-")
-        action = flags.get(key)
-        if isinstance(value, bool):
-            if isinstance(action, argparse.BooleanOptionalAction):
-                argv.append(flag if value else "--no-" + key.replace("_", "-"))
-            elif isinstance(action, argparse._StoreFalseAction):
-                argv += [] if value else [flag]
-            elif action is not None and action.nargs != 0:
-                argv += [flag, "true" if value else "false"]
-            elif value:
-                argv.append(flag)
-        elif isinstance(value, list):
-            argv += [flag, *map(str, value)]
-        else:
-            argv += [flag, str(value)]
-    return argv
+    for key in evaluate:
+        if key in _RESERVED_EVAL:
+            _fail(source, f"[evaluate] {key}: set by the sweep for each run, not in the file")
+        if key not in ev.OPTIONS:
+            _fail(source, f"[evaluate] unknown option {key!r}; evaluation takes: envs, {', '.join(ev.OPTIONS)}")
+    hints = typing.get_type_hints(ev.evaluate)
+    for key, value in evaluate.items():
+        _check_type(source, "evaluate", key, value, hints[key])
+    try:
+        ev.check_options(**evaluate)
+    except ValueError as err:
+        _fail(source, f"[evaluate] {err}")
 
 
-def _set_argv(overrides: dict[str, Any]) -> list[str]:
-    argv = []
-    for key, value in overrides.items():
-        text = value if isinstance(value, str) else json.dumps(value)
-        argv += ["--set", f"{key}={text}"]
-    return argv
+def train_options(options: dict[str, Any]) -> tuple[Any, dict[str, Any], str]:
+    """A [train] table as the trainer takes it: (TrainConfig, model options, logger)."""
+    from imanet_sumo.train import TrainConfig
+
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    config = TrainConfig(**{k: v for k, v in options.items() if k in names})
+    model = {k: v for k, v in options.items() if k not in names and k not in _TRAIN_EXTRAS}
+    return config, model, options.get("logger", "csv")
 
 
 # ----------------------------------------------------------- state of a run folder
@@ -575,10 +586,6 @@ def check_run_folder(run_dir: Path, run: RunSpec, train: dict[str, Any] | None =
             )
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    runs.atomic_write_text(path, text)
-
-
 # ------------------------------------------------------------------ running a run
 
 
@@ -591,30 +598,97 @@ class RunPlan:
         run_dir: its absolute folder.
         log_dir: where its processes' stdout/stderr go.
         epochs: epochs it must reach.
-        train_argv: ``imanet-sumo train`` options shared by all runs (already flags).
-        resume_argv: the options a resumed run is given (``--epochs``, ...).
-        eval_argv: ``imanet-sumo evaluate`` options, None for no evaluation.
+        train: the sweep file's ``[train]`` table (also checked against a folder's
+            saved config before it is resumed or skipped).
+        evaluate: :func:`imanet_sumo.evaluate.evaluate` keywords, None for no evaluation.
         eval_envs: env ids to evaluate on.
         threads: CPU threads the run may use (OMP/MKL/torch).
-        train_options: the sweep file's ``[train]`` table (checked against a
-            folder's saved config before it is resumed or skipped).
+        cpus: the cores its training process really uses: ``threads``, plus one per
+            SUMO worker process where the env runs its B envs that way.
         retry_failed: run it again if it has a ``failed.json``.
-        command: the command prefix (``[python, -m, imanet_sumo.cli]`` if None,
-            resolved where the run executes, so a Ray node uses its own Python).
+        job: the function a run's process calls with each :class:`Call`
+            (:func:`run_call` if None; tests give one that fails on purpose).
     """
 
     run: RunSpec
     run_dir: Path
     log_dir: Path
     epochs: int
-    train_argv: tuple[str, ...]
-    resume_argv: tuple[str, ...]
-    eval_argv: tuple[str, ...] | None
+    train: dict[str, Any]
+    evaluate: dict[str, Any] | None
     eval_envs: tuple[str, ...]
     threads: int
-    train_options: dict[str, Any] = field(default_factory=dict)
+    cpus: int = 1
     retry_failed: bool = False
-    command: tuple[str, ...] | None = None
+    job: Callable[["Call"], int] | None = None
+
+
+@dataclass(frozen=True)
+class Call:
+    """One call of the trainer or the evaluator that a run's process makes (picklable).
+
+    ``kind`` is ``train`` (new runs of one cell, stacked when there are several:
+    :func:`imanet_sumo.train.train_seeds`), ``resume`` (stopped runs:
+    :func:`imanet_sumo.train.resume_seeds`) or ``evaluate`` (one run on ``env_id``).
+    """
+
+    kind: str
+    run_dirs: tuple[Path, ...]
+    seeds: tuple[int, ...]
+    env_id: str
+    agent: str = ""
+    overrides: dict[str, Any] = field(default_factory=dict)
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def describe(self) -> str:
+        """The call as Python, for logs and ``failed.json``."""
+        if self.kind == "evaluate":
+            args = [repr(str(self.run_dirs[0])), f"env_id={self.env_id!r}"]
+            return f"evaluate({', '.join(args + [f'{k}={v!r}' for k, v in self.options.items()])})"
+        if self.kind == "resume":
+            return f"resume_seeds({[str(d) for d in self.run_dirs]!r}, " + \
+                ", ".join(f"{k}={v!r}" for k, v in self.options.items()) + ")"
+        return (f"train_seeds({self.env_id!r}, {self.agent!r}, seeds={list(self.seeds)!r}, out={_seed_pattern(self)!r}, "
+                f"overrides={self.overrides!r}, " + ", ".join(f"{k}={v!r}" for k, v in self.options.items()) + ")")
+
+
+def _seed_pattern(call: Call) -> str:
+    """The ``{seed}`` pattern of a train call's folders (run_name's layout: ``.../seed-S``)."""
+    pattern = call.run_dirs[0].parent / "seed-{seed}"
+    if any(pattern.with_name(f"seed-{s}") != d for s, d in zip(call.seeds, call.run_dirs)):
+        raise ValueError("stacked runs must share one folder, seed-S per seed")
+    return str(pattern)
+
+
+def run_call(call: Call) -> int:
+    """Make ``call`` in this process; 0 if every run of it finished, else 1 (each failure on stderr)."""
+    if call.kind == "evaluate":
+        from imanet_sumo.evaluate import evaluate
+
+        evaluate(call.run_dirs[0], env_id=call.env_id, **call.options)
+        return 0
+    from imanet_sumo import train as trainer
+
+    options = dict(call.options)
+    logger = None
+    if options.pop("logger", "csv") == "tensorboard":
+        from imanet_sumo.tensorboard_log import TensorBoardLogger
+
+        logger = TensorBoardLogger()
+    try:
+        if call.kind == "resume":
+            result = trainer.resume_seeds(list(call.run_dirs), progress=False, on_epoch=logger, **options)
+        else:
+            config, model, _ = train_options(options)
+            result = trainer.train_seeds(call.env_id, call.agent, list(call.seeds), out=_seed_pattern(call),
+                                         config=config, model_options=model, overrides=call.overrides,
+                                         progress=False, on_epoch=logger)
+    finally:
+        if logger is not None:
+            logger.close()
+    for run_dir, message in result.failed.items():
+        print(f"failed: {run_dir}: {message}", file=sys.stderr)
+    return 1 if result.failed else 0
 
 
 @dataclass
@@ -633,97 +707,95 @@ class _Stopped(Exception):
     """The sweep was told to stop while this run's process was running."""
 
 
-# Linux: make the kernel send SIGTERM to the run's process if the thread that
-# started it dies, so a sweep killed even with SIGKILL leaves no orphans behind.
-_LAUNCHER = (
-    "import ctypes, os, signal, sys\n"
-    "ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))\n"
-    "if os.getppid() != int(sys.argv[1]):\n"
-    "    os._exit(143)\n"
-    "os.execv(sys.argv[2], sys.argv[2:])\n"
-)
+_THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
-def default_command() -> list[str]:
-    """``imanet-sumo`` as run from this Python: ``[python, -m, imanet_sumo.cli]``."""
-    return [sys.executable, "-m", "imanet_sumo.cli"]
+def _process_main(call: Call, log_base: str, threads: int, parent: int, job: Callable[[Call], int] | None) -> None:
+    """The body of a run's process (started by spawn: a fresh interpreter, no state of the sweep's)."""
+    # Its own session, so that a stop reaches SUMO's worker processes too; on Linux the
+    # kernel ends it if the sweep's thread that started it dies, even by SIGKILL.
+    os.setsid()
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+        if os.getppid() != parent:  # the sweep died before the line above
+            os._exit(143)
+    for var in _THREAD_VARS:
+        os.environ[var] = str(threads)
+    os.environ["TQDM_DISABLE"] = "1"  # tqdm >= 4.66 reads its defaults from TQDM_* variables
+    for fd, suffix in ((1, ".stdout"), (2, ".stderr")):  # C-level output (SUMO's) too
+        target = os.open(log_base + suffix, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        os.dup2(target, fd)
+        os.close(target)
+    sys.stdout = open(1, "w", buffering=1, closefd=False)
+    sys.stderr = open(2, "w", buffering=1, closefd=False)
+
+    def interrupt(signum, frame):  # SIGTERM: unwind, so the envs close their SUMO processes
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    signal.signal(signal.SIGTERM, interrupt)
+    sys.exit((job or run_call)(call))
 
 
-def child_env(threads: int) -> dict[str, str]:
-    """The environment of a run's process: its thread budget, no progress bar."""
-    env = dict(os.environ)
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
-        env[var] = str(threads)
-    env["TQDM_DISABLE"] = "1"  # tqdm >= 4.66 reads its defaults from TQDM_* variables
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
+def _run_process(call: Call, log_base: Path, threads: int, job, stop: threading.Event | None) -> tuple[int, str]:
+    """Make ``call`` in a process of its own; return (exit code, this attempt's stderr tail).
 
-
-def _run_process(argv: list[str], log_base: Path, env: dict, stop: threading.Event | None) -> tuple[int, str]:
-    """Run ``argv`` in its own session; return (exit code, this attempt's stderr tail).
-
-    Polls ``stop``; when it is set, the whole process group gets SIGTERM (SIGKILL
+    Polls ``stop``; when it is set, the process's session gets SIGTERM (SIGKILL
     after a grace period) and :class:`_Stopped` is raised.
     """
     log_base.parent.mkdir(parents=True, exist_ok=True)
     err_path = log_base.with_name(log_base.name + ".stderr")
-    header = f"=== {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())} {subprocess.list2cmdline(argv)}\n"
-    full = argv
-    if sys.platform.startswith("linux") and os.path.isabs(argv[0]):
-        full = [sys.executable, "-c", _LAUNCHER, str(os.getpid()), *argv]
-    with open(log_base.with_name(log_base.name + ".stdout"), "a") as out, open(err_path, "a") as err:
+    header = f"=== {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())} {call.describe()}\n"
+    with open(log_base.with_name(log_base.name + ".stdout"), "a") as out:
         out.write(header)
+    with open(err_path, "a") as err:
         err.write(header)
-        out.flush()
-        err.flush()
         offset = err.tell()
-        proc = subprocess.Popen(full, stdout=out, stderr=err, stdin=subprocess.DEVNULL, env=env,
-                                start_new_session=True)
-        try:
-            while True:
-                try:
-                    rc = proc.wait(timeout=0.2)
-                    break
-                except subprocess.TimeoutExpired:
-                    if stop is not None and stop.is_set():
-                        raise _Stopped() from None
-        except BaseException:
-            _kill_group(proc)
-            raise
+    proc = multiprocessing.get_context("spawn").Process(
+        target=_process_main, args=(call, str(log_base), threads, os.getpid(), job), name=f"sweep-{call.kind}")
+    proc.start()
+    try:
+        while proc.exitcode is None:
+            proc.join(0.2)
+            if proc.exitcode is None and stop is not None and stop.is_set():
+                raise _Stopped()
+    except BaseException:
+        _kill(proc)
+        raise
     with open(err_path, errors="replace") as fh:
         fh.seek(offset)
         tail = "".join(fh.readlines()[-_STDERR_TAIL_LINES:])
-    return rc, tail
+    return proc.exitcode, tail
 
 
-def _kill_group(proc: subprocess.Popen) -> None:
-    """SIGTERM the run's process group, SIGKILL it if it is still there after a grace."""
+def _kill(proc) -> None:
+    """SIGTERM the run's session, SIGKILL what is still there after a grace."""
     for sig, grace in ((signal.SIGTERM, _KILL_GRACE_S), (signal.SIGKILL, 5.0)):
         try:
             os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            pass
-        try:
-            proc.wait(timeout=grace)
-        except subprocess.TimeoutExpired:
+        except ProcessLookupError:  # not yet its own session leader: the process alone
+            if proc.exitcode is None:
+                os.kill(proc.pid, sig)
+        proc.join(grace)
+        if proc.exitcode is None:
             continue
-        # the leader is gone; make sure nothing else in its group survives it
-        try:
+        try:  # the leader is gone; make sure nothing else of its session survives it
             os.killpg(proc.pid, signal.SIGKILL)
         except (ProcessLookupError, PermissionError):
             pass
         return
 
 
-def _record_failure(run_dir: Path, argv: list[str], code: int | None, tail: str, message: str) -> None:
+def _record_failure(run_dir: Path, call: Call | None, code: int | None, tail: str, message: str) -> None:
     record = {
-        "command": argv,
+        "call": call.describe() if call is not None else "",
         "exit_code": code,
         "error": message,
         "stderr_tail": tail,
         "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    _atomic_write_text(run_dir / "failed.json", json.dumps(record, indent=2) + "\n")
+    runs.atomic_write_text(run_dir / "failed.json", json.dumps(record, indent=2) + "\n")
 
 
 def execute_run(plan: RunPlan, stop: threading.Event | None = None) -> RunOutcome:
@@ -740,11 +812,11 @@ def execute_run(plan: RunPlan, stop: threading.Event | None = None) -> RunOutcom
 def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None) -> list[RunOutcome]:
     """:func:`execute_run` for the runs of one cell (one env, override set and agent; several seeds).
 
-    The runs that need training train in one process, stacked (``train --seeds``
-    for new runs, ``train --resume A B ..`` for stopped ones), which is each
-    run's solo result in less time; then each is evaluated in its own process.
-    If the group's process fails (a crashed env takes the whole group), the runs
-    it left short are trained again one process each, from their checkpoints, so
+    The runs that need training train in one process, stacked (a ``train`` call
+    for new runs, a ``resume`` call for stopped ones), which is each run's solo
+    result in less time; then each is evaluated in a process of its own. If the
+    group's process fails (a crashed env takes the whole group), the runs it
+    left short are trained again one process each, from their checkpoints, so
     that only the run that really fails gets a ``failed.json``. Outcomes come in
     the order of ``plans``.
     """
@@ -754,14 +826,11 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None)
     fresh: list[RunPlan] = []
     stopped: list[RunPlan] = []
     ready: list[RunPlan] = []
-    first = plans[0]
-    command = list(first.command) if first.command is not None else default_command()
-    env = child_env(first.threads)
     try:
         for plan in plans:
             name, run_dir = plan.run.name, plan.run_dir
             try:
-                check_run_folder(run_dir, plan.run, plan.train_options)
+                check_run_folder(run_dir, plan.run, plan.train)
                 state = run_state(run_dir, plan.epochs, plan.eval_envs)
                 if state == "failed":
                     if not plan.retry_failed:
@@ -787,24 +856,23 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None)
                 try:
                     runs.check_new_run_dir(run_dir)  # one foreign file must not fail its cell's other seeds
                 except FileExistsError as err:
-                    _record_failure(run_dir, [], None, "", str(err))
+                    _record_failure(run_dir, None, None, "", str(err))
                     outcomes[name] = RunOutcome(name, "failed", time.monotonic() - start, str(err), state)
                     continue
                 run_dir.parent.mkdir(parents=True, exist_ok=True)
                 fresh.append(plan)
             else:
                 ready.append(plan)
-        for group, argv in ((fresh, _train_argv(command, fresh)), (stopped, _resume_argv(command, stopped))):
+        for group in (fresh, stopped):
             if not group:
                 continue
-            rc, tail = _run_process(argv, _log_base(group).with_name(_log_base(group).name + ".train"), env, stop)
+            call = _training_call(group)
+            rc, tail = _run_process(call, _log_base(group, "train"), group[0].threads, group[0].job, stop)
             short = [plan for plan in group if _trained_epochs(plan) < plan.epochs]
             if rc != 0 and len(group) > 1:
                 for plan in short:  # alone now: a failure names its own run
-                    solo = _resume_argv(command, [plan]) if (plan.run_dir / "config.json").exists() else \
-                        _train_argv(command, [plan])
-                    rc_solo, tail_solo = _run_process(solo, _log_base([plan]).with_name(
-                        _log_base([plan]).name + ".train"), env, stop)
+                    solo = _training_call([plan])
+                    rc_solo, tail_solo = _run_process(solo, _log_base([plan], "train"), plan.threads, plan.job, stop)
                     if _trained_epochs(plan) < plan.epochs:
                         _fail_short(plan, solo, rc_solo, tail_solo, outcomes, start, actions)
                 short = []
@@ -812,9 +880,9 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None)
                 if _trained_epochs(plan) >= plan.epochs:
                     ready.append(plan)
                 elif plan in short:
-                    _fail_short(plan, argv, rc, tail, outcomes, start, actions)
+                    _fail_short(plan, call, rc, tail, outcomes, start, actions)
         for plan in sorted(ready, key=plans.index):
-            outcomes[plan.run.name] = _evaluate(plan, command, env, stop, start, actions[plan.run.name])
+            outcomes[plan.run.name] = _evaluate(plan, stop, start, actions[plan.run.name])
     except (_Stopped, KeyboardInterrupt):
         for plan in plans:
             outcomes.setdefault(plan.run.name, RunOutcome(plan.run.name, "interrupted", time.monotonic() - start))
@@ -825,67 +893,61 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None)
     return [outcomes[plan.run.name] for plan in plans]
 
 
+def _training_call(plans: Sequence[RunPlan]) -> Call:
+    """Train the runs of one cell: new ones from scratch, stopped ones (with a config) resumed."""
+    first = plans[0]
+    seeds, run_dirs = tuple(p.run.seed for p in plans), tuple(p.run_dir for p in plans)
+    if (first.run_dir / "config.json").exists():
+        # a resume keeps the run's saved settings; only these may be given again
+        again = {k: v for k, v in first.train.items() if k == "logger"}
+        return Call("resume", run_dirs, seeds, first.run.env_id, first.run.agent,
+                    options={"epochs": first.epochs, **again})
+    return Call("train", run_dirs, seeds, first.run.env_id, first.run.agent, dict(first.run.overrides),
+                {**first.train, "threads": first.threads})
+
+
 def _trained_epochs(plan: RunPlan) -> int:
     """The epochs a run has whole: both in progress.csv and in its last checkpoint."""
     return min(progress_epochs(plan.run_dir), checkpoint_epoch(plan.run_dir))
 
 
-def _fail_short(plan: RunPlan, argv: list[str], rc: int, tail: str, outcomes: dict, start: float,
-                actions: dict) -> None:
+def _exit_message(what: str, rc: int) -> str:
+    if rc < 0:
+        return f"{what} process died of signal {-rc} ({signal.Signals(-rc).name})"
+    return f"{what} exited with code {rc}"
+
+
+def _fail_short(plan: RunPlan, call: Call, rc: int, tail: str, outcomes: dict, start: float, actions: dict) -> None:
     """Record that ``plan``'s training ended short of its epochs (``failed.json`` and its outcome)."""
-    msg = f"train exited with code {rc}" if rc else \
+    msg = _exit_message("train", rc) if rc else \
         f"train exited 0 but the run has {_trained_epochs(plan)} of {plan.epochs} epochs"
-    _record_failure(plan.run_dir, argv, rc, tail, msg)
+    _record_failure(plan.run_dir, call, rc, tail, msg)
     outcomes[plan.run.name] = RunOutcome(plan.run.name, "failed", time.monotonic() - start, msg,
                                          actions[plan.run.name])
 
 
-def _train_argv(command: list[str], plans: Sequence[RunPlan]) -> list[str]:
-    """The train command of new runs of one cell: ``--seed`` for one, ``--seeds`` (stacked) for several."""
-    if not plans:
-        return []
-    run = plans[0].run
+def _log_base(plans: Sequence[RunPlan], what: str) -> Path:
+    """``logs/<run>.<what>`` for one run; ``logs/<cell>/seeds-0-1-2.<what>`` for a stacked group."""
     if len(plans) == 1:
-        where = ["--seed", str(run.seed), "--out", str(plans[0].run_dir)]
-    else:
-        pattern = plans[0].run_dir.parent / "seed-{seed}"
-        if any(pattern.with_name(f"seed-{p.run.seed}") != p.run_dir for p in plans):
-            raise ValueError("stacked runs must share one folder, seed-S per seed")  # run_name's layout
-        where = ["--seeds", ",".join(str(p.run.seed) for p in plans), "--out", str(pattern)]
-    return [*command, "train", "--env", run.env_id, "--agent", run.agent, *where, *_set_argv(run.overrides),
-            *plans[0].train_argv]
-
-
-def _resume_argv(command: list[str], plans: Sequence[RunPlan]) -> list[str]:
-    """The command that resumes stopped runs of one cell together."""
-    if not plans:
-        return []
-    return [*command, "train", "--resume", *(str(p.run_dir) for p in plans), *plans[0].resume_argv]
-
-
-def _log_base(plans: Sequence[RunPlan]) -> Path:
-    """``logs/<run>`` for one run; ``logs/<cell>/seeds-0-1-2`` for a stacked group."""
-    if len(plans) == 1:
-        return plans[0].log_dir / plans[0].run.name
+        return plans[0].log_dir / f"{plans[0].run.name}.{what}"
     cell = plans[0].run.name.rsplit("/", 1)[0]
     seeds = "-".join(str(p.run.seed) for p in plans)
     if len(seeds) > 60:  # a file name has at most 255 bytes
         seeds = f"{plans[0].run.seed}-to-{plans[-1].run.seed}-{len(plans)}-{hashlib.sha1(seeds.encode()).hexdigest()[:8]}"
-    return plans[0].log_dir / cell / f"seeds-{seeds}"
+    return plans[0].log_dir / cell / f"seeds-{seeds}.{what}"
 
 
-def _evaluate(plan: RunPlan, command: list[str], env: dict, stop, start: float, action: str) -> RunOutcome:
+def _evaluate(plan: RunPlan, stop, start: float, action: str) -> RunOutcome:
     """Evaluate a trained run on each of its eval envs (those without episodes.csv)."""
     run_dir, name = plan.run_dir, plan.run.name
-    log_base = plan.log_dir / name
     for eval_env in plan.eval_envs:
         if (run_dir / "eval" / eval_env / "episodes.csv").exists():
             continue
-        argv = [*command, "evaluate", str(run_dir), "--env", eval_env, *(plan.eval_argv or ())]
-        rc, tail = _run_process(argv, log_base.with_name(f"{log_base.name}.evaluate-{eval_env}"), env, stop)
+        call = Call("evaluate", (run_dir,), (plan.run.seed,), eval_env, options=dict(plan.evaluate or {}))
+        rc, tail = _run_process(call, _log_base([plan], f"evaluate-{eval_env}"), plan.threads, plan.job, stop)
         if rc != 0 or not (run_dir / "eval" / eval_env / "episodes.csv").exists():
-            msg = f"evaluate on {eval_env} exited with code {rc}" + ("" if rc else " without episodes.csv")
-            _record_failure(run_dir, argv, rc, tail, msg)
+            msg = f"{_exit_message(f'evaluate on {eval_env}', rc)}" + ("" if rc else " without episodes.csv")
+            _record_failure(run_dir, call, rc, tail, msg)
             return RunOutcome(name, "failed", time.monotonic() - start, msg, action)
     return RunOutcome(name, "done", time.monotonic() - start, action=action)
 
@@ -910,6 +972,13 @@ def group_plans(plans: Sequence[RunPlan], stack: bool, workers: int = 1) -> list
         half = (len(group) + 1) // 2
         groups[largest:largest + 1] = [group[:half], group[half:]]
     return groups
+
+
+def group_cpus(group: Sequence[RunPlan]) -> int:
+    """The cores a group's training process uses: its runs share one process and one batch
+    core, so SUMO worker processes add up over its seeds."""
+    extra = sum(plan.cpus - plan.threads for plan in group)
+    return group[0].threads + extra
 
 
 def _failure_message(run_dir: Path) -> str:
@@ -939,17 +1008,31 @@ Callback = Callable[[RunOutcome], None]
 def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callback, stop: threading.Event) -> None:
     """Run the groups of :func:`group_plans` on a local pool of ``workers`` slots.
 
-    Each slot is a thread that starts its group's processes and waits on them, so a
-    stop (``stop`` set, e.g. by a signal) reaches every running process at once.
+    Each slot is a thread that starts its group's processes (spawned Python calls)
+    and waits on them, so a stop (``stop`` set, e.g. by a signal) reaches every
+    running process at once. The slots share ``workers * threads`` cores: a group
+    that declares more (SUMO worker processes) waits until they are free.
     ``on_done`` gets each run's outcome, also those of runs a stop interrupted.
     """
-    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="sweep-run")
+    capacity = workers * max((g[0].threads for g in groups), default=1)
+    free = [capacity]
+    cores = threading.Condition()
 
     def job(group: Sequence[RunPlan]) -> list[RunOutcome]:
-        if stop.is_set():
-            return [RunOutcome(plan.run.name, "interrupted") for plan in group]
-        return execute_group(group, stop)
+        need = min(group_cpus(group), capacity)
+        with cores:
+            cores.wait_for(lambda: free[0] >= need or stop.is_set())
+            if stop.is_set():
+                return [RunOutcome(plan.run.name, "interrupted") for plan in group]
+            free[0] -= need
+        try:
+            return execute_group(group, stop)
+        finally:
+            with cores:
+                free[0] += need
+                cores.notify_all()
 
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="sweep-run")
     pending = {pool.submit(job, group) for group in groups}
     try:
         while pending:
@@ -960,6 +1043,8 @@ def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callba
     finally:
         # on the way out by an exception (a signal): running runs kill their processes
         stop.set()
+        with cores:
+            cores.notify_all()
         pool.shutdown(wait=True, cancel_futures=True)
         for fut in pending:
             if fut.done() and not fut.cancelled():
@@ -987,7 +1072,8 @@ def run_ray(
     stop: threading.Event,
     address: str | None = None,
 ) -> None:
-    """Run the groups of :func:`group_plans` as Ray tasks, each declaring ``num_cpus=threads``.
+    """Run the groups of :func:`group_plans` as Ray tasks, each declaring the cores it uses
+    (:func:`group_cpus`, at most the cluster's).
 
     Without ``address`` a local Ray instance with ``workers * threads`` CPUs is
     started (and shut down at the end); with it, the sweep joins that cluster,
@@ -1002,7 +1088,8 @@ def run_ray(
                  configure_logging=False)
     else:
         ray.init(address=address, log_to_driver=False, configure_logging=False)
-    remote = ray.remote(num_cpus=threads, max_retries=0)(_ray_execute)
+    total = int(ray.cluster_resources().get("CPU", threads))
+    remote = ray.remote(max_retries=0)(_ray_execute)
     queue = [list(group) for group in groups]
     limit = workers if workers and not own else len(queue)
     in_flight: dict = {}
@@ -1010,7 +1097,7 @@ def run_ray(
         while queue or in_flight:
             while queue and len(in_flight) < limit:
                 group = queue.pop(0)
-                in_flight[remote.remote(group)] = group
+                in_flight[remote.options(num_cpus=min(group_cpus(group), total)).remote(group)] = group
             ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=0.5)
             for ref in ready:
                 for outcome in _ray_outcomes(ray, ref, in_flight.pop(ref)):
@@ -1080,29 +1167,40 @@ def run_threads(sweep: Sweep, workers: int) -> int:
     return int(sweep.train["threads"]) if "threads" in sweep.train else threads_per_run(workers)
 
 
+def run_cpus(run: RunSpec, train: dict[str, Any], threads: int) -> int:
+    """The cores a run's training really uses: ``threads``, plus its SUMO worker processes
+    (B of them where a SUMO env runs its B envs as workers, ``--set batching=workers``)."""
+    from imanet_sumo.registry import env_spec
+    from imanet_sumo.train import num_envs_for
+
+    try:
+        config = env_spec(run.env_id).config(**run.overrides)
+    except (ValueError, ImportError):  # the run itself reports it
+        return threads
+    workers = getattr(config, "worker_processes", None)
+    if workers is None:  # a grid env: all in the run's process
+        return threads
+    return threads + workers(num_envs_for(train_options(train)[0], config.max_steps))
+
+
 def plan_runs(
     sweep: Sweep,
     threads: int,
     retry_failed: bool = False,
-    command: Sequence[str] | None = None,
+    job: Callable[[Call], int] | None = None,
 ) -> list[RunPlan]:
-    """One :class:`RunPlan` per run of ``sweep``; ``threads`` from :func:`run_threads`."""
+    """One :class:`RunPlan` per run of ``sweep``; ``threads`` from :func:`run_threads`.
+
+    ``job`` replaces :func:`run_call` in the runs' processes (a module-level function,
+    so that spawn can import it; tests use one that fails on purpose).
+    """
     out = sweep.out.resolve()
-    train_parser = subcommand_parser("train")
-    eval_parser = subcommand_parser("evaluate") if sweep.evaluate is not None else None
-    quiet = ["--no-progress"] if "no_progress" in _flag_actions(train_parser) else []
-    train_argv = tuple(options_to_argv({**sweep.train, "threads": threads}, train_parser) + quiet)
-    # A resume keeps the run's saved settings; only these may be given again.
-    again = {k: v for k, v in sweep.train.items() if k == "logger"}
-    resume_argv = tuple(options_to_argv({"epochs": sweep.epochs, **again}, train_parser) + quiet)
-    eval_argv = None if sweep.evaluate is None else tuple(options_to_argv(sweep.evaluate, eval_parser))
     return [
         RunPlan(
             run=run, run_dir=out / run.name, log_dir=out / "logs", epochs=sweep.epochs,
-            train_argv=train_argv, resume_argv=resume_argv, eval_argv=eval_argv,
-            eval_envs=sweep.eval_envs_of(run),
-            threads=threads, train_options=dict(sweep.train), retry_failed=retry_failed,
-            command=None if command is None else tuple(command),
+            train=dict(sweep.train), evaluate=None if sweep.evaluate is None else dict(sweep.evaluate),
+            eval_envs=sweep.eval_envs_of(run), threads=threads,
+            cpus=run_cpus(run, {**sweep.train, "threads": threads}, threads), retry_failed=retry_failed, job=job,
         )
         for run in sweep.runs()
     ]
@@ -1128,7 +1226,7 @@ def write_index(sweep: Sweep, outcomes: Sequence[RunOutcome]) -> Path:
     writer = csv.DictWriter(buf, fieldnames=list(rows[0]) if rows else ["run"])
     writer.writeheader()
     writer.writerows(rows)
-    _atomic_write_text(path, buf.getvalue())
+    runs.atomic_write_text(path, buf.getvalue())
     return path
 
 
@@ -1138,7 +1236,7 @@ def run_sweep(
     workers: int | None = None,
     address: str | None = None,
     retry_failed: bool = False,
-    command: Sequence[str] | None = None,
+    job: Callable[[Call], int] | None = None,
     progress: bool = True,
     stop: threading.Event | None = None,
 ) -> SweepResult:
@@ -1151,9 +1249,8 @@ def run_sweep(
             many as its CPUs take).
         address: a Ray cluster to join (``ray`` only).
         retry_failed: rerun runs that left a ``failed.json``.
-        command: the ``imanet-sumo`` command prefix; None is this Python's
-            ``-m imanet_sumo.cli``. It must take the same flags (tests pass a
-            wrapper of the real CLI that makes chosen runs fail).
+        job: the function each run's process calls (:func:`plan_runs`); None is
+            :func:`run_call`.
         progress: show a progress bar over runs.
         stop: set it to stop the sweep (signal handlers do).
 
@@ -1170,7 +1267,7 @@ def run_sweep(
         _import_ray()
     pool = workers or default_workers()
     threads = run_threads(sweep, pool)
-    plans = plan_runs(sweep, threads, retry_failed, command)
+    plans = plan_runs(sweep, threads, retry_failed, job)
     sweep.out.mkdir(parents=True, exist_ok=True)
     stop = stop or threading.Event()
 

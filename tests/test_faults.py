@@ -52,9 +52,10 @@ def _same_weights(a: dict, b: dict) -> bool:
     return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
-def _kill_after(cmd: list[str], delay: float, ready) -> bool:
+def _kill_after(cmd: list[str], delay: float, ready, children: set | None = None) -> bool:
     """Start ``cmd``, wait until ``ready()`` (or it ends), then ``delay`` seconds, then SIGKILL.
-    Returns whether it was killed before it finished."""
+    Returns whether it was killed before it finished; ``children`` gets the pids of its
+    processes' processes seen just before the kill."""
     proc = subprocess.Popen(cmd, cwd=REPO, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
     while proc.poll() is None and not ready() and time.monotonic() < deadline:
@@ -62,6 +63,10 @@ def _kill_after(cmd: list[str], delay: float, ready) -> bool:
     time.sleep(delay)
     killed = proc.poll() is None
     if killed:
+        if children is not None:
+            from tests.test_sweep import descendants
+
+            children |= descendants(proc.pid)
         os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=60)
     return killed
@@ -180,13 +185,14 @@ def test_sweep_killed_by_sigkill_reruns_to_the_uninterrupted_results(tmp_path):
     path = write("killed")
     out = tmp_path / "killed"
     rng = random.Random(3000)
+    children: set[int] = set()
     killed = _kill_after(_cli("sweep", str(path), "--workers", "1"), rng.uniform(0.0, 2.0),
-                         lambda: any(sw.progress_epochs(out / n) >= 1 for n in names))
+                         lambda: any(sw.progress_epochs(out / n) >= 1 for n in names), children)
     assert killed
     time.sleep(1.0)  # the runs' processes die with the sweep (parent-death signal)
-    from tests.test_sweep import _sweep_processes
+    from tests.test_sweep import still_alive
 
-    assert _sweep_processes(str(out)) == [], "a run's process outlived the killed sweep"
+    assert still_alive(children) == [], "a run's process outlived the killed sweep"
     rerun = sw.run_sweep(sw.load_sweep(path), workers=1, progress=False)
     assert sum(rerun.counts.get(k, 0) for k in ("done", "skipped")) == 2, rerun.summary()
     for name in names:

@@ -1,8 +1,9 @@
 """Sweeps: file validation, run naming, and tiny real sweeps on the local pool and on Ray.
 
-The tiny sweeps run the real ``imanet-sumo train`` and ``evaluate`` (2 agents x 2
-seeds x a few epochs of 2 updates on ``predator-prey-small``), so they check the
-whole chain: processes, run folders, resume after a real signal, failures.
+The tiny sweeps run the real trainer and evaluator in their own processes (2 agents
+x 2 seeds x a few epochs of 2 updates on ``predator-prey-small``), so they check the
+whole chain: processes, run folders, resume after a real signal, failures (planted
+by the jobs of ``tests/sweep_jobs.py``).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import torch
 
 from imanet_sumo import runs
 from imanet_sumo import sweep as sw
+from tests import sweep_jobs
 
 EPOCHS = 4
 TINY = textwrap.dedent(
@@ -111,7 +113,7 @@ def test_stacked_seeds_give_the_solo_runs_and_a_failing_seed_fails_alone(referen
     ref_spec, _ = reference  # stacked: each cell's two seeds trained in one process
     for cell in ("predator-prey-small/nc", "predator-prey-small/imanet"):
         log = (ref_spec.out / "logs" / cell / "seeds-0-1.train.stdout").read_text()
-        assert "--seeds 0,1" in log.splitlines()[0]
+        assert "train_seeds(" in log.splitlines()[0] and "seeds=[0, 1]" in log.splitlines()[0]
     solo = sw.load_sweep(write_sweep(tmp_path, TINY.replace("seeds = [0, 1]", "seeds = [0, 1]\nstack_seeds = false")))
     assert sw.run_sweep(solo, workers=2, progress=False).counts == {"done": 4}
     assert not (solo.out / "logs" / "predator-prey-small" / "nc" / "seeds-0-1.train.stdout").exists()
@@ -130,39 +132,22 @@ def test_stacked_seeds_give_the_solo_runs_and_a_failing_seed_fails_alone(referen
     result = sw.run_sweep(longer, workers=1, progress=False)
     assert result.counts == {"done": 1, "failed": 1}, result.summary()
     record = json.loads((tmp_path / "group" / "predator-prey-small/nc/seed-0" / "failed.json").read_text())
-    assert "--resume" in record["command"] and "cannot be loaded" in record["stderr_tail"]
+    assert record["call"].startswith("resume_seeds(") and "cannot be loaded" in record["stderr_tail"]
     assert sw.progress_epochs(tmp_path / "group" / "predator-prey-small/nc/seed-1") == EPOCHS
 
 
-CRASHING_WRAPPER = textwrap.dedent(
-    """
-    import os, sys
-    from imanet_sumo.cli import main
-
-    argv = sys.argv[1:]
-    flag = "--seeds" if "--seeds" in argv else "--seed" if "--seed" in argv else None
-    seeds = argv[argv.index(flag) + 1].split(",") if flag else []
-    if argv[0] == "train" and os.environ["SWEEP_TEST_FAIL"] in seeds:
-        raise RuntimeError("planted crash of the process that trains this seed")
-    sys.exit(main(argv))
-    """
-)
-
-
 def test_a_crashed_group_is_retried_one_run_at_a_time(tmp_path, monkeypatch):
-    wrapper = tmp_path / "wrapper.py"
-    wrapper.write_text(CRASHING_WRAPPER)
     text = NC_THREE_SEEDS
     spec = sw.load_sweep(write_sweep(tmp_path, text.split("[evaluate]")[0]))
     monkeypatch.setenv("SWEEP_TEST_FAIL", "1")
-    result = sw.run_sweep(spec, workers=1, command=[sys.executable, str(wrapper)], progress=False)
+    result = sw.run_sweep(spec, workers=1, job=sweep_jobs.crash_training_of_seed, progress=False)
     assert result.counts == {"done": 2, "failed": 1}, result.summary()
     record = json.loads((spec.out / "predator-prey-small/nc/seed-1" / "failed.json").read_text())
-    assert "--seed" in record["command"] and "planted crash" in record["stderr_tail"]
+    assert "seeds=[1]" in record["call"] and "planted crash" in record["stderr_tail"]
     for seed in (0, 2):
         assert sw.progress_epochs(spec.out / f"predator-prey-small/nc/seed-{seed}") == EPOCHS
     log = (spec.out / "logs" / "predator-prey-small" / "nc" / "seeds-0-1-2.train.stdout").read_text()
-    assert "--seeds 0,1,2" in log
+    assert "seeds=[0, 1, 2]" in log
 
 
 def test_a_foreign_file_fails_only_its_own_seed(tmp_path):
@@ -199,20 +184,32 @@ def test_stack_seeds_must_be_a_bool(tmp_path):
         sw.load_sweep(write_sweep(tmp_path, TINY.replace("seeds = [0, 1]", 'seeds = [0, 1]\nstack_seeds = "yes"')))
 
 
-def _sweep_processes(marker: str) -> list[int]:
-    """Pids of live processes whose command line mentions ``marker``."""
-    pids = []
+def _status(pid: int) -> dict[str, str]:
+    try:
+        lines = Path(f"/proc/{pid}/status").read_text().splitlines()
+    except OSError:
+        return {}
+    return dict(line.split(":\t", 1) for line in lines if ":\t" in line)
+
+
+def descendants(pid: int) -> set[int]:
+    """Pids of the live processes below ``pid`` (children, their children, ...)."""
+    parents = {}
     for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit() or int(entry.name) == os.getpid():
-            continue
-        try:
-            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-            state = next(line for line in (entry / "status").read_text().splitlines() if line.startswith("State:"))
-        except (OSError, StopIteration):
-            continue
-        if marker in cmdline and "zombie" not in state:
-            pids.append(int(entry.name))
-    return pids
+        if entry.name.isdigit():
+            status = _status(int(entry.name))
+            if "PPid" in status:
+                parents[int(entry.name)] = int(status["PPid"])
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {child for child, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+def still_alive(pids: set[int]) -> list[int]:
+    """Those of ``pids`` that still run (not zombies)."""
+    return sorted(p for p in pids if _status(p) and "zombie" not in _status(p).get("State", "zombie"))
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc to look for orphans")
@@ -228,11 +225,13 @@ def test_killed_sweep_resumes_to_the_uninterrupted_results(reference, tmp_path):
             break
         time.sleep(0.05)
     assert proc.poll() is None, proc.communicate()
+    children = descendants(proc.pid)
+    assert children, "the runs have processes of their own"
     os.kill(proc.pid, signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err.decode()
     time.sleep(0.5)
-    assert _sweep_processes(str(out)) == [], "a run's process outlived the sweep"
+    assert still_alive(children) == [], "a run's process outlived the sweep"
     assert min(sw.progress_epochs(out / n) for n in NAMES) < EPOCHS  # stopped half-way
 
     rerun = sw.run_sweep(sw.load_sweep(path), workers=2, progress=False)
@@ -242,50 +241,43 @@ def test_killed_sweep_resumes_to_the_uninterrupted_results(reference, tmp_path):
         assert results(out, name) == results(ref_spec.out, name), name
 
 
-FAILING_WRAPPER = textwrap.dedent(
-    """
-    import os, sys
-    from imanet_sumo.cli import main
-
-    argv = sys.argv[1:]
-    if argv[0] == "train" and os.environ.get("SWEEP_TEST_FAIL") == argv[argv.index("--seed") + 1]:
-        raise RuntimeError("planted failure of this run")
-    sys.exit(main(argv))
-    """
-)
-
-
 def test_failed_run_is_recorded_and_the_others_go_on(tmp_path, monkeypatch):
-    wrapper = tmp_path / "wrapper.py"
-    wrapper.write_text(FAILING_WRAPPER)
     text = NC_THREE_SEEDS
     # One process per run: a crash of a stacked group's process would take all its seeds.
     text = text.replace(f"epochs = {EPOCHS}", "epochs = 2").split("[evaluate]")[0].replace(
         "seeds = [0, 1, 2]", "seeds = [0, 1, 2]\nstack_seeds = false")
     spec = sw.load_sweep(write_sweep(tmp_path, text))
-    command = [sys.executable, str(wrapper)]
+    job = sweep_jobs.crash_training_of_seed
     monkeypatch.setenv("SWEEP_TEST_FAIL", "1")
 
-    result = sw.run_sweep(spec, workers=1, command=command, progress=False)
+    result = sw.run_sweep(spec, workers=1, job=job, progress=False)
     assert result.counts == {"done": 2, "failed": 1}
     failed_dir = spec.out / "predator-prey-small/nc/seed-1"
     record = json.loads((failed_dir / "failed.json").read_text())
     assert record["exit_code"] == 1
-    assert "train" in record["command"] and "--seed" in record["command"]
-    assert "planted failure of this run" in record["stderr_tail"]
+    assert record["call"].startswith("train_seeds('predator-prey-small', 'nc', seeds=[1]")
+    assert "planted crash" in record["stderr_tail"]
     assert record["time"].endswith("Z")
     assert sw.progress_epochs(spec.out / "predator-prey-small/nc/seed-2") == 2  # ran after the failure
 
-    skipped = sw.run_sweep(spec, workers=1, command=command, progress=False)
+    skipped = sw.run_sweep(spec, workers=1, job=job, progress=False)
     assert skipped.counts == {"skipped": 2, "skipped-failed": 1}
     assert "not retried" in skipped.summary()
     assert json.loads((failed_dir / "failed.json").read_text()) == record
 
     monkeypatch.delenv("SWEEP_TEST_FAIL")
-    retried = sw.run_sweep(spec, workers=1, command=command, retry_failed=True, progress=False)
+    retried = sw.run_sweep(spec, workers=1, job=job, retry_failed=True, progress=False)
     assert retried.counts == {"skipped": 2, "done": 1}
     assert not (failed_dir / "failed.json").exists()
     assert sw.progress_epochs(failed_dir) == 2
+
+    # A process that dies of a signal (as a crashed simulator does) is named so.
+    monkeypatch.setenv("SWEEP_TEST_FAIL", "0")
+    died = sw.load_sweep(write_sweep(tmp_path, text, "died.toml"), out=tmp_path / "died")
+    assert sw.run_sweep(died, workers=1, job=sweep_jobs.die_training_of_seed, progress=False).counts == {
+        "done": 2, "failed": 1}
+    record = json.loads((tmp_path / "died" / "predator-prey-small/nc/seed-0" / "failed.json").read_text())
+    assert record["exit_code"] == -9 and record["error"] == "train process died of signal 9 (SIGKILL)"
 
 
 def test_ray_backend_gives_the_local_results(reference, tmp_path):
@@ -343,13 +335,24 @@ def test_override_tag_is_safe_and_unique():
     assert "/" not in a and " " not in b and a != b
 
 
-def test_options_are_spelled_as_the_trainer_declares_them():
-    parser = sw.subcommand_parser("train")
-    argv = sw.options_to_argv({"batch_size": 64, "normalize_advantages": False, "scale_scores": True,
-                               "reward_mode": "team"}, parser)
-    assert argv == ["--batch-size", "64", "--no-normalize-advantages", "--scale-scores", "--reward-mode", "team"]
-    args = parser.parse_args(argv)
-    assert args.batch_size == 64 and args.normalize_advantages is False and args.scale_scores
+def test_train_options_split_into_config_model_and_logger():
+    config, model, logger = sw.train_options({"batch_size": 64, "normalize_advantages": False,
+                                              "scale_scores": True, "reward_mode": "team", "logger": "tensorboard"})
+    assert config.batch_size == 64 and config.normalize_advantages is False and config.reward_mode == "team"
+    assert model == {"scale_scores": True} and logger == "tensorboard"
+
+
+def test_a_run_declares_the_cores_it_uses(tmp_path):
+    """A SUMO run with worker processes declares them (one core each, besides its threads)."""
+    text = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').replace(
+        '"predator-prey-small"]', '"predator-prey-small", "sumo-junction-easy"]').split("[evaluate]")[0]
+    plans = sw.plan_runs(sw.load_sweep(write_sweep(tmp_path, text)), threads=2)
+    assert [p.cpus for p in plans] == [2, 2, 2, 2]  # grid, and SUMO's copies in its own process
+    plans = sw.plan_runs(sw.load_sweep(write_sweep(tmp_path, text.replace(
+        '"predator-prey-small", ', "") + '\n[overrides]\nbatching = "workers"\n', "w.toml")), threads=2)
+    # batch_size 40 over T_max 20 of the easy junction: B = 2 envs, 2 SUMO workers per seed
+    assert [p.cpus for p in plans] == [4, 4]
+    assert sw.group_cpus(plans) == 2 + 2 * 2
 
 
 BAD = [  # (text replaced in TINY, replacement, what the error must say)
@@ -359,9 +362,12 @@ BAD = [  # (text replaced in TINY, replacement, what the error must say)
     ("seeds = [0, 1]", "seeds = [0, -1]", "seeds = [0, -1]: must be a non-empty list of integers >= 0"),
     ("seeds = [0, 1]", "seeds = [1, 1]", "seeds = [1, 1]: has duplicates"),
     (f"epochs = {EPOCHS}\n", "", "train.epochs = None: required, an integer >= 1"),
-    ("hidden_size = 16", "hiden_size = 16", "[train] unknown option 'hiden_size'; `imanet-sumo train` takes: "),
+    ("hidden_size = 16", "hiden_size = 16", "[train] unknown option 'hiden_size'; training takes: epochs, "),
     ("threads = 1", "threads = 1\nseed = 3", "[train] seed: set by the sweep for each run"),
-    ("batch_size = 40", "batch_size = 40\nscale_scores = 1", "[train] scale_scores = 1: a switch, must be true or false"),
+    ("batch_size = 40", "batch_size = 40\nscale_scores = 1", "[train] scale_scores = 1: must be true or false"),
+    ("batch_size = 40", "batch_size = 40\nattention = 'qk'", "[train] attention: agent 'nc' has no such option"),
+    ("batch_size = 40", "batch_size = 40\nlogger = 'wandb'", "[train] logger = 'wandb': must be one of csv, "),
+    ("episodes = 6", "episodes = 6\ncheckpoint = 'first'", "[evaluate] checkpoint='first': must be one of best, "),
     ("episodes = 6", "episods = 6", "[evaluate] unknown option 'episods'"),
     ('out = "OUT"', "", "missing key 'out'"),
     ("seeds = [0, 1]", 'seeds = [0, 1]\norder = "agents"', "order = 'agents': must be one of 'envs', 'seeds'"),
@@ -487,10 +493,12 @@ def test_ray_missing_names_the_extra(monkeypatch, tmp_path):
 
 
 @pytest.mark.parametrize("line, table, message", [
-    ('lr = "abc"', "train", r"\[train\] lr = 'abc': not a valid float"),
-    ("batch_size = 1.5", "train", r"\[train\] batch_size = 1.5: not a valid int"),
+    ('lr = "abc"', "train", r"\[train\] lr = 'abc': must be a number"),
+    ("batch_size = 1.5", "train", r"\[train\] batch_size = 1.5: must be an integer"),
     ("lr = -1.0", "train", r"\[train\] lr=-1.0: must be in"),
-    ('episodes = "many"', "evaluate", r"\[evaluate\] episodes = 'many': not a valid int"),
+    ("hidden_size = 0", "train", r"\[train\] nc: hidden_size=0: must be"),
+    ('episodes = "many"', "evaluate", r"\[evaluate\] episodes = 'many': must be an integer"),
+    ("episodes = 0", "evaluate", r"\[evaluate\] episodes=0: must be an integer >= 1"),
 ])
 def test_option_values_of_the_wrong_type_fail_when_the_file_loads(tmp_path, line, table, message):
     """They passed the sweep's check and failed only when each run started (an [evaluate]
