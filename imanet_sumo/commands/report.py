@@ -26,37 +26,23 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import os
-    import shutil
-    import tempfile
     import warnings
     from pathlib import Path
 
     from analysis import build_report
     from analysis.report import REPORT_MARKER, is_report_folder
+    from imanet_sumo.runs import replaced_folder
 
     out = Path(args.out)
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not is_report_folder(out))):
         raise FileExistsError(f"--out {str(out)!r} exists and is not a report folder of this tool (no "
                               f"{REPORT_MARKER}, and it holds files a report does not write): choose a new or "
                               "empty folder, or a previous report")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    # Build beside it, then swap: a previous report is replaced whole, so no figure
+    # Built beside it, then swapped in: a previous report is replaced whole, so no figure
     # of a run that is gone stays behind, and a failed build leaves it untouched.
-    fresh = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
-    try:
+    with replaced_folder(out) as fresh:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # build_report lists skipped runs in index.md
             build_report(args.runs, fresh, k=args.last_k, smooth=args.smooth)
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
-            os.replace(out, old / "report")
-            os.replace(fresh, out)
-            shutil.rmtree(old)
-        else:
-            os.replace(fresh, out)
-    finally:
-        if fresh.exists():
-            shutil.rmtree(fresh)
     print(f"report written: {out / 'index.md'}")
     return 0
