@@ -75,13 +75,15 @@ from __future__ import annotations
 import csv
 import dataclasses
 import hashlib
+import inspect
 import io
 import itertools
 import json
-import multiprocessing
 import os
+import pickle
 import re
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -381,12 +383,12 @@ def load_sweep(
     )
 
 
-
-
 # ------------------------------------------------- [train] and [evaluate] options
 
 #: [train] keys that are neither a TrainConfig field nor a model option.
 _TRAIN_EXTRAS = ("logger",)
+#: `imanet-sumo evaluate` switches and the evaluate() options they turn off.
+_EVAL_SWITCHES = {"no_attention": "save_attention", "no_greedy_replay": "greedy_replay"}
 
 
 def _kind_name(kind: type) -> str:
@@ -399,7 +401,9 @@ def _check_type(source: str, table: str, key: str, value: Any, kind: Any) -> Non
     kinds = typing.get_args(kind) if typing.get_origin(kind) in (typing.Union, types.UnionType) else (kind,)
     ok = False
     for k in kinds:
-        if k is type(None):
+        if k is Any:
+            ok = True
+        elif k is type(None):
             ok = ok or value is None
         elif k is bool:
             ok = ok or isinstance(value, bool)
@@ -414,12 +418,31 @@ def _check_type(source: str, table: str, key: str, value: Any, kind: Any) -> Non
         _fail(source, f"[{table}] {key} = {value!r}: must be {what}")
 
 
-def _model_fields(agent: str) -> dict[str, Any]:
-    """The model options of ``agent`` with their annotations (the model's ``__init__``)."""
+def _model_fields(agent: str) -> dict[str, tuple[Any, Any]]:
+    """The model options of ``agent``: name -> (annotation, default), from the model's ``__init__``."""
     from imanet_sumo.agents import agent_class, model_options
 
     hints = typing.get_type_hints(agent_class(agent).__init__)
-    return {name: hints.get(name, Any) for name in model_options(agent)}
+    return {name: (hints.get(name, Any), default) for name, default in model_options(agent).items()}
+
+
+def _agent_model_options(train: dict[str, Any], agent: str) -> dict[str, Any]:
+    """The model options of ``train`` that ``agent`` takes. One it does not take is left out
+    when its value is the default of the agents that do (``scale_scores = false`` with NC
+    beside IMANet: the same as not giving it); any other value is a ValueError."""
+    from imanet_sumo.agents import AGENTS
+
+    taken = _model_fields(agent)
+    options = {}
+    for key, value in train.items():
+        if key in taken:
+            options[key] = value
+            continue
+        defaults = [fields[key][1] for fields in map(_model_fields, AGENTS) if key in fields]
+        if defaults and any(value != d for d in defaults):
+            raise ValueError(f"{key}: agent {agent!r} has no such option (it takes: {', '.join(taken)}); "
+                             "give it a sweep file of its own")
+    return options
 
 
 def _check_train(source: str, train: dict[str, Any], agents: Sequence[str]) -> None:
@@ -432,17 +455,16 @@ def _check_train(source: str, train: dict[str, Any], agents: Sequence[str]) -> N
     config_fields = typing.get_type_hints(TrainConfig)
     model_fields: dict[str, Any] = {}
     for agent in agents:
-        model_fields.update(_model_fields(agent))
+        model_fields.update({k: kind for k, (kind, _) in _model_fields(agent).items()})
     allowed = [*config_fields, *model_fields, *_TRAIN_EXTRAS]
     for key, value in train.items():
         if key in _RESERVED_TRAIN:
             _fail(source, f"[train] {key}: set by the sweep for each run, not in the file")
+        if key.startswith("no_") and key[3:] in allowed:  # a command-line switch's spelling
+            _fail(source, f"[train] {key}: write {key[3:]} = false")
         if key not in allowed:
             _fail(source, f"[train] unknown option {key!r}; training takes: {', '.join(allowed)}")
-        if key in config_fields:
-            _check_type(source, "train", key, value, config_fields[key])
-        elif key in model_fields:
-            _check_type(source, "train", key, value, model_fields[key])
+        _check_type(source, "train", key, value, config_fields.get(key) or model_fields.get(key, Any))
     if train.get("logger", "csv") not in LOGGERS:
         _fail(source, f"[train] logger = {train['logger']!r}: must be one of {', '.join(LOGGERS)}")
     try:
@@ -450,12 +472,10 @@ def _check_train(source: str, train: dict[str, Any], agents: Sequence[str]) -> N
     except (TypeError, ValueError) as err:
         _fail(source, f"[train] {err}")
     for agent in agents:
-        options = {k: v for k, v in train.items() if k in model_fields}
-        taken = _model_fields(agent)
-        for key in options:
-            if key not in taken:
-                _fail(source, f"[train] {key}: agent {agent!r} has no such option (it takes: {', '.join(taken)}); "
-                              "give it a sweep file of its own")
+        try:
+            options = _agent_model_options(train, agent)
+        except ValueError as err:
+            _fail(source, f"[train] {err}")
         try:
             build_agent(agent, 1, 2, **options)  # the model's own checks (a small model: milliseconds)
         except (TypeError, ValueError) as err:
@@ -469,6 +489,8 @@ def _check_evaluate(source: str, evaluate: dict[str, Any]) -> None:
     for key in evaluate:
         if key in _RESERVED_EVAL:
             _fail(source, f"[evaluate] {key}: set by the sweep for each run, not in the file")
+        if key in _EVAL_SWITCHES:  # the command line's spelling
+            _fail(source, f"[evaluate] {key}: write {_EVAL_SWITCHES[key]} = false")
         if key not in ev.OPTIONS:
             _fail(source, f"[evaluate] unknown option {key!r}; evaluation takes: envs, {', '.join(ev.OPTIONS)}")
     hints = typing.get_type_hints(ev.evaluate)
@@ -480,14 +502,13 @@ def _check_evaluate(source: str, evaluate: dict[str, Any]) -> None:
         _fail(source, f"[evaluate] {err}")
 
 
-def train_options(options: dict[str, Any]) -> tuple[Any, dict[str, Any], str]:
-    """A [train] table as the trainer takes it: (TrainConfig, model options, logger)."""
+def train_options(options: dict[str, Any], agent: str) -> tuple[Any, dict[str, Any], str]:
+    """A [train] table as the trainer takes it for ``agent``: (TrainConfig, model options, logger)."""
     from imanet_sumo.train import TrainConfig
 
     names = {f.name for f in dataclasses.fields(TrainConfig)}
     config = TrainConfig(**{k: v for k, v in options.items() if k in names})
-    model = {k: v for k, v in options.items() if k not in names and k not in _TRAIN_EXTRAS}
-    return config, model, options.get("logger", "csv")
+    return config, _agent_model_options(options, agent), options.get("logger", "csv")
 
 
 # ----------------------------------------------------------- state of a run folder
@@ -603,8 +624,9 @@ class RunPlan:
         evaluate: :func:`imanet_sumo.evaluate.evaluate` keywords, None for no evaluation.
         eval_envs: env ids to evaluate on.
         threads: CPU threads the run may use (OMP/MKL/torch).
-        cpus: the cores its training process really uses: ``threads``, plus one per
-            SUMO worker process where the env runs its B envs that way.
+        train_workers, eval_workers: the SUMO worker processes its training and its
+            evaluation start beside their own process (B, where a SUMO env runs its B
+            envs that way; else 0): each uses a core (:func:`group_cpus`).
         retry_failed: run it again if it has a ``failed.json``.
         job: the function a run's process calls with each :class:`Call`
             (:func:`run_call` if None; tests give one that fails on purpose).
@@ -618,7 +640,8 @@ class RunPlan:
     evaluate: dict[str, Any] | None
     eval_envs: tuple[str, ...]
     threads: int
-    cpus: int = 1
+    train_workers: int = 0
+    eval_workers: int = 0
     retry_failed: bool = False
     job: Callable[["Call"], int] | None = None
 
@@ -648,15 +671,22 @@ class Call:
         if self.kind == "resume":
             return f"resume_seeds({[str(d) for d in self.run_dirs]!r}, " + \
                 ", ".join(f"{k}={v!r}" for k, v in self.options.items()) + ")"
-        return (f"train_seeds({self.env_id!r}, {self.agent!r}, seeds={list(self.seeds)!r}, out={_seed_pattern(self)!r}, "
+        try:
+            out = _train_out(self)
+        except ValueError:
+            out = [str(d) for d in self.run_dirs]
+        return (f"train_seeds({self.env_id!r}, {self.agent!r}, seeds={list(self.seeds)!r}, out={out!r}, "
                 f"overrides={self.overrides!r}, " + ", ".join(f"{k}={v!r}" for k, v in self.options.items()) + ")")
 
 
-def _seed_pattern(call: Call) -> str:
-    """The ``{seed}`` pattern of a train call's folders (run_name's layout: ``.../seed-S``)."""
+def _train_out(call: Call) -> str:
+    """``out`` of a train call: the run's folder for one run; for several, the ``{seed}``
+    pattern of their folders (run_name's layout: ``.../seed-S``)."""
+    if len(call.run_dirs) == 1:
+        return str(call.run_dirs[0])
     pattern = call.run_dirs[0].parent / "seed-{seed}"
     if any(pattern.with_name(f"seed-{s}") != d for s, d in zip(call.seeds, call.run_dirs)):
-        raise ValueError("stacked runs must share one folder, seed-S per seed")
+        raise ValueError(f"stacked runs must share one folder, seed-S per seed: {[str(d) for d in call.run_dirs]}")
     return str(pattern)
 
 
@@ -677,18 +707,25 @@ def run_call(call: Call) -> int:
         logger = TensorBoardLogger()
     try:
         if call.kind == "resume":
-            result = trainer.resume_seeds(list(call.run_dirs), progress=False, on_epoch=logger, **options)
+            failed = trainer.resume_seeds(list(call.run_dirs), progress=False, on_epoch=logger, **options).failed
+        elif len(call.run_dirs) == 1:  # a lone run's folder may have any name
+            config, model, _ = train_options(options, call.agent)
+            run_dir = call.run_dirs[0]
+            trainer.train(call.env_id, call.agent, seed=call.seeds[0], out=run_dir, config=config,
+                          model_options=model, overrides=call.overrides, progress=False,
+                          on_epoch=None if logger is None else (lambda epoch, row: logger(run_dir, epoch, row)))
+            failed = {}
         else:
-            config, model, _ = train_options(options)
-            result = trainer.train_seeds(call.env_id, call.agent, list(call.seeds), out=_seed_pattern(call),
+            config, model, _ = train_options(options, call.agent)
+            failed = trainer.train_seeds(call.env_id, call.agent, list(call.seeds), out=_train_out(call),
                                          config=config, model_options=model, overrides=call.overrides,
-                                         progress=False, on_epoch=logger)
+                                         progress=False, on_epoch=logger).failed
     finally:
         if logger is not None:
             logger.close()
-    for run_dir, message in result.failed.items():
+    for run_dir, message in failed.items():
         print(f"failed: {run_dir}: {message}", file=sys.stderr)
-    return 1 if result.failed else 0
+    return 1 if failed else 0
 
 
 @dataclass
@@ -708,34 +745,52 @@ class _Stopped(Exception):
 
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+# A run's process: a fresh interpreter that reads (call, job, sweep pid) from stdin. Not
+# multiprocessing's spawn: that re-imports the caller's __main__ (a script without a main
+# guard, or stdin) and starts the child in the terminal's process group until it can
+# setsid, so a Ctrl-C could kill a run the sweep meant to stop.
+_CHILD = "from imanet_sumo.sweep import child_main; child_main()"
 
 
-def _process_main(call: Call, log_base: str, threads: int, parent: int, job: Callable[[Call], int] | None) -> None:
-    """The body of a run's process (started by spawn: a fresh interpreter, no state of the sweep's)."""
-    # Its own session, so that a stop reaches SUMO's worker processes too; on Linux the
-    # kernel ends it if the sweep's thread that started it dies, even by SIGKILL.
-    os.setsid()
+def child_env(threads: int) -> dict[str, str]:
+    """The environment of a run's process: its thread budget (read by numpy's and torch's
+    BLAS when they load, so it is set before the interpreter starts), no progress bar."""
+    env = dict(os.environ)
+    for var in _THREAD_VARS:
+        env[var] = str(threads)
+    env["TQDM_DISABLE"] = "1"  # tqdm >= 4.66 reads its defaults from TQDM_* variables
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def child_main() -> None:
+    """The body of a run's process: make the call it is sent and exit with its status.
+
+    A SIGTERM (the sweep stopping) unwinds the call, so the envs close their SUMO
+    processes, and the process then dies of that signal.
+    """
+    # the sweep's import path first, as spawn does: a job may live in the caller's package
+    sys.path[:0] = [entry for entry in pickle.load(sys.stdin.buffer) if entry not in sys.path]
+    call, job, parent = pickle.load(sys.stdin.buffer)
     if sys.platform.startswith("linux"):
         import ctypes
 
+        # the kernel sends SIGTERM if the sweep's thread that started us dies, even by SIGKILL
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
         if os.getppid() != parent:  # the sweep died before the line above
-            os._exit(143)
-    for var in _THREAD_VARS:
-        os.environ[var] = str(threads)
-    os.environ["TQDM_DISABLE"] = "1"  # tqdm >= 4.66 reads its defaults from TQDM_* variables
-    for fd, suffix in ((1, ".stdout"), (2, ".stderr")):  # C-level output (SUMO's) too
-        target = os.open(log_base + suffix, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-        os.dup2(target, fd)
-        os.close(target)
-    sys.stdout = open(1, "w", buffering=1, closefd=False)
-    sys.stderr = open(2, "w", buffering=1, closefd=False)
+            os._exit(128 + signal.SIGTERM)
 
-    def interrupt(signum, frame):  # SIGTERM: unwind, so the envs close their SUMO processes
+    def interrupt(signum, frame):
         raise KeyboardInterrupt(f"signal {signum}")
 
     signal.signal(signal.SIGTERM, interrupt)
-    sys.exit((job or run_call)(call))
+    try:
+        code = (job or run_call)(call)
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise
+    sys.exit(code)
 
 
 def _run_process(call: Call, log_base: Path, threads: int, job, stop: threading.Event | None) -> tuple[int, str]:
@@ -747,38 +802,47 @@ def _run_process(call: Call, log_base: Path, threads: int, job, stop: threading.
     log_base.parent.mkdir(parents=True, exist_ok=True)
     err_path = log_base.with_name(log_base.name + ".stderr")
     header = f"=== {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())} {call.describe()}\n"
-    with open(log_base.with_name(log_base.name + ".stdout"), "a") as out:
+    message = pickle.dumps(sys.path) + pickle.dumps((call, job, os.getpid()))
+    with open(log_base.with_name(log_base.name + ".stdout"), "a") as out, open(err_path, "a") as err:
         out.write(header)
-    with open(err_path, "a") as err:
         err.write(header)
+        out.flush()
+        err.flush()
         offset = err.tell()
-    proc = multiprocessing.get_context("spawn").Process(
-        target=_process_main, args=(call, str(log_base), threads, os.getpid(), job), name=f"sweep-{call.kind}")
-    proc.start()
-    try:
-        while proc.exitcode is None:
-            proc.join(0.2)
-            if proc.exitcode is None and stop is not None and stop.is_set():
-                raise _Stopped()
-    except BaseException:
-        _kill(proc)
-        raise
+        # its own session: a stop reaches SUMO's worker processes too, a terminal's Ctrl-C does not
+        proc = subprocess.Popen([sys.executable, "-c", _CHILD], stdin=subprocess.PIPE, stdout=out, stderr=err,
+                                env=child_env(threads), start_new_session=True)
+        try:
+            proc.stdin.write(message)
+            proc.stdin.close()
+            while True:
+                try:
+                    rc = proc.wait(timeout=0.2)
+                    break
+                except subprocess.TimeoutExpired:
+                    if stop is not None and stop.is_set():
+                        raise _Stopped() from None
+            if rc != 0 and stop is not None and stop.is_set():
+                raise _Stopped()  # it died of the stop, not of itself
+        except BaseException:
+            _kill(proc)
+            raise
     with open(err_path, errors="replace") as fh:
         fh.seek(offset)
         tail = "".join(fh.readlines()[-_STDERR_TAIL_LINES:])
-    return proc.exitcode, tail
+    return rc, tail
 
 
-def _kill(proc) -> None:
+def _kill(proc: subprocess.Popen) -> None:
     """SIGTERM the run's session, SIGKILL what is still there after a grace."""
     for sig, grace in ((signal.SIGTERM, _KILL_GRACE_S), (signal.SIGKILL, 5.0)):
         try:
             os.killpg(proc.pid, sig)
-        except ProcessLookupError:  # not yet its own session leader: the process alone
-            if proc.exitcode is None:
-                os.kill(proc.pid, sig)
-        proc.join(grace)
-        if proc.exitcode is None:
+        except ProcessLookupError:
+            pass
+        try:
+            proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
             continue
         try:  # the leader is gone; make sure nothing else of its session survives it
             os.killpg(proc.pid, signal.SIGKILL)
@@ -975,10 +1039,10 @@ def group_plans(plans: Sequence[RunPlan], stack: bool, workers: int = 1) -> list
 
 
 def group_cpus(group: Sequence[RunPlan]) -> int:
-    """The cores a group's training process uses: its runs share one process and one batch
-    core, so SUMO worker processes add up over its seeds."""
-    extra = sum(plan.cpus - plan.threads for plan in group)
-    return group[0].threads + extra
+    """The cores a group uses at most: its threads, plus the SUMO worker processes of its
+    training (one process and batch core for all its seeds, so they add up) or of one
+    evaluation (one run at a time), whichever is more."""
+    return group[0].threads + max(sum(p.train_workers for p in group), max(p.eval_workers for p in group))
 
 
 def _failure_message(run_dir: Path) -> str:
@@ -1005,16 +1069,18 @@ def threads_per_run(workers: int, cpus: int | None = None) -> int:
 Callback = Callable[[RunOutcome], None]
 
 
-def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callback, stop: threading.Event) -> None:
+def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callback, stop: threading.Event,
+              cores: int | None = None) -> None:
     """Run the groups of :func:`group_plans` on a local pool of ``workers`` slots.
 
     Each slot is a thread that starts its group's processes (spawned Python calls)
     and waits on them, so a stop (``stop`` set, e.g. by a signal) reaches every
-    running process at once. The slots share ``workers * threads`` cores: a group
-    that declares more (SUMO worker processes) waits until they are free.
+    running process at once. The slots share ``cores`` (default ``workers *
+    threads``): a group that declares more than its share (SUMO worker processes)
+    waits until they are free.
     ``on_done`` gets each run's outcome, also those of runs a stop interrupted.
     """
-    capacity = workers * max((g[0].threads for g in groups), default=1)
+    capacity = cores or workers * max((g[0].threads for g in groups), default=1)
     free = [capacity]
     cores = threading.Condition()
 
@@ -1073,7 +1139,7 @@ def run_ray(
     address: str | None = None,
 ) -> None:
     """Run the groups of :func:`group_plans` as Ray tasks, each declaring the cores it uses
-    (:func:`group_cpus`, at most the cluster's).
+    (:func:`group_cpus`, at most the largest node's).
 
     Without ``address`` a local Ray instance with ``workers * threads`` CPUs is
     started (and shut down at the end); with it, the sweep joins that cluster,
@@ -1088,7 +1154,8 @@ def run_ray(
                  configure_logging=False)
     else:
         ray.init(address=address, log_to_driver=False, configure_logging=False)
-    total = int(ray.cluster_resources().get("CPU", threads))
+    # a task cannot use more cores than one node has (a larger request would wait forever)
+    total = max([int(node["Resources"].get("CPU", 0)) for node in ray.nodes() if node.get("Alive")] or [threads])
     remote = ray.remote(max_retries=0)(_ray_execute)
     queue = [list(group) for group in groups]
     limit = workers if workers and not own else len(queue)
@@ -1167,20 +1234,30 @@ def run_threads(sweep: Sweep, workers: int) -> int:
     return int(sweep.train["threads"]) if "threads" in sweep.train else threads_per_run(workers)
 
 
-def run_cpus(run: RunSpec, train: dict[str, Any], threads: int) -> int:
-    """The cores a run's training really uses: ``threads``, plus its SUMO worker processes
-    (B of them where a SUMO env runs its B envs as workers, ``--set batching=workers``)."""
+def sumo_workers(sweep: Sweep, run: RunSpec) -> tuple[int, int]:
+    """The SUMO worker processes of a run's training and of its largest evaluation: B where
+    a SUMO env runs its B envs as workers (``batching = "workers"``), else 0 (a grid env, or
+    SUMO's copies in the run's own process)."""
+    from imanet_sumo.evaluate import evaluate
     from imanet_sumo.registry import env_spec
     from imanet_sumo.train import num_envs_for
 
-    try:
-        config = env_spec(run.env_id).config(**run.overrides)
-    except (ValueError, ImportError):  # the run itself reports it
-        return threads
-    workers = getattr(config, "worker_processes", None)
-    if workers is None:  # a grid env: all in the run's process
-        return threads
-    return threads + workers(num_envs_for(train_options(train)[0], config.max_steps))
+    def workers(env_id: str, overrides: dict, num_envs) -> int:
+        try:
+            config = env_spec(env_id).config(**overrides)
+        except (ValueError, ImportError):  # the run itself reports it
+            return 0
+        count = getattr(config, "worker_processes", None)
+        return 0 if count is None else count(num_envs(config))
+
+    config = train_options(sweep.train, run.agent)[0]
+    training = workers(run.env_id, run.overrides, lambda c: num_envs_for(config, c.max_steps))
+    defaults = {k: v.default for k, v in inspect.signature(evaluate).parameters.items()}
+    options = {**defaults, **(sweep.evaluate or {})}
+    batch = min(options["num_envs"], options["episodes"])  # what evaluate() steps together
+    evaluation = max([workers(e, run.overrides if e == run.env_id else {}, lambda c: batch)
+                      for e in sweep.eval_envs_of(run)] or [0])
+    return training, evaluation
 
 
 def plan_runs(
@@ -1194,15 +1271,22 @@ def plan_runs(
     ``job`` replaces :func:`run_call` in the runs' processes (a module-level function,
     so that spawn can import it; tests use one that fails on purpose).
     """
+    if job is not None:
+        try:
+            pickle.dumps(job)
+        except (pickle.PicklingError, AttributeError, TypeError) as err:
+            raise ValueError(f"job={job!r}: a run's process gets it by name, so it must be a module-level "
+                             f"function ({err})") from None
     out = sweep.out.resolve()
     return [
         RunPlan(
             run=run, run_dir=out / run.name, log_dir=out / "logs", epochs=sweep.epochs,
             train=dict(sweep.train), evaluate=None if sweep.evaluate is None else dict(sweep.evaluate),
             eval_envs=sweep.eval_envs_of(run), threads=threads,
-            cpus=run_cpus(run, {**sweep.train, "threads": threads}, threads), retry_failed=retry_failed, job=job,
+            train_workers=workers[0], eval_workers=workers[1], retry_failed=retry_failed, job=job,
         )
         for run in sweep.runs()
+        for workers in [sumo_workers(sweep, run)]
     ]
 
 
@@ -1290,7 +1374,7 @@ def run_sweep(
     groups = group_plans(plans, sweep.stack_seeds, pool)
     try:
         if backend == "local":
-            run_local(groups, min(pool, max(1, len(groups))), on_done, stop)
+            run_local(groups, min(pool, max(1, len(groups))), on_done, stop, cores=pool * threads)
         else:
             run_ray(groups, pool if address is None else workers, threads, on_done, stop, address)
     finally:

@@ -23,3 +23,22 @@ def die_training_of_seed(call: Call) -> int:
     if call.kind != "evaluate" and [os.environ.get("SWEEP_TEST_FAIL")] == list(map(str, call.seeds)):
         os.kill(os.getpid(), 9)
     return run_call(call)
+
+
+def meet_the_other_seed(call: Call) -> int:
+    """Train after the other seed's process has started too (both folders' markers seen), or
+    fail after 60 s: two runs meant to run side by side that run one after the other fail."""
+    import time
+    from pathlib import Path
+
+    here = Path(call.run_dirs[0])
+    here.parent.mkdir(parents=True, exist_ok=True)
+    Path(f"{here}.started").touch()
+    others = [p for p in here.parent.glob("*.started") if p.name != f"{here.name}.started"]
+    deadline = time.monotonic() + 60
+    while not others and time.monotonic() < deadline:
+        time.sleep(0.1)
+        others = [p for p in here.parent.glob("*.started") if p.name != f"{here.name}.started"]
+    if not others:
+        raise RuntimeError("the other seed's process never started beside this one")
+    return run_call(call)

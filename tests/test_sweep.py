@@ -9,12 +9,14 @@ by the jobs of ``tests/sweep_jobs.py``).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -218,7 +220,8 @@ def test_killed_sweep_resumes_to_the_uninterrupted_results(reference, tmp_path):
     path = write_sweep(tmp_path)
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "imanet_sumo.cli", "sweep", str(path), "--workers", "2"]
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # its own session, so that a Ctrl-C (SIGINT to the whole process group) reaches the sweep and nothing else
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         if any(sw.progress_epochs(out / n) >= 1 for n in NAMES):
@@ -227,12 +230,13 @@ def test_killed_sweep_resumes_to_the_uninterrupted_results(reference, tmp_path):
     assert proc.poll() is None, proc.communicate()
     children = descendants(proc.pid)
     assert children, "the runs have processes of their own"
-    os.kill(proc.pid, signal.SIGTERM)
+    os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err.decode()
     time.sleep(0.5)
     assert still_alive(children) == [], "a run's process outlived the sweep"
     assert min(sw.progress_epochs(out / n) for n in NAMES) < EPOCHS  # stopped half-way
+    assert not list(out.rglob("failed.json")), "a run stopped by Ctrl-C was taken for a failure"
 
     rerun = sw.run_sweep(sw.load_sweep(path), workers=2, progress=False)
     assert rerun.counts.get("done", 0) + rerun.counts.get("skipped", 0) == 4, rerun.summary()
@@ -345,14 +349,42 @@ def test_train_options_split_into_config_model_and_logger():
 def test_a_run_declares_the_cores_it_uses(tmp_path):
     """A SUMO run with worker processes declares them (one core each, besides its threads)."""
     text = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').replace(
-        '"predator-prey-small"]', '"predator-prey-small", "sumo-junction-easy"]').split("[evaluate]")[0]
+        '"predator-prey-small"]', '"predator-prey-small", "sumo-junction-easy"]')
     plans = sw.plan_runs(sw.load_sweep(write_sweep(tmp_path, text)), threads=2)
-    assert [p.cpus for p in plans] == [2, 2, 2, 2]  # grid, and SUMO's copies in its own process
-    plans = sw.plan_runs(sw.load_sweep(write_sweep(tmp_path, text.replace(
-        '"predator-prey-small", ', "") + '\n[overrides]\nbatching = "workers"\n', "w.toml")), threads=2)
-    # batch_size 40 over T_max 20 of the easy junction: B = 2 envs, 2 SUMO workers per seed
-    assert [p.cpus for p in plans] == [4, 4]
-    assert sw.group_cpus(plans) == 2 + 2 * 2
+    assert [(p.train_workers, p.eval_workers) for p in plans] == [(0, 0)] * 4  # grid, and SUMO's copies
+    assert sw.group_cpus(plans[2:]) == 2
+    workers = text.replace('"predator-prey-small", ', "") + '\n[overrides]\nbatching = "workers"\n'
+    plans = sw.plan_runs(sw.load_sweep(write_sweep(tmp_path, workers, "w.toml")), threads=2)
+    # batch_size 40 over T_max 20 of the easy junction: B = 2 envs per seed; evaluation: 6 episodes at once
+    assert [(p.train_workers, p.eval_workers) for p in plans] == [(2, 6), (2, 6)]
+    assert sw.group_cpus(plans) == 2 + 6 and sw.group_cpus(plans[:1]) == 2 + 6
+    no_eval = sw.plan_runs(sw.load_sweep(write_sweep(tmp_path, workers.replace("[evaluate]\nepisodes = 6", ""),
+                                                     "t.toml")), threads=2)
+    assert sw.group_cpus(no_eval) == 2 + 2 * 2  # the two seeds' envs in one training process
+
+
+@pytest.mark.sumo
+def test_groups_that_declare_more_cores_share_the_pool(tmp_path):
+    """Two one-seed groups of 3 cores each (1 thread, 2 SUMO workers) on 6 workers run side by
+    side: each waits for the other to start, so run one after the other, they fail."""
+    text = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').split("[evaluate]")[0].replace(
+        f"epochs = {EPOCHS}", "epochs = 1").replace('"predator-prey-small"]', '"sumo-junction-easy"]')
+    spec = sw.load_sweep(write_sweep(tmp_path, text + '\n[overrides]\nbatching = "workers"\n'))
+    result = sw.run_sweep(spec, workers=6, job=sweep_jobs.meet_the_other_seed, progress=False)
+    assert result.counts == {"done": 2}, [o.error for o in result.outcomes]
+
+
+def test_a_lone_run_trains_into_a_folder_of_any_name(tmp_path):
+    spec = sw.load_sweep(write_sweep(tmp_path, TINY.split("[evaluate]")[0].replace(f"epochs = {EPOCHS}", "epochs = 1")))
+    plan = dataclasses.replace(sw.plan_runs(spec, threads=1)[0], run_dir=tmp_path / "my run")
+    assert sw.execute_run(plan).status == "done"
+    assert sw.progress_epochs(tmp_path / "my run") == 1
+
+
+def test_a_job_must_be_importable_by_name(tmp_path):
+    spec = sw.load_sweep(write_sweep(tmp_path))
+    with pytest.raises(ValueError, match="module-level function"):
+        sw.plan_runs(spec, threads=1, job=lambda call: 0)
 
 
 BAD = [  # (text replaced in TINY, replacement, what the error must say)
@@ -368,6 +400,10 @@ BAD = [  # (text replaced in TINY, replacement, what the error must say)
     ("batch_size = 40", "batch_size = 40\nattention = 'qk'", "[train] attention: agent 'nc' has no such option"),
     ("batch_size = 40", "batch_size = 40\nlogger = 'wandb'", "[train] logger = 'wandb': must be one of csv, "),
     ("episodes = 6", "episodes = 6\ncheckpoint = 'first'", "[evaluate] checkpoint='first': must be one of best, "),
+    ("episodes = 6", "episodes = 6\nno_attention = true", "[evaluate] no_attention: write save_attention = false"),
+    ("batch_size = 40", "batch_size = 40\nno_normalize_advantages = true",
+     "[train] no_normalize_advantages: write normalize_advantages = false"),
+    ("batch_size = 40", "batch_size = 40\nscale_scores = true", "[train] scale_scores: agent 'nc' has no such"),
     ("episodes = 6", "episods = 6", "[evaluate] unknown option 'episods'"),
     ('out = "OUT"', "", "missing key 'out'"),
     ("seeds = [0, 1]", 'seeds = [0, 1]\norder = "agents"', "order = 'agents': must be one of 'envs', 'seeds'"),
@@ -382,6 +418,12 @@ def test_bad_sweep_files_name_the_problem(tmp_path, old, new, message):
         sw.load_sweep(write_sweep(tmp_path, text))
     assert message in str(err.value)
     assert "tiny.toml" in str(err.value)
+
+
+def test_a_model_option_at_its_default_is_left_out_for_agents_without_it(tmp_path):
+    spec = sw.load_sweep(write_sweep(tmp_path, TINY.replace("batch_size = 40", "batch_size = 40\nscale_scores = false")))
+    assert sw.train_options(spec.train, "nc")[1] == {"hidden_size": 16}
+    assert sw.train_options(spec.train, "imanet")[1] == {"hidden_size": 16, "scale_scores": False}
 
 
 def test_bad_overrides_quick_and_toml(tmp_path):
