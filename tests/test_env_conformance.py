@@ -10,6 +10,8 @@ simulation per process.
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
@@ -40,7 +42,7 @@ def _short(env_id: str) -> dict:
 
 
 def _rollout(env_id: str, seed: int, n_steps: int) -> list:
-    """(observations, rewards, terminations, truncations) of one seeded episode."""
+    """(observations, rewards, terminations, truncations, infos) of one seeded episode."""
     env = make_env(env_id, **_short(env_id))
     try:
         rng = np.random.default_rng(seed)
@@ -50,8 +52,8 @@ def _rollout(env_id: str, seed: int, n_steps: int) -> list:
             if not env.agents:
                 break
             actions = {a: int(rng.integers(env.action_space(a).n)) for a in env.agents}
-            obs, rew, term, trunc, _ = env.step(actions)
-            frames.append(({a: o.copy() for a, o in obs.items()}, rew, term, trunc))
+            obs, rew, term, trunc, infos = env.step(actions)
+            frames.append(({a: o.copy() for a, o in obs.items()}, rew, term, trunc, copy.deepcopy(infos)))
         return frames
     finally:
         env.close()
@@ -66,16 +68,31 @@ def test_parallel_api(env_id):
         env.close()
 
 
+def _assert_same(a, b, where: str = "") -> None:
+    """``a == b`` all the way down (dicts, lists, arrays; NaN equals NaN)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys(), where
+        for key in a:
+            _assert_same(a[key], b[key], f"{where}/{key}")
+    elif isinstance(a, (list, tuple)):
+        assert isinstance(b, (list, tuple)) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, (np.ndarray, np.generic, float, int)) and not isinstance(a, bool):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=where)
+    else:
+        assert a == b, where
+
+
 @pytest.mark.parametrize("env_id", ALL_IDS)
 def test_same_seed_same_episode(env_id):
     first = _rollout(env_id, seed=5, n_steps=40)
     second = _rollout(env_id, seed=5, n_steps=40)
     assert len(first) == len(second) > 1
     for fa, fb in zip(first, second):
-        for part_a, part_b in zip(fa, fb):
-            assert part_a.keys() == part_b.keys()
-            for agent in part_a:
-                np.testing.assert_array_equal(part_a[agent], part_b[agent])
+        assert len(fa) == len(fb)
+        for part_a, part_b in zip(fa, fb):  # infos too: metrics, collisions, SSM conflicts
+            _assert_same(part_a, part_b)
     other = _rollout(env_id, seed=6, n_steps=40)
     assert any(
         not np.array_equal(fa[0][a], fo[0][a]) for fa, fo in zip(first, other) for a in fa[0]
