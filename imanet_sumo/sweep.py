@@ -675,8 +675,10 @@ class Call:
             out = _train_out(self)
         except ValueError:
             out = [str(d) for d in self.run_dirs]
-        return (f"train_seeds({self.env_id!r}, {self.agent!r}, seeds={list(self.seeds)!r}, out={out!r}, "
-                f"overrides={self.overrides!r}, " + ", ".join(f"{k}={v!r}" for k, v in self.options.items()) + ")")
+        head = f"train({self.env_id!r}, {self.agent!r}, seed={self.seeds[0]}" if len(self.run_dirs) == 1 else \
+            f"train_seeds({self.env_id!r}, {self.agent!r}, seeds={list(self.seeds)!r}"
+        return (f"{head}, out={out!r}, overrides={self.overrides!r}, "
+                + ", ".join(f"{k}={v!r}" for k, v in self.options.items()) + ")")
 
 
 def _train_out(call: Call) -> str:
