@@ -666,19 +666,19 @@ class Call:
     def describe(self) -> str:
         """The call as Python, for logs and ``failed.json``."""
         if self.kind == "evaluate":
-            args = [repr(str(self.run_dirs[0])), f"env_id={self.env_id!r}"]
-            return f"evaluate({', '.join(args + [f'{k}={v!r}' for k, v in self.options.items()])})"
-        if self.kind == "resume":
-            return f"resume_seeds({[str(d) for d in self.run_dirs]!r}, " + \
-                ", ".join(f"{k}={v!r}" for k, v in self.options.items()) + ")"
-        try:
-            out = _train_out(self)
-        except ValueError:
-            out = [str(d) for d in self.run_dirs]
-        head = f"train({self.env_id!r}, {self.agent!r}, seed={self.seeds[0]}" if len(self.run_dirs) == 1 else \
-            f"train_seeds({self.env_id!r}, {self.agent!r}, seeds={list(self.seeds)!r}"
-        return (f"{head}, out={out!r}, overrides={self.overrides!r}, "
-                + ", ".join(f"{k}={v!r}" for k, v in self.options.items()) + ")")
+            name, args = "evaluate", [repr(str(self.run_dirs[0])), f"env_id={self.env_id!r}"]
+        elif self.kind == "resume":
+            name, args = "resume_seeds", [repr([str(d) for d in self.run_dirs])]
+        else:
+            try:
+                out = _train_out(self)
+            except ValueError:
+                out = [str(d) for d in self.run_dirs]
+            lone = len(self.run_dirs) == 1
+            name = "train" if lone else "train_seeds"
+            args = [repr(self.env_id), repr(self.agent), f"seed={self.seeds[0]}" if lone else f"seeds={list(self.seeds)}",
+                    f"out={out!r}", f"overrides={self.overrides!r}"]
+        return f"{name}({', '.join(args + [f'{k}={v!r}' for k, v in self.options.items()])})"
 
 
 def _train_out(call: Call) -> str:
