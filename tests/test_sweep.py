@@ -341,7 +341,8 @@ def test_override_tag_is_safe_and_unique():
 
 def test_train_options_split_into_config_model_and_logger():
     config, model, logger = sw.train_options({"batch_size": 64, "normalize_advantages": False,
-                                              "scale_scores": True, "reward_mode": "team", "logger": "tensorboard"})
+                                              "scale_scores": True, "reward_mode": "team", "logger": "tensorboard"},
+                                             "imanet")
     assert config.batch_size == 64 and config.normalize_advantages is False and config.reward_mode == "team"
     assert model == {"scale_scores": True} and logger == "tensorboard"
 
