@@ -8,6 +8,8 @@ from imanet_sumo.commands.common import add_override_argument, parse_overrides
 
 
 def add_parser(subparsers) -> None:
+    from imanet_sumo.evaluate import CHECKPOINTS
+
     p = subparsers.add_parser(
         "evaluate",
         help="evaluate a trained run: episodes.csv, summary.json and a printed summary",
@@ -23,7 +25,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--greedy", action="store_true", help="take the most likely action instead of sampling")
     p.add_argument("--no-greedy-replay", action="store_true", help="with sampled actions, do not also replay the "
                    "same episodes greedily (episodes_greedy.csv, summary.json's greedy_metrics)")
-    p.add_argument("--checkpoint", choices=("best", "last"), default="best", help="which weights (default: best)")
+    p.add_argument("--checkpoint", choices=CHECKPOINTS, default="best", help="which weights (default: best)")
     p.add_argument("--num-envs", type=int, default=50, help="envs stepped together (default: 50)")
     p.add_argument("--no-attention", action="store_true", help="do not write attention.npz")
     p.add_argument("--collisions", metavar="FILE", help="also write this evaluation's collision events to FILE "
