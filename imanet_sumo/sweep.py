@@ -36,7 +36,7 @@ model, :func:`imanet_sumo.evaluate.check_options`): a bad one never waits for it
 
 Each run has its own folder ``OUT/<env>[+<overrides>]/<agent>/seed-<s>``. The seeds
 of one cell (env, override set, agent) train in one process, stacked into one model
-(:func:`imanet_sumo.train.train_seeds`, ``stack_seeds = true``, the default): each
+(:func:`imanet_sumo.train.train_runs`, ``stack_seeds = true``, the default): each
 run is exactly the run its seed gives alone, in less CPU time
 (benchmarks/train_throughput.py); a seed whose numbers or checkpoint fail fails
 alone. With ``stack_seeds = false`` each run trains in a process of its own.
@@ -651,7 +651,7 @@ class Call:
     """One call of the trainer or the evaluator that a run's process makes (picklable).
 
     ``kind`` is ``train`` (new runs of one cell, stacked when there are several:
-    :func:`imanet_sumo.train.train_seeds`), ``resume`` (stopped runs:
+    :func:`imanet_sumo.train.train_runs`), ``resume`` (stopped runs:
     :func:`imanet_sumo.train.resume_seeds`) or ``evaluate`` (one run on ``env_id``).
     """
 
@@ -670,26 +670,9 @@ class Call:
         elif self.kind == "resume":
             name, args = "resume_seeds", [repr([str(d) for d in self.run_dirs])]
         else:
-            try:
-                out = _train_out(self)
-            except ValueError:
-                out = [str(d) for d in self.run_dirs]
-            lone = len(self.run_dirs) == 1
-            name = "train" if lone else "train_seeds"
-            args = [repr(self.env_id), repr(self.agent), f"seed={self.seeds[0]}" if lone else f"seeds={list(self.seeds)}",
-                    f"out={out!r}", f"overrides={self.overrides!r}"]
+            name, args = "train_runs", [repr(self.env_id), repr(self.agent), f"seeds={list(self.seeds)}",
+                                        f"run_dirs={[str(d) for d in self.run_dirs]!r}", f"overrides={self.overrides!r}"]
         return f"{name}({', '.join(args + [f'{k}={v!r}' for k, v in self.options.items()])})"
-
-
-def _train_out(call: Call) -> str:
-    """``out`` of a train call: the run's folder for one run; for several, the ``{seed}``
-    pattern of their folders (run_name's layout: ``.../seed-S``)."""
-    if len(call.run_dirs) == 1:
-        return str(call.run_dirs[0])
-    pattern = call.run_dirs[0].parent / "seed-{seed}"
-    if any(pattern.with_name(f"seed-{s}") != d for s, d in zip(call.seeds, call.run_dirs)):
-        raise ValueError(f"stacked runs must share one folder, seed-S per seed: {[str(d) for d in call.run_dirs]}")
-    return str(pattern)
 
 
 def run_call(call: Call) -> int:
@@ -702,29 +685,13 @@ def run_call(call: Call) -> int:
     from imanet_sumo import train as trainer
 
     options = dict(call.options)
-    logger = None
-    if options.pop("logger", "csv") == "tensorboard":
-        from imanet_sumo.tensorboard_log import TensorBoardLogger
-
-        logger = TensorBoardLogger()
-    try:
-        if call.kind == "resume":
-            failed = trainer.resume_seeds(list(call.run_dirs), progress=False, on_epoch=logger, **options).failed
-        elif len(call.run_dirs) == 1:  # a lone run's folder may have any name
-            config, model, _ = train_options(options, call.agent)
-            run_dir = call.run_dirs[0]
-            trainer.train(call.env_id, call.agent, seed=call.seeds[0], out=run_dir, config=config,
-                          model_options=model, overrides=call.overrides, progress=False,
-                          on_epoch=None if logger is None else (lambda epoch, row: logger(run_dir, epoch, row)))
-            failed = {}
-        else:
-            config, model, _ = train_options(options, call.agent)
-            failed = trainer.train_seeds(call.env_id, call.agent, list(call.seeds), out=_train_out(call),
-                                         config=config, model_options=model, overrides=call.overrides,
-                                         progress=False, on_epoch=logger).failed
-    finally:
-        if logger is not None:
-            logger.close()
+    if call.kind == "resume":
+        failed = trainer.resume_seeds(list(call.run_dirs), progress=False, **options).failed
+    else:
+        config, model, logger = train_options(options, call.agent)
+        failed = trainer.train_runs(call.env_id, call.agent, call.seeds, call.run_dirs, config=config,
+                                    model_options=model, overrides=call.overrides, progress=False,
+                                    logger=logger).failed
     for run_dir, message in failed.items():
         print(f"failed: {run_dir}: {message}", file=sys.stderr)
     return 1 if failed else 0

@@ -8,8 +8,9 @@ shows the latest value of a step.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Iterator
 
 #: The run folder's subfolder with the event files.
 TENSORBOARD_DIR = "tensorboard"
@@ -47,3 +48,33 @@ class TensorBoardLogger:
         for writer in self._writers.values():
             writer.close()
         self._writers.clear()
+
+
+EpochHook = Callable[[Path, int, dict], None]
+
+
+@contextmanager
+def epoch_hook(logger: str, on_epoch: EpochHook | None = None) -> Iterator[EpochHook | None]:
+    """The trainer's hook after each saved epoch for ``logger`` (one of :data:`LOGGERS`):
+    ``on_epoch`` itself for ``csv``; for ``tensorboard``, ``on_epoch`` and then the row as
+    scalars, with the event files closed on leaving.
+
+    Raises:
+        ValueError: an unknown logger, or tensorboard without its package (before any work).
+    """
+    if logger not in LOGGERS:
+        raise ValueError(f"logger={logger!r}: must be one of {', '.join(LOGGERS)}")
+    if logger == "csv":
+        yield on_epoch
+        return
+    board = TensorBoardLogger()
+
+    def hook(run_dir: Path, epoch: int, row: dict) -> None:
+        if on_epoch is not None:
+            on_epoch(run_dir, epoch, row)
+        board(run_dir, epoch, row)
+
+    try:
+        yield hook
+    finally:
+        board.close()

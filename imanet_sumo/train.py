@@ -25,7 +25,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -37,6 +37,7 @@ from imanet_sumo.agents import DEFAULT_REWARD_MODE, BaseAgent, agent_class, buil
 from imanet_sumo.agents.stacked import (load_member_optimizer_states, member_optimizer_state, member_state,
                                       num_stacked, stack_agents)
 from imanet_sumo.registry import env_spec, make_batch_env
+from imanet_sumo.tensorboard_log import epoch_hook
 
 
 @dataclass(frozen=True)
@@ -455,6 +456,7 @@ def train(
     overrides: dict[str, Any] | None = None,
     progress: bool = True,
     on_epoch: Callable[[int, dict], None] | None = None,
+    logger: str = "csv",
 ) -> Path:
     """Train ``agent`` on ``env_id`` into a new run folder and return its path.
 
@@ -468,6 +470,8 @@ def train(
         overrides: env parameter overrides (see ``imanet-sumo envs``).
         progress: show a tqdm bar.
         on_epoch: called with (epoch, progress row) after each saved epoch.
+        logger: ``csv`` (progress.csv only) or ``tensorboard`` (each row also as
+            TensorBoard scalars in ``RUN_DIR/tensorboard/``).
 
     Raises:
         ValueError: unknown env or agent, bad option.
@@ -476,8 +480,8 @@ def train(
     hook = None if on_epoch is None else (lambda _run_dir, epoch, row: on_epoch(epoch, row))
     check_int("seed", seed, 0)
     run_dir = Path(out) if out is not None else default_run_dir(env_id, agent, seed)
-    return _train_runs(env_id, agent, [seed], [run_dir], config=config, model_options=model_options,
-                       overrides=overrides, progress=progress, on_epoch=hook).run_dirs[0]
+    return train_runs(env_id, agent, [seed], [run_dir], config=config, model_options=model_options,
+                      overrides=overrides, progress=progress, on_epoch=hook, logger=logger).run_dirs[0]
 
 
 def train_seeds(
@@ -491,6 +495,7 @@ def train_seeds(
     overrides: dict[str, Any] | None = None,
     progress: bool = True,
     on_epoch: Callable[[Path, int, dict], None] | None = None,
+    logger: str = "csv",
 ) -> GroupResult:
     """Train one run per seed, all in this process as one stacked model (see :mod:`imanet_sumo.agents.stacked`).
 
@@ -520,16 +525,26 @@ def train_seeds(
         run_dirs = [Path(str(out).replace("{seed}", str(s))) for s in seeds]
     else:
         run_dirs = [Path(out) / f"{agent}-seed{s}" for s in seeds]
-    return _train_runs(env_id, agent, seeds, run_dirs, config=config, model_options=model_options,
-                       overrides=overrides, progress=progress, on_epoch=on_epoch)
+    return train_runs(env_id, agent, seeds, run_dirs, config=config, model_options=model_options,
+                      overrides=overrides, progress=progress, on_epoch=on_epoch, logger=logger)
 
 
-def _train_runs(
-    env_id: str, agent: str, seeds: list[int], run_dirs: list[Path], *, config: TrainConfig | None,
-    model_options: dict[str, Any] | None, overrides: dict[str, Any] | None, progress: bool,
-    on_epoch: Callable[[Path, int, dict], None] | None,
+def train_runs(
+    env_id: str, agent: str, seeds: Sequence[int], run_dirs: Sequence[str | Path], *,
+    config: TrainConfig | None = None, model_options: dict[str, Any] | None = None,
+    overrides: dict[str, Any] | None = None, progress: bool = True,
+    on_epoch: Callable[[Path, int, dict], None] | None = None, logger: str = "csv",
 ) -> GroupResult:
-    """New runs ``run_dirs`` (one per seed), trained as one group."""
+    """New runs, seed ``seeds[k]`` into the folder ``run_dirs[k]`` (any names), trained as one
+    group: what :func:`train` and :func:`train_seeds` do once they have named the folders.
+
+    Raises:
+        ValueError: bad seeds, folders that do not match them, unknown env or agent, bad option.
+        FileExistsError: a run folder exists and is not empty (nothing is written then).
+    """
+    seeds, run_dirs = check_seeds(seeds), [Path(d) for d in run_dirs]
+    if len(run_dirs) != len(seeds):
+        raise ValueError(f"{len(seeds)} seeds but {len(run_dirs)} run folders: give one folder per seed")
     config = config or TrainConfig()
     overrides = dict(overrides or {})
     model_options = dict(model_options or {})
@@ -542,6 +557,17 @@ def _train_runs(
     check_device(config.device)  # before anything is written
     for run_dir in run_dirs:
         runs.check_new_run_dir(run_dir)  # before any work, so a clash fails fast
+    with epoch_hook(logger, on_epoch) as hook:  # a missing tensorboard package fails here, before any work
+        return _train_new_group(env_id, agent, seeds, run_dirs, config, model_options, overrides, max_steps,
+                                progress, hook)
+
+
+def _train_new_group(
+    env_id: str, agent: str, seeds: list[int], run_dirs: list[Path], config: TrainConfig,
+    model_options: dict[str, Any], overrides: dict[str, Any], max_steps: int, progress: bool,
+    on_epoch: Callable[[Path, int, dict], None] | None,
+) -> GroupResult:
+    """:func:`train_runs` once its arguments are checked: build the members, write their folders, train."""
     _setup_torch(seeds[0], config.threads, config.device)
     batch = num_envs_for(config, max_steps)
     env: BatchCore | None = make_batch_env(env_id, num_envs=batch * len(seeds), **overrides)
@@ -583,7 +609,7 @@ def check_seeds(seeds: Any) -> list[int]:
 
 def resume(
     run_dir: str | Path, *, epochs: int | None = None, progress: bool = True,
-    on_epoch: Callable[[int, dict], None] | None = None,
+    on_epoch: Callable[[int, dict], None] | None = None, logger: str = "csv",
 ) -> Path:
     """Continue a stopped run from its last checkpoint (optionally to a new ``epochs`` total).
 
@@ -594,12 +620,12 @@ def resume(
         FileNotFoundError: ``run_dir`` is not a run folder.
     """
     hook = None if on_epoch is None else (lambda _run_dir, epoch, row: on_epoch(epoch, row))
-    return resume_seeds([run_dir], epochs=epochs, progress=progress, on_epoch=hook).run_dirs[0]
+    return resume_seeds([run_dir], epochs=epochs, progress=progress, on_epoch=hook, logger=logger).run_dirs[0]
 
 
 def resume_seeds(
-    run_dirs: list[str | Path], *, epochs: int | None = None, progress: bool = True,
-    on_epoch: Callable[[Path, int, dict], None] | None = None,
+    run_dirs: Sequence[str | Path], *, epochs: int | None = None, progress: bool = True,
+    on_epoch: Callable[[Path, int, dict], None] | None = None, logger: str = "csv",
 ) -> GroupResult:
     """Continue several stopped runs, stacking those that can share a model (:func:`train_seeds`).
 
@@ -624,6 +650,15 @@ def resume_seeds(
             check_device(run_config.get("train", {}).get("device", "cpu"))
         except ValueError as err:
             raise ValueError(f"{path}: {err}") from None
+    with epoch_hook(logger, on_epoch) as hook:  # a missing tensorboard package fails before any work
+        return _resume_groups(paths, configs, epochs, progress, hook)
+
+
+def _resume_groups(
+    paths: list[Path], configs: list[dict[str, Any]], epochs: int | None, progress: bool,
+    on_epoch: Callable[[Path, int, dict], None] | None,
+) -> GroupResult:
+    """:func:`resume_seeds` once its folders are checked: group the runs that can stack, run each group."""
     failed: dict[Path, str] = {}
     groups: dict[str, list[_Member]] = {}
     for path, run_config in zip(paths, configs):
@@ -653,7 +688,6 @@ def _resume_member(run_dir: Path, run_config: dict[str, Any], epochs: int | None
     """A stopped run, ready to go on: its config (with the new ``epochs``), weights and progress."""
     if epochs is not None:
         run_config = {**run_config, "train": {**run_config["train"], "epochs": epochs}}
-    train_cfg = run_config["train"]
     config = _config_of(run_config)
     runs.remove_partial_writes(run_dir)  # a kill during a checkpoint's write left its temp file
     has_ckpt = runs.checkpoint_path(run_dir, "last").is_file()

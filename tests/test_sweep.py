@@ -115,7 +115,7 @@ def test_stacked_seeds_give_the_solo_runs_and_a_failing_seed_fails_alone(referen
     ref_spec, _ = reference  # stacked: each cell's two seeds trained in one process
     for cell in ("predator-prey-small/nc", "predator-prey-small/imanet"):
         log = (ref_spec.out / "logs" / cell / "seeds-0-1.train.stdout").read_text()
-        assert "train_seeds(" in log.splitlines()[0] and "seeds=[0, 1]" in log.splitlines()[0]
+        assert "train_runs(" in log.splitlines()[0] and "seeds=[0, 1]" in log.splitlines()[0]
     solo = sw.load_sweep(write_sweep(tmp_path, TINY.replace("seeds = [0, 1]", "seeds = [0, 1]\nstack_seeds = false")))
     assert sw.run_sweep(solo, workers=2, progress=False).counts == {"done": 4}
     assert not (solo.out / "logs" / "predator-prey-small" / "nc" / "seeds-0-1.train.stdout").exists()
@@ -145,7 +145,7 @@ def test_a_crashed_group_is_retried_one_run_at_a_time(tmp_path, monkeypatch):
     result = sw.run_sweep(spec, workers=1, job=sweep_jobs.crash_training_of_seed, progress=False)
     assert result.counts == {"done": 2, "failed": 1}, result.summary()
     record = json.loads((spec.out / "predator-prey-small/nc/seed-1" / "failed.json").read_text())
-    assert record["call"].startswith("train('predator-prey-small', 'nc', seed=1,") and "planted crash" in record["stderr_tail"]
+    assert record["call"].startswith("train_runs('predator-prey-small', 'nc', seeds=[1], run_dirs=[") and "planted crash" in record["stderr_tail"]
     for seed in (0, 2):
         assert sw.progress_epochs(spec.out / f"predator-prey-small/nc/seed-{seed}") == EPOCHS
     log = (spec.out / "logs" / "predator-prey-small" / "nc" / "seeds-0-1-2.train.stdout").read_text()
@@ -259,7 +259,7 @@ def test_failed_run_is_recorded_and_the_others_go_on(tmp_path, monkeypatch):
     failed_dir = spec.out / "predator-prey-small/nc/seed-1"
     record = json.loads((failed_dir / "failed.json").read_text())
     assert record["exit_code"] == 1
-    assert record["call"].startswith("train('predator-prey-small', 'nc', seed=1,")
+    assert record["call"].startswith("train_runs('predator-prey-small', 'nc', seeds=[1], run_dirs=[")
     assert "planted crash" in record["stderr_tail"]
     assert record["time"].endswith("Z")
     assert sw.progress_epochs(spec.out / "predator-prey-small/nc/seed-2") == 2  # ran after the failure

@@ -506,6 +506,24 @@ def test_tensorboard_logger_mirrors_progress(tmp_path):
         assert "train/policy_loss" in events.Tags()["scalars"]
 
 
+def test_train_runs_takes_folders_of_any_name_and_refuses_bad_input_before_writing(tmp_path):
+    from imanet_sumo.train import train_runs, train_seeds
+
+    with pytest.raises(ValueError, match="logger='wandb': must be one of csv, tensorboard"):
+        train_runs("grid-junction-easy", "nc", [0], [tmp_path / "a"], config=SMALL, progress=False, logger="wandb")
+    with pytest.raises(ValueError, match="2 seeds but 1 run folders"):
+        train_runs("grid-junction-easy", "nc", [0, 1], [tmp_path / "a"], config=SMALL, progress=False)
+    assert not (tmp_path / "a").exists()
+    # the folders train_seeds names, and any others, hold the same runs
+    named = train_runs("grid-junction-easy", "nc", [1, 0], [tmp_path / "x", tmp_path / "y"], config=SMALL,
+                       progress=False)
+    assert named.run_dirs == [tmp_path / "x", tmp_path / "y"] and not named.failed
+    group = train_seeds("grid-junction-easy", "nc", [0, 1], out=tmp_path / "g", config=SMALL, progress=False)
+    for ours, theirs in ((tmp_path / "x", group.run_dirs[1]), (tmp_path / "y", group.run_dirs[0])):
+        strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]  # noqa: E731
+        assert strip(runs.read_progress(ours)) == strip(runs.read_progress(theirs))
+
+
 
 def test_training_leaves_torchs_global_random_state_alone(tmp_path):
     # Action sampling has generators of its own; resume and stacked seeds rely on

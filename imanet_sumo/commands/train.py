@@ -61,38 +61,19 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from imanet_sumo.train import TrainConfig
+    from imanet_sumo.cli import UsageError
+    from imanet_sumo.train import TrainConfig, resume, resume_seeds, train, train_seeds
 
     given = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if getattr(args, f.name) is not None}
-    logger = None
-    if args.logger == "tensorboard":
-        from imanet_sumo.tensorboard_log import TensorBoardLogger
-
-        logger = TensorBoardLogger()  # before any work: a missing package fails fast
-    try:
-        return _run(args, given, logger)
-    finally:
-        if logger is not None:
-            logger.close()
-
-
-def _run(args: argparse.Namespace, given: dict, logger) -> int:
-    from imanet_sumo.cli import UsageError
-    from imanet_sumo.train import TrainConfig, default_run_dir, resume, resume_seeds, train, train_seeds
-
-    def solo_hook(run_dir):
-        return None if logger is None else (lambda epoch, row: logger(run_dir, epoch, row))
-
+    common = dict(progress=not args.no_progress, logger=args.logger)
     if args.resume:
         extra = sorted(k for k in given if k != "epochs")
         if args.env_id or args.agent or args.out or args.overrides or extra or args.seed is not None or args.seeds:
             raise UsageError("--resume continues a run with its saved config; only --epochs (and --logger, "
                              "--no-progress) may be given with it")
         if len(args.resume) == 1:
-            return _done([resume(args.resume[0], epochs=given.get("epochs"), progress=not args.no_progress,
-                                 on_epoch=solo_hook(args.resume[0]))])
-        result = resume_seeds(args.resume, epochs=given.get("epochs"), progress=not args.no_progress,
-                              on_epoch=logger)
+            return _done([resume(args.resume[0], epochs=given.get("epochs"), **common)])
+        result = resume_seeds(args.resume, epochs=given.get("epochs"), **common)
         return _done(result.run_dirs, result.failed)
     if not args.env_id or not args.agent:
         raise UsageError("--env and --agent are required (or --resume RUN_DIR)")
@@ -104,12 +85,10 @@ def _run(args: argparse.Namespace, given: dict, logger) -> int:
     if args.comm_rounds is not None:
         model["comm_rounds"] = args.comm_rounds
     options = dict(config=TrainConfig(**given), model_options=model, overrides=parse_overrides(args.overrides),
-                   progress=not args.no_progress)
+                   **common)
     if args.seeds is None:
-        seed = args.seed or 0
-        run_dir = args.out if args.out is not None else default_run_dir(args.env_id, args.agent, seed)
-        return _done([train(args.env_id, args.agent, seed=seed, out=run_dir, on_epoch=solo_hook(run_dir), **options)])
-    result = train_seeds(args.env_id, args.agent, args.seeds, out=args.out, on_epoch=logger, **options)
+        return _done([train(args.env_id, args.agent, seed=args.seed or 0, out=args.out, **options)])
+    result = train_seeds(args.env_id, args.agent, args.seeds, out=args.out, **options)
     return _done(result.run_dirs, result.failed)
 
 
