@@ -56,8 +56,9 @@ EpochHook = Callable[[Path, int, dict], None]
 @contextmanager
 def epoch_hook(logger: str, on_epoch: EpochHook | None = None) -> Iterator[EpochHook | None]:
     """The trainer's hook after each saved epoch for ``logger`` (one of :data:`LOGGERS`):
-    ``on_epoch`` itself for ``csv``; for ``tensorboard``, ``on_epoch`` and then the row as
-    scalars, with the event files closed on leaving.
+    ``on_epoch`` itself for ``csv``; for ``tensorboard``, the row as scalars and then
+    ``on_epoch``, with the event files closed on leaving. Scalars first: a hook that
+    raises stops the run after an epoch that is saved, and a resume starts after it.
 
     Raises:
         ValueError: an unknown logger, or tensorboard without its package (before any work).
@@ -70,9 +71,9 @@ def epoch_hook(logger: str, on_epoch: EpochHook | None = None) -> Iterator[Epoch
     board = TensorBoardLogger()
 
     def hook(run_dir: Path, epoch: int, row: dict) -> None:
+        board(run_dir, epoch, row)
         if on_epoch is not None:
             on_epoch(run_dir, epoch, row)
-        board(run_dir, epoch, row)
 
     try:
         yield hook

@@ -537,11 +537,15 @@ def train_runs(
 ) -> GroupResult:
     """New runs, seed ``seeds[k]`` into the folder ``run_dirs[k]`` (any names), trained as one
     group: what :func:`train` and :func:`train_seeds` do once they have named the folders.
+    As in :func:`train_seeds`, a failing seed is reported in the result and the others go
+    on, and a lone seed's error is raised. The other arguments are :func:`train`'s.
 
     Raises:
         ValueError: bad seeds, folders that do not match them, unknown env or agent, bad option.
         FileExistsError: a run folder exists and is not empty (nothing is written then).
     """
+    if isinstance(run_dirs, (str, Path)):
+        raise ValueError(f"run_dirs={str(run_dirs)!r}: must be a list of folders, one per seed")
     seeds, run_dirs = check_seeds(seeds), [Path(d) for d in run_dirs]
     if len(run_dirs) != len(seeds):
         raise ValueError(f"{len(seeds)} seeds but {len(run_dirs)} run folders: give one folder per seed")
@@ -616,8 +620,13 @@ def resume(
     Progress rows written after the last checkpoint are dropped and redone, so
     the finished run equals one that never stopped.
 
+    Args:
+        on_epoch: called with (epoch, progress row) after each saved epoch.
+        logger: ``csv`` or ``tensorboard``, as in :func:`train` (a run's events are appended).
+
     Raises:
         FileNotFoundError: ``run_dir`` is not a run folder.
+        ValueError: an unknown logger, or tensorboard without its package.
     """
     hook = None if on_epoch is None else (lambda _run_dir, epoch, row: on_epoch(epoch, row))
     return resume_seeds([run_dir], epochs=epochs, progress=progress, on_epoch=hook, logger=logger).run_dirs[0]
@@ -633,9 +642,12 @@ def resume_seeds(
     group; groups run one after another. A run whose checkpoint cannot be read
     is reported in the result (with one run, it is raised) and the others go on.
 
+    ``on_epoch`` and ``logger`` are :func:`train_seeds`'.
+
     Raises:
         FileNotFoundError: a folder is not a run folder (nothing is changed then).
-        ValueError: ``epochs`` is below what a run has done; a folder given twice.
+        ValueError: ``epochs`` is below what a run has done; a folder given twice; an
+            unknown logger, or tensorboard without its package.
     """
     paths = [Path(d) for d in run_dirs]
     if not paths:

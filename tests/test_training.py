@@ -506,6 +506,35 @@ def test_tensorboard_logger_mirrors_progress(tmp_path):
         assert "train/policy_loss" in events.Tags()["scalars"]
 
 
+def test_tensorboard_without_its_package_fails_before_anything_is_written(tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "torch.utils.tensorboard", None)  # import fails as if not installed
+    with pytest.raises(ValueError, match=r"pip install 'imanet-sumo\[tensorboard\]'"):
+        train("grid-junction-easy", "nc", out=tmp_path / "r", config=SMALL, progress=False, logger="tensorboard")
+    assert not (tmp_path / "r").exists()
+    train("grid-junction-easy", "nc", out=tmp_path / "r", config=SMALL, progress=False)
+    before = {p: p.read_bytes() for p in (tmp_path / "r").rglob("*") if p.is_file()}
+    with pytest.raises(ValueError, match="needs the tensorboard package"):
+        resume(tmp_path / "r", epochs=6, progress=False, logger="tensorboard")
+    assert {p: p.read_bytes() for p in (tmp_path / "r").rglob("*") if p.is_file()} == before
+
+
+def test_a_stopping_epoch_hook_loses_no_tensorboard_epoch(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    def stop_at_two(epoch, row):
+        if epoch == 2:
+            raise KeyboardInterrupt
+    with pytest.raises(KeyboardInterrupt):
+        train("grid-junction-easy", "nc", out=tmp_path / "r", config=SMALL, progress=False, logger="tensorboard",
+              on_epoch=stop_at_two)
+    resume(tmp_path / "r", progress=False, logger="tensorboard")
+    events = EventAccumulator(str(tmp_path / "r" / "tensorboard"))
+    events.Reload()
+    assert sorted({e.step for e in events.Scalars("train/success")}) == [1, 2, 3, 4]
+
+
 def test_train_runs_takes_folders_of_any_name_and_refuses_bad_input_before_writing(tmp_path):
     from imanet_sumo.train import train_runs, train_seeds
 
@@ -513,6 +542,8 @@ def test_train_runs_takes_folders_of_any_name_and_refuses_bad_input_before_writi
         train_runs("grid-junction-easy", "nc", [0], [tmp_path / "a"], config=SMALL, progress=False, logger="wandb")
     with pytest.raises(ValueError, match="2 seeds but 1 run folders"):
         train_runs("grid-junction-easy", "nc", [0, 1], [tmp_path / "a"], config=SMALL, progress=False)
+    with pytest.raises(ValueError, match="must be a list of folders"):
+        train_runs("grid-junction-easy", "nc", [0], str(tmp_path / "a"), config=SMALL, progress=False)
     assert not (tmp_path / "a").exists()
     # the folders train_seeds names, and any others, hold the same runs
     named = train_runs("grid-junction-easy", "nc", [1, 0], [tmp_path / "x", tmp_path / "y"], config=SMALL,
