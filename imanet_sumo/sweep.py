@@ -45,7 +45,10 @@ Evaluations run one process per run and env. A process is a Python call
 spawn), so runs share no state and a crash takes only its own. The run folder
 layout of ``docs/CONTRACTS.md`` is what makes a sweep resumable: a rerun looks at
 each folder, skips finished runs, resumes interrupted ones and skips runs that left
-a ``failed.json`` unless asked to retry them.
+a ``failed.json`` unless asked to retry them. Raising ``epochs`` in the file and
+running it again trains its runs on from their checkpoints; an evaluation counts as
+done only while it is of the checkpoint the run has now (``summary.json`` names it
+and its epoch), so the runs trained on are evaluated again.
 
 Two backends run the same :func:`execute_group`: a local pool (``concurrent.futures``
 threads, each waiting on its group's processes) and Ray (one task per group), so
@@ -519,16 +522,37 @@ def progress_epochs(run_dir: Path) -> int:
     return len(runs.read_progress(run_dir))
 
 
-def checkpoint_epoch(run_dir: Path) -> int:
-    """The epoch that ``checkpoints/last.pt`` ends (0 if there is none, or it cannot be read)."""
-    if not runs.checkpoint_path(run_dir, "last").is_file():
+def checkpoint_epoch(run_dir: Path, which: str = "last") -> int:
+    """The epoch that ``checkpoints/WHICH.pt`` holds (0 if there is none, or it cannot be read)."""
+    if not runs.checkpoint_path(run_dir, which).is_file():
         return 0
     try:
-        return int(runs.load_checkpoint(run_dir, "last")["epoch"])
+        return int(runs.load_checkpoint(run_dir, which)["epoch"])
     except ValueError:
         # corrupt or truncated: the run is not finished; its resume fails with the
         # loader's message and leaves failed.json (a dry run just plans "resume")
         return 0
+
+
+def evaluation_is_current(run_dir: Path, env_id: str) -> bool:
+    """Whether ``eval/ENV_ID/`` is a whole evaluation of the checkpoint the run has now.
+
+    summary.json is an evaluation's last file: without it the folder is not a whole
+    evaluation. It names the checkpoint it evaluated and that checkpoint's epoch. A run
+    trained on since (a sweep whose ``epochs`` was raised, stopped between training and
+    evaluation, or a ``train --resume --epochs``) may have a new best or last checkpoint,
+    and its old summary must not pass for the new one's.
+    """
+    path = run_dir / "eval" / env_id / "summary.json"
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    if not isinstance(summary, dict) or "checkpoint" not in summary or "checkpoint_epoch" not in summary:
+        return True  # a summary that does not say what it evaluated is taken as it is
+    if summary["checkpoint"] not in runs.CHECKPOINTS:
+        return False
+    return checkpoint_epoch(run_dir, summary["checkpoint"]) == summary["checkpoint_epoch"]
 
 
 def run_state(run_dir: Path, epochs: int, eval_envs: Sequence[str]) -> str:
@@ -536,7 +560,8 @@ def run_state(run_dir: Path, epochs: int, eval_envs: Sequence[str]) -> str:
 
     Returns:
         ``failed`` (a ``failed.json`` is there), ``done`` (all epochs and every
-        evaluation), ``evaluate`` (trained, evaluation missing), ``resume`` (a
+        evaluation, of the checkpoints there now), ``evaluate`` (trained, an
+        evaluation missing or of an older checkpoint), ``resume`` (a
         started run: ``config.json`` is there), ``restart`` (a folder without a
         config) or ``new``.
     """
@@ -545,8 +570,7 @@ def run_state(run_dir: Path, epochs: int, eval_envs: Sequence[str]) -> str:
     # the trainer appends the epoch's row before it writes last.pt: a run stopped
     # in between has every row but must still redo its last epoch
     if progress_epochs(run_dir) >= epochs and checkpoint_epoch(run_dir) >= epochs:
-        # summary.json is an evaluation's last file: without it the folder is not a whole evaluation
-        if all((run_dir / "eval" / e / "summary.json").exists() for e in eval_envs):
+        if all(evaluation_is_current(run_dir, e) for e in eval_envs):
             return "done"
         return "evaluate"
     if (run_dir / "config.json").exists():
@@ -971,15 +995,15 @@ def _log_base(plans: Sequence[RunPlan], what: str) -> Path:
 
 
 def _evaluate(plan: RunPlan, stop, start: float, action: str) -> RunOutcome:
-    """Evaluate a trained run on each of its eval envs (those without episodes.csv)."""
+    """Evaluate a trained run on each of its eval envs (those without an evaluation of its checkpoint now)."""
     run_dir, name = plan.run_dir, plan.run.name
     for eval_env in plan.eval_envs:
-        if (run_dir / "eval" / eval_env / "episodes.csv").exists():
+        if evaluation_is_current(run_dir, eval_env):
             continue
         call = Call("evaluate", (run_dir,), (plan.run.seed,), eval_env, options=dict(plan.evaluate or {}))
         rc, tail = _run_process(call, _log_base([plan], f"evaluate-{eval_env}"), plan.threads, plan.job, stop)
-        if rc != 0 or not (run_dir / "eval" / eval_env / "episodes.csv").exists():
-            msg = f"{_exit_message(f'evaluate on {eval_env}', rc)}" + ("" if rc else " without episodes.csv")
+        if rc != 0 or not evaluation_is_current(run_dir, eval_env):
+            msg = f"{_exit_message(f'evaluate on {eval_env}', rc)}" + ("" if rc else " without summary.json")
             _record_failure(run_dir, call, rc, tail, msg)
             return RunOutcome(name, "failed", time.monotonic() - start, msg, action)
     return RunOutcome(name, "done", time.monotonic() - start, action=action)

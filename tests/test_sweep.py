@@ -463,12 +463,48 @@ def test_run_state_follows_the_checkpoint(tmp_path):
     (run_dir / "eval" / "grid-junction-easy" / "episodes.csv").write_text("episode,success\n0,1\n")
     assert sw.run_state(run_dir, 3, ("grid-junction-easy",)) == "evaluate"  # a partial evaluation
     (run_dir / "eval" / "grid-junction-easy" / "summary.json").write_text("{}")
+    assert sw.run_state(run_dir, 3, ("grid-junction-easy",)) == "done"  # it does not say what it evaluated
+    summary = run_dir / "eval" / "grid-junction-easy" / "summary.json"
+    summary.write_text(json.dumps({"checkpoint": "last", "checkpoint_epoch": 3}))
     assert sw.run_state(run_dir, 3, ("grid-junction-easy",)) == "done"
+    runs.append_progress(run_dir, {"epoch": 4, "success": 0.0, "steps": 1.0, "reward": 0.0})
+    runs.save_checkpoint(run_dir, "last", {"epoch": 4})  # trained on to 4 epochs, not evaluated again
+    assert sw.run_state(run_dir, 4, ("grid-junction-easy",)) == "evaluate"
+    summary.write_text(json.dumps({"checkpoint": "best", "checkpoint_epoch": 2}))
+    assert sw.run_state(run_dir, 4, ("grid-junction-easy",)) == "evaluate"  # no best.pt
+    runs.save_checkpoint(run_dir, "best", {"epoch": 2})
+    assert sw.run_state(run_dir, 4, ("grid-junction-easy",)) == "done"  # the best is still epoch 2's
+    summary.write_text(json.dumps({"checkpoint": "nonsense", "checkpoint_epoch": 2}))
+    assert sw.run_state(run_dir, 4, ("grid-junction-easy",)) == "evaluate"
+    summary.write_text("{trunc")
+    assert sw.run_state(run_dir, 4, ("grid-junction-easy",)) == "evaluate"
+    summary.write_text("{}")
+    runs.save_checkpoint(run_dir, "last", {"epoch": 3})
     (run_dir / "failed.json").write_text("{}")
     assert sw.run_state(run_dir, 3, ()) == "failed"
     (run_dir / "failed.json").unlink()
     runs.checkpoint_path(run_dir, "last").write_bytes(b"\x00garbage")  # a corrupt last.pt: plan a resume,
     assert sw.run_state(run_dir, 3, ()) == "resume"  # whose own error then fails the run (a dry run no traceback)
+
+
+def test_a_run_trained_on_before_its_evaluation_is_evaluated_again(tmp_path):
+    """A sweep whose epochs were raised, stopped between training and evaluation, must not keep
+    the old evaluation: it evaluated a checkpoint the run no longer has."""
+    from imanet_sumo.train import resume
+
+    text = NC_THREE_SEEDS.replace("seeds = [0, 1, 2]", "seeds = [0]").replace(
+        "episodes = 6", 'episodes = 3\ncheckpoint = "last"')
+    one = sw.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 1"), "one.toml"))
+    two = sw.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 2"), "two.toml"))
+    run_dir = one.out / "predator-prey-small/nc/seed-0"
+    summary = run_dir / "eval" / "predator-prey-small" / "summary.json"
+    assert [r.status for r in sw.run_sweep(one, workers=1, progress=False).outcomes] == ["done"]
+    assert json.loads(summary.read_text())["checkpoint_epoch"] == 1
+    resume(run_dir, epochs=2, progress=False)  # the training half of the raised sweep
+    assert sw.run_state(run_dir, 2, ("predator-prey-small",)) == "evaluate"
+    sw.run_sweep(two, workers=1, progress=False)
+    assert json.loads(summary.read_text())["checkpoint_epoch"] == 2
+    assert sw.progress_epochs(run_dir) == 2 and sw.run_state(run_dir, 2, ("predator-prey-small",)) == "done"
 
 
 def test_a_folder_of_another_run_is_never_touched(tmp_path):
