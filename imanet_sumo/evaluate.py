@@ -37,7 +37,7 @@ from gridworld.core import check_int
 from imanet_sumo import runs
 from imanet_sumo.agents import BaseAgent
 from imanet_sumo.registry import JUNCTION_FAMILIES, SUMO_FAMILIES, env_spec, make_batch_env
-from imanet_sumo.train import derive_seed, load_model, run_round
+from imanet_sumo.train import derive_seed, load_model, load_model_and_epoch, run_round
 
 #: The per-episode extra whose events go to ``collisions.csv``.
 COLLISION_EVENTS = "collision_events"
@@ -340,7 +340,7 @@ def evaluate(
     """
     check_options(episodes=episodes, seed=seed, greedy=greedy, checkpoint=checkpoint, num_envs=num_envs,
                   save_attention=save_attention, greedy_replay=greedy_replay)
-    model, run_config = load_model(run_dir, checkpoint)
+    model, run_config, checkpoint_epoch = load_model_and_epoch(run_dir, checkpoint)
     env, env_id, overrides = _open_env(run_config, env_id, overrides, min(num_envs, episodes))
     save_attention = save_attention and model.has_attention  # only models that attend have weights to keep
     out_dir = Path(run_dir) / "eval" / eval_folder_name(run_config, env_id, overrides)
@@ -357,22 +357,23 @@ def evaluate(
         finally:
             env.close()
         summary = _write_evaluation(fresh, out_dir.name, run_dir, run_config, env_id, overrides, episodes, seed,
-                                    greedy, checkpoint, played, save_attention, replay)
+                                    greedy, (checkpoint, checkpoint_epoch), played, save_attention, replay)
         if save_attention:
             shutil.rmtree(records)
     return {**summary, "extras": played["extras"]}
 
 
 def _write_evaluation(fresh: Path, folder: str, run_dir, run_config, env_id, overrides, episodes, seed, greedy,
-                      checkpoint, played, save_attention, replay=None) -> dict[str, Any]:
-    """Write an evaluation's files into ``fresh`` (the folder that becomes ``eval/<folder>``)."""
+                      checkpoint: tuple[str, int], played, save_attention, replay=None) -> dict[str, Any]:
+    """Write an evaluation's files into ``fresh`` (the folder that becomes ``eval/<folder>``);
+    ``checkpoint`` is (which, its epoch)."""
     rows = [{"episode": i, "seed": seed + i, **m} for i, m in enumerate(played["metrics"])]
     greedy_rows = None if replay is None else [
         {"episode": i, "seed": seed + i, **m} for i, m in enumerate(replay["metrics"])]
     summary = {
         "run_dir": str(run_dir), "env_id": env_id, "trained_on": run_config["env_id"], "agent": run_config["agent"],
-        "overrides": overrides, "episodes": episodes, "seed": seed, "greedy": greedy, "checkpoint": checkpoint,
-        "checkpoint_epoch": int(runs.load_checkpoint(run_dir, checkpoint)["epoch"]), "metrics": _stats(rows),
+        "overrides": overrides, "episodes": episodes, "seed": seed, "greedy": greedy, "checkpoint": checkpoint[0],
+        "checkpoint_epoch": checkpoint[1], "metrics": _stats(rows),
     }
     if greedy_rows is not None:
         summary["greedy_metrics"] = _stats(greedy_rows)

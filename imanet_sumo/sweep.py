@@ -48,7 +48,8 @@ each folder, skips finished runs, resumes interrupted ones and skips runs that l
 a ``failed.json`` unless asked to retry them. Raising ``epochs`` in the file and
 running it again trains its runs on from their checkpoints; an evaluation counts as
 done only while it is of the checkpoint the run has now (``summary.json`` names it
-and its epoch), so the runs trained on are evaluated again.
+and its epoch) with the file's evaluation settings, so a run whose evaluated
+checkpoint has moved on is evaluated again.
 
 Two backends run the same :func:`execute_group`: a local pool (``concurrent.futures``
 threads, each waiting on its group's processes) and Ray (one task per group), so
@@ -534,34 +535,52 @@ def checkpoint_epoch(run_dir: Path, which: str = "last") -> int:
         return 0
 
 
-def evaluation_is_current(run_dir: Path, env_id: str) -> bool:
-    """Whether ``eval/ENV_ID/`` is a whole evaluation of the checkpoint the run has now.
+#: What summary.json records of the evaluation settings; another value means another evaluation.
+_SUMMARY_SETTINGS = ("checkpoint", "episodes", "seed", "greedy")
+
+
+def evaluation_is_current(run_dir: Path, env_id: str, evaluate: dict[str, Any] | None = None) -> bool:
+    """Whether ``eval/ENV_ID/`` is a whole evaluation, with the sweep's ``evaluate`` options,
+    of the checkpoint the run has now.
 
     summary.json is an evaluation's last file: without it the folder is not a whole
     evaluation. It names the checkpoint it evaluated and that checkpoint's epoch. A run
     trained on since (a sweep whose ``epochs`` was raised, stopped between training and
     evaluation, or a ``train --resume --epochs``) may have a new best or last checkpoint,
-    and its old summary must not pass for the new one's.
+    and its old summary must not pass for the new one's; nor may a summary of other
+    settings (``checkpoint``, ``episodes``, ``seed``, ``greedy``) than the file's now.
     """
     path = run_dir / "eval" / env_id / "summary.json"
     try:
         summary = json.loads(path.read_text())
     except (OSError, ValueError):
         return False
-    if not isinstance(summary, dict) or "checkpoint" not in summary or "checkpoint_epoch" not in summary:
+    if not isinstance(summary, dict):
+        return False
+    if "checkpoint" not in summary or "checkpoint_epoch" not in summary:
         return True  # a summary that does not say what it evaluated is taken as it is
+    if any(summary.get(key, value) != value for key, value in _evaluation_settings(evaluate).items()):
+        return False
     if summary["checkpoint"] not in runs.CHECKPOINTS:
         return False
     return checkpoint_epoch(run_dir, summary["checkpoint"]) == summary["checkpoint_epoch"]
 
 
-def run_state(run_dir: Path, epochs: int, eval_envs: Sequence[str]) -> str:
+def _evaluation_settings(evaluate: dict[str, Any] | None) -> dict[str, Any]:
+    """The summary-recorded settings an evaluation with these options has (the evaluator's defaults filled in)."""
+    from imanet_sumo import evaluate as ev
+
+    defaults = inspect.signature(ev.evaluate).parameters
+    return {key: (evaluate or {}).get(key, defaults[key].default) for key in _SUMMARY_SETTINGS}
+
+
+def run_state(run_dir: Path, epochs: int, eval_envs: Sequence[str], evaluate: dict[str, Any] | None = None) -> str:
     """What a rerun does with a run folder.
 
     Returns:
         ``failed`` (a ``failed.json`` is there), ``done`` (all epochs and every
         evaluation, of the checkpoints there now), ``evaluate`` (trained, an
-        evaluation missing or of an older checkpoint), ``resume`` (a
+        evaluation missing, of an older checkpoint or of other settings), ``resume`` (a
         started run: ``config.json`` is there), ``restart`` (a folder without a
         config) or ``new``.
     """
@@ -570,7 +589,7 @@ def run_state(run_dir: Path, epochs: int, eval_envs: Sequence[str]) -> str:
     # the trainer appends the epoch's row before it writes last.pt: a run stopped
     # in between has every row but must still redo its last epoch
     if progress_epochs(run_dir) >= epochs and checkpoint_epoch(run_dir) >= epochs:
-        if all(evaluation_is_current(run_dir, e) for e in eval_envs):
+        if all(evaluation_is_current(run_dir, e, evaluate) for e in eval_envs):
             return "done"
         return "evaluate"
     if (run_dir / "config.json").exists():
@@ -888,14 +907,14 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None)
             name, run_dir = plan.run.name, plan.run_dir
             try:
                 check_run_folder(run_dir, plan.run, plan.train)
-                state = run_state(run_dir, plan.epochs, plan.eval_envs)
+                state = run_state(run_dir, plan.epochs, plan.eval_envs, plan.evaluate)
                 if state == "failed":
                     if not plan.retry_failed:
                         outcomes[name] = RunOutcome(name, "skipped-failed", error=_failure_message(run_dir),
                                                     action="failed")
                         continue
                     (run_dir / "failed.json").unlink()
-                    state = run_state(run_dir, plan.epochs, plan.eval_envs)
+                    state = run_state(run_dir, plan.epochs, plan.eval_envs, plan.evaluate)
             except (ValueError, OSError, RuntimeError) as err:
                 # a folder we must not touch, a disk error: the sweep reports it and goes on
                 outcomes[name] = RunOutcome(name, "failed", time.monotonic() - start, str(err))
@@ -998,11 +1017,11 @@ def _evaluate(plan: RunPlan, stop, start: float, action: str) -> RunOutcome:
     """Evaluate a trained run on each of its eval envs (those without an evaluation of its checkpoint now)."""
     run_dir, name = plan.run_dir, plan.run.name
     for eval_env in plan.eval_envs:
-        if evaluation_is_current(run_dir, eval_env):
+        if evaluation_is_current(run_dir, eval_env, plan.evaluate):
             continue
         call = Call("evaluate", (run_dir,), (plan.run.seed,), eval_env, options=dict(plan.evaluate or {}))
         rc, tail = _run_process(call, _log_base([plan], f"evaluate-{eval_env}"), plan.threads, plan.job, stop)
-        if rc != 0 or not evaluation_is_current(run_dir, eval_env):
+        if rc != 0 or not evaluation_is_current(run_dir, eval_env, plan.evaluate):
             msg = f"{_exit_message(f'evaluate on {eval_env}', rc)}" + ("" if rc else " without summary.json")
             _record_failure(run_dir, call, rc, tail, msg)
             return RunOutcome(name, "failed", time.monotonic() - start, msg, action)

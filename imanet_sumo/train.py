@@ -896,13 +896,20 @@ def load_model(run_dir: str | Path, checkpoint: str = "best") -> tuple[BaseAgent
     machine whose cores are busy spend most of their time waiting on each other
     (measured: an LSTM step 150 ms instead of well under 1 ms beside two training runs).
     """
+    model, run_config, _epoch = load_model_and_epoch(run_dir, checkpoint)
+    return model, run_config
+
+
+def load_model_and_epoch(run_dir: str | Path, checkpoint: str = "best") -> tuple[BaseAgent, dict[str, Any], int]:
+    """:func:`load_model`, and the epoch of the checkpoint its weights came from (read from the
+    same file, so a run that trains on meanwhile cannot give another checkpoint's epoch)."""
     run_config = runs.load_config(run_dir)
     torch.set_num_threads(int(run_config.get("train", {}).get("threads", 1) or 1))
     ckpt = runs.load_checkpoint(run_dir, checkpoint)
     model = build_agent(run_config["agent"], run_config["obs_dim"], run_config["n_actions"], **run_config["model"])
     _load_weights(model, ckpt, run_dir, checkpoint, run_config)
     model.eval()
-    return model, run_config
+    return model, run_config, int(ckpt["epoch"])
 
 
 def _load_weights(model, ckpt: dict, run_dir, which: str, run_config: dict, optimizer=None) -> None:

@@ -16,7 +16,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import threading
 import time
 from pathlib import Path
 
@@ -465,19 +464,21 @@ def test_run_state_follows_the_checkpoint(tmp_path):
     (run_dir / "eval" / "grid-junction-easy" / "summary.json").write_text("{}")
     assert sw.run_state(run_dir, 3, ("grid-junction-easy",)) == "done"  # it does not say what it evaluated
     summary = run_dir / "eval" / "grid-junction-easy" / "summary.json"
-    summary.write_text(json.dumps({"checkpoint": "last", "checkpoint_epoch": 3}))
-    assert sw.run_state(run_dir, 3, ("grid-junction-easy",)) == "done"
+    env, last = ("grid-junction-easy",), {"checkpoint": "last"}
+    summary.write_text(json.dumps({"checkpoint": "last", "checkpoint_epoch": 3, "episodes": 100}))
+    assert sw.run_state(run_dir, 3, env, last) == "done"
+    assert sw.run_state(run_dir, 3, env) == "evaluate"  # the sweep evaluates the best checkpoint, not the last
+    assert sw.run_state(run_dir, 3, env, {**last, "episodes": 50}) == "evaluate"  # other settings
     runs.append_progress(run_dir, {"epoch": 4, "success": 0.0, "steps": 1.0, "reward": 0.0})
     runs.save_checkpoint(run_dir, "last", {"epoch": 4})  # trained on to 4 epochs, not evaluated again
-    assert sw.run_state(run_dir, 4, ("grid-junction-easy",)) == "evaluate"
+    assert sw.run_state(run_dir, 4, env, last) == "evaluate"
     summary.write_text(json.dumps({"checkpoint": "best", "checkpoint_epoch": 2}))
-    assert sw.run_state(run_dir, 4, ("grid-junction-easy",)) == "evaluate"  # no best.pt
+    assert sw.run_state(run_dir, 4, env) == "evaluate"  # no best.pt
     runs.save_checkpoint(run_dir, "best", {"epoch": 2})
-    assert sw.run_state(run_dir, 4, ("grid-junction-easy",)) == "done"  # the best is still epoch 2's
-    summary.write_text(json.dumps({"checkpoint": "nonsense", "checkpoint_epoch": 2}))
-    assert sw.run_state(run_dir, 4, ("grid-junction-easy",)) == "evaluate"
-    summary.write_text("{trunc")
-    assert sw.run_state(run_dir, 4, ("grid-junction-easy",)) == "evaluate"
+    assert sw.run_state(run_dir, 4, env) == "done"  # the best is still epoch 2's
+    for text in (json.dumps({"checkpoint": "nonsense", "checkpoint_epoch": 2}), "{trunc", "null", "[]"):
+        summary.write_text(text)
+        assert sw.run_state(run_dir, 4, env) == "evaluate", text
     summary.write_text("{}")
     runs.save_checkpoint(run_dir, "last", {"epoch": 3})
     (run_dir / "failed.json").write_text("{}")
@@ -501,10 +502,15 @@ def test_a_run_trained_on_before_its_evaluation_is_evaluated_again(tmp_path):
     assert [r.status for r in sw.run_sweep(one, workers=1, progress=False).outcomes] == ["done"]
     assert json.loads(summary.read_text())["checkpoint_epoch"] == 1
     resume(run_dir, epochs=2, progress=False)  # the training half of the raised sweep
-    assert sw.run_state(run_dir, 2, ("predator-prey-small",)) == "evaluate"
+    assert sw.run_state(run_dir, 2, ("predator-prey-small",), two.evaluate) == "evaluate"
     sw.run_sweep(two, workers=1, progress=False)
     assert json.loads(summary.read_text())["checkpoint_epoch"] == 2
-    assert sw.progress_epochs(run_dir) == 2 and sw.run_state(run_dir, 2, ("predator-prey-small",)) == "done"
+    assert sw.progress_epochs(run_dir) == 2
+    assert sw.run_state(run_dir, 2, ("predator-prey-small",), two.evaluate) == "done"
+    more = sw.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 2").replace(
+        "episodes = 3", "episodes = 4"), "more.toml"))  # the file's evaluation changed: evaluated again
+    sw.run_sweep(more, workers=1, progress=False)
+    assert json.loads(summary.read_text())["episodes"] == 4
 
 
 def test_a_folder_of_another_run_is_never_touched(tmp_path):
