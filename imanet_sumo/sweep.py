@@ -529,7 +529,7 @@ def checkpoint_epoch(run_dir: Path, which: str = "last") -> int:
         return 0
     try:
         return int(runs.load_checkpoint(run_dir, which)["epoch"])
-    except ValueError:
+    except (ValueError, KeyError, TypeError):  # KeyError, TypeError: a checkpoint without an int epoch
         # corrupt or truncated: the run is not finished; its resume fails with the
         # loader's message and leaves failed.json (a dry run just plans "resume")
         return 0

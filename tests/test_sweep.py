@@ -486,6 +486,9 @@ def test_run_state_follows_the_checkpoint(tmp_path):
     (run_dir / "failed.json").unlink()
     runs.checkpoint_path(run_dir, "last").write_bytes(b"\x00garbage")  # a corrupt last.pt: plan a resume,
     assert sw.run_state(run_dir, 3, ()) == "resume"  # whose own error then fails the run (a dry run no traceback)
+    for payload in ({"epoch": None}, {"model": {}}):  # a checkpoint without an epoch: the same
+        runs.save_checkpoint(run_dir, "last", payload)
+        assert sw.run_state(run_dir, 3, ()) == "resume"
 
 
 def test_a_run_trained_on_before_its_evaluation_is_evaluated_again(tmp_path):
