@@ -909,7 +909,7 @@ def load_model_and_epoch(run_dir: str | Path, checkpoint: str = "best") -> tuple
     model = build_agent(run_config["agent"], run_config["obs_dim"], run_config["n_actions"], **run_config["model"])
     _load_weights(model, ckpt, run_dir, checkpoint, run_config)
     model.eval()
-    return model, run_config, int(ckpt["epoch"])
+    return model, run_config, int(ckpt.get("epoch", 0))  # 0: a hand-made checkpoint without one
 
 
 def _load_weights(model, ckpt: dict, run_dir, which: str, run_config: dict, optimizer=None) -> None:
