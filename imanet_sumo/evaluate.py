@@ -357,23 +357,22 @@ def evaluate(
         finally:
             env.close()
         summary = _write_evaluation(fresh, out_dir.name, run_dir, run_config, env_id, overrides, episodes, seed,
-                                    greedy, (checkpoint, checkpoint_epoch), played, save_attention, replay)
+                                    greedy, checkpoint, checkpoint_epoch, played, save_attention, replay)
         if save_attention:
             shutil.rmtree(records)
     return {**summary, "extras": played["extras"]}
 
 
 def _write_evaluation(fresh: Path, folder: str, run_dir, run_config, env_id, overrides, episodes, seed, greedy,
-                      checkpoint: tuple[str, int], played, save_attention, replay=None) -> dict[str, Any]:
-    """Write an evaluation's files into ``fresh`` (the folder that becomes ``eval/<folder>``);
-    ``checkpoint`` is (which, its epoch)."""
+                      checkpoint, checkpoint_epoch, played, save_attention, replay=None) -> dict[str, Any]:
+    """Write an evaluation's files into ``fresh`` (the folder that becomes ``eval/<folder>``)."""
     rows = [{"episode": i, "seed": seed + i, **m} for i, m in enumerate(played["metrics"])]
     greedy_rows = None if replay is None else [
         {"episode": i, "seed": seed + i, **m} for i, m in enumerate(replay["metrics"])]
     summary = {
         "run_dir": str(run_dir), "env_id": env_id, "trained_on": run_config["env_id"], "agent": run_config["agent"],
-        "overrides": overrides, "episodes": episodes, "seed": seed, "greedy": greedy, "checkpoint": checkpoint[0],
-        "checkpoint_epoch": checkpoint[1], "metrics": _stats(rows),
+        "overrides": overrides, "episodes": episodes, "seed": seed, "greedy": greedy, "checkpoint": checkpoint,
+        "checkpoint_epoch": checkpoint_epoch, "metrics": _stats(rows),
     }
     if greedy_rows is not None:
         summary["greedy_metrics"] = _stats(greedy_rows)

@@ -559,9 +559,9 @@ def evaluation_is_current(run_dir: Path, env_id: str, evaluate: dict[str, Any] |
         return False
     if "checkpoint" not in summary or "checkpoint_epoch" not in summary:
         return True  # a summary that does not say what it evaluated is taken as it is
+    # the wanted checkpoint is a valid name (the file's options are checked when it loads),
+    # so a summary that passes this names one of the run's checkpoints
     if any(summary.get(key, value) != value for key, value in _evaluation_settings(evaluate).items()):
-        return False
-    if summary["checkpoint"] not in runs.CHECKPOINTS:
         return False
     return checkpoint_epoch(run_dir, summary["checkpoint"]) == summary["checkpoint_epoch"]
 
