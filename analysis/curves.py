@@ -64,6 +64,34 @@ def curve_table(runs: pd.DataFrame, metric: str, smooth: int = 1, ddof: int = 1)
     return out[cols]
 
 
+def learning_curve_table(runs: pd.DataFrame, env_id: str, metrics: tuple[str, ...] = tuple(CURVE_METRICS),
+                         smooth: int = 1) -> pd.DataFrame:
+    """The numbers behind the figure of ``env_id``, long form: :func:`curve_table` of each
+    recorded metric (the same ones the figure draws), with a ``metric`` column.
+
+    Raises:
+        ValueError: no run of ``env_id`` in ``runs``, or none of ``metrics`` recorded.
+    """
+    sel = runs[runs["env_id"] == env_id]
+    shown = _shown_metrics(runs, sel, env_id, metrics)
+    tables = [curve_table(sel, m, smooth=smooth).assign(metric=m) for m in shown]
+    out = pd.concat(tables, ignore_index=True)
+    return out[["env_id", "agent", "setting", "metric", "epoch", "mean", "std", "n"]]
+
+
+def _shown_metrics(runs: pd.DataFrame, sel: pd.DataFrame, env_id: str, metrics: tuple[str, ...]) -> list[str]:
+    if sel.empty:
+        known = ", ".join(sorted(runs["env_id"].unique())) or "none"
+        raise ValueError(f"env_id {env_id!r} has no runs here; envs with runs: {known}")
+    values = {m: pd.to_numeric(sel[m], errors="coerce").dropna() for m in metrics if m in sel.columns}
+    recorded = [m for m in metrics if m in values and not values[m].empty]
+    # A constant panel says nothing, unless every recorded metric is constant.
+    shown = [m for m in recorded if values[m].nunique() > 1] or recorded
+    if not shown:
+        raise ValueError(f"none of the metrics {', '.join(metrics)} is recorded in the runs of {env_id!r}")
+    return shown
+
+
 def line_label(agent: str, setting: str, n: int) -> str:
     """The legend of one line: ``"IMANet [entropy_coef=0.02] (5 seeds)"``, no brackets without a setting."""
     name = AGENT_NAMES.get(str(agent).lower(), agent)
@@ -87,15 +115,7 @@ def plot_learning_curves(
         ValueError: no run of ``env_id`` in ``runs``, or none of ``metrics`` recorded.
     """
     sel = runs[runs["env_id"] == env_id]
-    if sel.empty:
-        known = ", ".join(sorted(runs["env_id"].unique())) or "none"
-        raise ValueError(f"env_id {env_id!r} has no runs here; envs with runs: {known}")
-    values = {m: pd.to_numeric(sel[m], errors="coerce").dropna() for m in metrics if m in sel.columns}
-    recorded = [m for m in metrics if m in values and not values[m].empty]
-    # A constant panel says nothing, unless every recorded metric is constant.
-    shown = [m for m in recorded if values[m].nunique() > 1] or recorded
-    if not shown:
-        raise ValueError(f"none of the metrics {', '.join(metrics)} is recorded in the runs of {env_id!r}")
+    shown = _shown_metrics(runs, sel, env_id, metrics)
     # One colour per (agent, setting) line, the same in every panel.
     colours = {line: f"C{i}" for i, line in enumerate(sorted(set(zip(sel["agent"], sel["setting"]))))}
     # The legend goes under the panels: labels with settings are too long to sit inside one.

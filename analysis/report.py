@@ -7,7 +7,9 @@
     evaluation.csv                 evaluation summary per run and eval env
     evaluation_matrix.csv          success, train env x eval env (when several eval envs)
     tables/table{1,3,4,5}.{md,tex,csv}
+    paired.csv                     paired differences by seed (analysis.paired)
     figures/curves_<env_id>.png    learning curves per training env
+    figures/curves_<env_id>.csv    the numbers behind them (analysis.curves.learning_curve_table)
     figures/collisions_<run>_<env>.png, figures/conflicts_<run>_<env>.png,
     figures/attention_<run>_<env>.png
     collisions/<run>/<env>/{collisions,conflicts}_<table>.{csv,parquet}
@@ -33,7 +35,8 @@ import pandas as pd
 from analysis import attention as att
 from analysis import collisions as col
 from analysis._io import write_table, write_text
-from analysis.curves import _check_smooth, plot_learning_curves
+from analysis.curves import _check_smooth, learning_curve_table, plot_learning_curves
+from analysis.paired import paired_differences
 from analysis.runs import (EVAL_DIR, NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, evaluated_net_file,
                            load_episodes, load_runs, network_name, split_env_id)
 from analysis.tables import AGENT_NAMES, _check_k, final_metrics, paper_tables
@@ -42,7 +45,7 @@ from analysis.tables import AGENT_NAMES, _check_k, final_metrics, paper_tables
 REPORT_MARKER = ".imanet-sumo-report"
 #: Everything a report folder may hold (reports older than the marker are told by this).
 REPORT_ENTRIES = frozenset({REPORT_MARKER, "index.md", "final.csv", "evaluation.csv", "evaluation_matrix.csv",
-                            "tables", "figures", "collisions", "attention"})
+                            "evaluation_over_seeds.csv", "paired.csv", "tables", "figures", "collisions", "attention"})
 
 
 def is_report_folder(path: str | os.PathLike) -> bool:
@@ -232,6 +235,8 @@ def build_report(
     md += ["## Runs", "", markdown_table(final_out[shown]),
            "Per-run final values: [final.csv](final.csv).", ""]
 
+    md += _paired_section(final, out)
+
     md += ["## Paper tables", ""]
     empty = []
     for key, table in paper_tables(final, k=k).items():
@@ -251,7 +256,9 @@ def build_report(
         except ValueError as err:
             md += [f"- {env_id}: no curves ({err}).", ""]
             continue
-        md += [f"### {env_id}", "", f"![learning curves of {env_id}](figures/{png.name})", ""]
+        numbers = write_table(learning_curve_table(runs, env_id, smooth=smooth), png.with_suffix(".csv"))
+        md += [f"### {env_id}", "", f"![learning curves of {env_id}](figures/{png.name})", "",
+               f"Numbers: [{numbers.name}](figures/{numbers.name}).", ""]
 
     if not episodes.empty:
         summary = evaluation_summary(episodes)
@@ -283,6 +290,32 @@ def build_report(
         md += ["## Skipped", "", *[f"- {s}" for s in skipped], ""]
     write_text(out / REPORT_MARKER, "written by imanet-sumo report; this folder is replaced whole on the next run\n")
     return write_text(out / "index.md", "\n".join(md))
+
+
+def _paired_section(final: pd.DataFrame, out: Path) -> list[str]:
+    # success in percentage points, as the tables show it
+    pairs = paired_differences(final.assign(success=100 * pd.to_numeric(final["success"], errors="coerce")),
+                               digits=1)
+    if pairs.empty:
+        return []
+    pairs["a_agent"] = pairs["a_agent"].map(lambda a: AGENT_NAMES.get(str(a).lower(), a))
+    pairs["b_agent"] = pairs["b_agent"].map(lambda a: AGENT_NAMES.get(str(a).lower(), a))
+    write_table(pairs, out / "paired.csv")
+    shown = pd.DataFrame({
+        "env_id": pairs["env_id"], "overrides": pairs["overrides"].map(short_overrides), "basis": pairs["basis"],
+        "epochs": pairs["epochs"],
+        "A - B": [f"{a}{f' [{sa}]' if sa else ''} - {b}{f' [{sb}]' if sb else ''}" for a, sa, b, sb in
+                  zip(pairs["a_agent"], pairs["a_setting"], pairs["b_agent"], pairs["b_setting"])],
+        "seeds": pairs["seeds"],
+        "difference": [f"{m:+.1f}" + ("" if pd.isna(d) else f" ± {d:.1f}") for m, d in zip(pairs["mean"], pairs["std"])],
+        "per seed": pairs["per_seed"],
+        "A ahead on": [f"{a} of {n}" for a, n in zip(pairs["ahead"], pairs["n"])],
+    })
+    return ["## Paired differences by seed", "",
+            "Success (percentage points) of agent A minus agent B, seed by seed, over the seeds both have; "
+            "mean ± sample std of the differences. Paired: runs of one training env, overrides, basis "
+            "(eval or progress) and length in epochs.", "",
+            markdown_table(shown), "File: [paired.csv](paired.csv).", ""]
 
 
 def _collision_section(episodes, labels, out: Path, net_files) -> list[str]:

@@ -16,7 +16,8 @@ import pytest
 
 from analysis import attention as att
 from analysis import collisions as col
-from analysis.curves import curve_table, line_label, plot_learning_curves
+from analysis.curves import curve_table, learning_curve_table, line_label, plot_learning_curves
+from analysis.paired import paired_differences
 from analysis.report import build_report, evaluation_matrix, evaluation_summary
 from analysis.runs import BrokenRunWarning, discover_runs, load_episodes, load_runs, split_env_id
 from analysis.tables import TABLES, final_metrics, paper_table, paper_tables
@@ -461,6 +462,16 @@ def test_curve_table_mean_std_and_smoothing(pp_runs):
         curve_table(runs, "success", smooth=0)
 
 
+def test_learning_curve_table_holds_the_figures_numbers(pp_runs):
+    runs = load_runs(pp_runs)
+    t = learning_curve_table(runs, "predator-prey-small", smooth=2)
+    assert set(t["metric"]) == {"reward", "steps", "success"}  # collisions are not recorded
+    imanet = t[(t["agent"] == "imanet") & (t["metric"] == "success")].set_index("epoch")
+    assert imanet.loc[2, "mean"] == pytest.approx((0.3 + 0.4 + 0.6) / 3) and imanet.loc[2, "n"] == 3
+    with pytest.raises(ValueError, match="sumo-junction-easy"):
+        learning_curve_table(runs, "sumo-junction-easy")
+
+
 def test_learning_curve_figure_is_a_png(pp_runs, tmp_path):
     runs = load_runs(pp_runs)
     out = plot_learning_curves(runs, "predator-prey-small", tmp_path / "fig" / "c.png", smooth=2)
@@ -756,3 +767,60 @@ def test_evaluation_over_seeds_is_the_spread_of_the_runs_means():
     assert row["runs"] == 3 and row["success"] == pytest.approx(0.5)
     assert row["success_std"] == pytest.approx(0.5)  # run means 0.5, 1, 0: sample std 0.5
     assert short_overrides(row["overrides"]) == "net_file=star5"
+
+
+# ---------------------------------------------------------------------- paired differences
+
+
+def _final(rows):
+    """A final_metrics-like frame from (agent, setting, seed, epochs, success) rows."""
+    return pd.DataFrame([{"env_id": "e", "overrides": "{}", "basis": "eval", "agent": a, "setting": st,
+                          "seed": seed, "epochs": ep, "success": v} for a, st, seed, ep, v in rows])
+
+
+def test_paired_differences_known_answers():
+    final = _final([
+        ("commnet", "", 0, 100, 0.8), ("commnet", "", 1, 100, 0.85), ("commnet", "", 2, 100, 0.6),
+        ("commnet", "", 3, 100, 0.5),
+        ("imanet", "", 0, 100, 0.8), ("imanet", "", 0, 100, 1.0),  # two copies of seed 0: their mean, 0.9
+        ("imanet", "", 1, 100, 0.8), ("imanet", "", 2, 100, 0.7),
+        ("nc", "", 3, 100, 0.4),  # shares only seed 3 with CommNet: no pair
+        ("tarmac", "", 0, 200, 0.9), ("tarmac", "", 1, 200, 0.9),  # another length: paired with nobody
+        ("imanet", "attention=uniform", 1, 100, 0.6), ("imanet", "attention=uniform", 2, 100, 0.7),
+    ])
+    pairs = paired_differences(final)
+    got = {(r.a_agent, r.a_setting, r.b_agent, r.b_setting): r for r in pairs.itertuples()}
+    assert set(got) == {("imanet", "", "commnet", ""), ("imanet", "", "imanet", "attention=uniform"),
+                        ("imanet", "attention=uniform", "commnet", "")}
+    ic = got[("imanet", "", "commnet", "")]  # IMANet is A although CommNet comes first
+    assert ic.seeds == "0,1,2" and ic.n == 3 and (ic.ahead, ic.behind) == (2, 1)
+    assert ic.mean == pytest.approx(0.05) and ic.std == pytest.approx(np.std([0.1, -0.05, 0.1], ddof=1))
+    assert ic.per_seed == "+0.100, -0.050, +0.100" and ic.epochs == 100
+    iu = got[("imanet", "", "imanet", "attention=uniform")]
+    assert iu.seeds == "1,2" and iu.mean == pytest.approx(0.1) and (iu.ahead, iu.behind) == (1, 0)
+    assert len(paired_differences(final, min_seeds=1)) == 4  # CommNet - NC on seed 3 now counts
+    assert paired_differences(final.iloc[:0]).empty
+    with pytest.raises(ValueError, match="metric 'loss'"):
+        paired_differences(final, "loss")
+    with pytest.raises(ValueError, match="min_seeds=0"):
+        paired_differences(final, min_seeds=0)
+
+
+def test_report_shows_paired_differences_and_the_curves_numbers(tmp_path):
+    root = tmp_path / "runs"
+    for agent, finals in (("commnet", (0.5, 0.9)), ("imanet", (0.6, 0.7))):
+        for seed, value in enumerate(finals):
+            run = make_run(root, f"{agent}{seed}", "predator-prey-small", agent, seed, [(0.1, 20, 0.0), (value, 9, 1.0)])
+            write_eval(run, "predator-prey-small", [(value > 0.55, 9, 1.0, 0)] * 4)
+    out = tmp_path / "report"
+    text = build_report([root], out).read_text()
+    assert "## Paired differences by seed" in text
+    pairs = pd.read_csv(out / "paired.csv")
+    assert len(pairs) == 1 and pairs.loc[0, "a_agent"] == "IMANet" and pairs.loc[0, "b_agent"] == "CommNet"
+    # success per seed: IMANet 100, 100; CommNet 0, 100 (percent) -> +100, 0
+    assert pairs.loc[0, "per_seed"] == "+100.0, +0.0" and pairs.loc[0, "ahead"] == 1
+    assert "| +50.0 ± 70.7 |" in text and "1 of 2" in text
+    curves = pd.read_csv(out / "figures" / "curves_predator-prey-small.csv")
+    last = curves[(curves["metric"] == "success") & (curves["epoch"] == 2)].set_index("agent")
+    assert last.loc["imanet", "mean"] == pytest.approx(0.65) and last.loc["commnet", "std"] == pytest.approx(np.std([0.5, 0.9], ddof=1))
+    assert "(figures/curves_predator-prey-small.csv)" in text
