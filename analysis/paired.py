@@ -6,12 +6,16 @@ difference of their final values seed by seed removes much of what the seeds
 share; its mean, its spread and the count of seeds on which A is ahead say more
 than two means ± std side by side.
 
-Who is paired: runs of one training env, one set of env overrides, one basis of
+Who is paired: runs of one training env, one set of env overrides, one set of
+trainer settings (the run's ``train`` column of :mod:`analysis.runs`: every
+``config["train"]`` key that makes an experiment, epochs included), one basis of
 their final value (evaluation or progress, :func:`analysis.tables.final_metrics`)
-and one number of epochs trained. Within that, every two (agent, setting) groups
-(:mod:`analysis.runs`) with at least two seeds in common make a pair, over the
-seeds they share. A is the agent first in :data:`PAIR_ORDER` (IMANet, the paper's
-subject, before the baselines); two settings of one agent go by their labels.
+and one number of epochs trained. So a pair differs in its agent or its model
+options (an ablation such as ``attention=uniform``) and in nothing the trainer
+did. Within that, every two (agent, setting) groups with at least ``min_seeds``
+seeds in common make a pair, over the seeds they share. A is the agent first in
+:data:`PAIR_ORDER` (IMANet, the paper's subject, before the baselines); two
+settings of one agent go by their labels.
 """
 
 from __future__ import annotations
@@ -21,59 +25,73 @@ import itertools
 import numpy as np
 import pandas as pd
 
+from analysis.tables import check_int
+
 #: who is A in a pair: the earlier agent here (agents not listed come after, by name).
 PAIR_ORDER = ("imanet", "tarmac", "ic3net", "commnet", "nc")
-#: what makes runs comparable at all (besides sharing a seed).
-PAIR_KEYS = ("env_id", "overrides", "basis", "epochs")
-COLUMNS = (*PAIR_KEYS, "a_agent", "a_setting", "b_agent", "b_setting", "seeds", "n", "mean", "std",
-           "ahead", "behind", "per_seed")
+#: what pairs must share (besides a seed).
+PAIR_KEYS = ("env_id", "overrides", "train", "basis", "epochs")
+COLUMNS = ("metric", *PAIR_KEYS, "a_agent", "a_setting", "b_agent", "b_setting", "seeds", "n_seeds",
+           "a_runs", "b_runs", "mean", "std", "ahead", "behind", "per_seed")
 
 
-def _rank(agent: str, setting: str) -> tuple:
-    agent = str(agent)
+def _rank(group: tuple[str, str]) -> tuple:
+    agent = str(group[0]).lower()
     place = PAIR_ORDER.index(agent) if agent in PAIR_ORDER else len(PAIR_ORDER)
-    return place, agent, str(setting)
+    return place, agent, str(group[1])
 
 
 def paired_differences(final: pd.DataFrame, metric: str = "success", min_seeds: int = 2,
                        digits: int = 3) -> pd.DataFrame:
-    """A - B of ``metric`` per seed, for every pair of agents (and settings) that can be paired.
+    """A - B of ``metric`` per seed, for every two agents (or settings) that can be paired.
 
     Args:
-        final: the frame of :func:`analysis.tables.final_metrics`.
+        final: the frame of :func:`analysis.tables.final_metrics` (or its ``final.csv``).
         metric: one of its value columns (``success``, ``steps``, ``reward``), in its units.
         min_seeds: the fewest shared seeds that make a pair (a spread needs two).
         digits: decimals of the differences in ``per_seed``.
 
     Returns:
         One row per pair, columns :data:`COLUMNS`: ``seeds`` the shared seeds
-        (``"0,1,2"``), ``n`` their count, ``mean`` and ``std`` (sample, ddof 1) of
-        the per-seed differences, ``ahead`` / ``behind`` the seeds on which A is
-        above / below B, and ``per_seed`` the differences in seed order. A seed
-        with two runs in one group (two copies of a run) counts with their mean.
+        (``"0,1,2"``), ``n_seeds`` their count, ``a_runs`` / ``b_runs`` the runs
+        behind them (more than ``n_seeds`` where a seed was run twice: its runs
+        count with their mean), ``mean`` and ``std`` (sample, ddof 1) of the
+        per-seed differences, ``ahead`` / ``behind`` how many seeds A is above /
+        below B on (equal values are neither), and ``per_seed`` the differences
+        in seed order. Runs without a value of ``metric`` are left out.
 
     Raises:
-        ValueError: ``metric`` is not a column of ``final``, or ``min_seeds`` < 1.
+        ValueError: ``metric`` or a column of :data:`PAIR_KEYS` is not in ``final``;
+            a bad ``min_seeds`` or ``digits``.
     """
-    if metric not in final.columns:
-        raise ValueError(f"metric {metric!r} is not a column of the final values; columns: "
+    missing = [c for c in (metric, *PAIR_KEYS, "agent", "setting", "seed") if c not in final.columns]
+    if missing:
+        raise ValueError(f"final values without the column(s) {', '.join(missing)}; columns: "
                          f"{', '.join(map(str, final.columns))}")
-    if isinstance(min_seeds, bool) or not isinstance(min_seeds, (int, np.integer)) or min_seeds < 1:
-        raise ValueError(f"min_seeds={min_seeds!r}: must be an integer >= 1")
+    min_seeds = check_int(min_seeds, "min_seeds", "the fewest shared seeds")
+    digits = check_int(digits, "digits", "the decimals shown", minimum=0)
+    values = final.assign(value=pd.to_numeric(final[metric], errors="coerce"),
+                          # final.csv read back gives NaN for an empty setting or overrides
+                          setting=final["setting"].fillna("").astype(str),
+                          overrides=final["overrides"].fillna("").astype(str))
+    values = values.dropna(subset=["value"])
     rows = []
-    values = final.assign(value=pd.to_numeric(final[metric], errors="coerce")).dropna(subset=["value"])
     for keys, frame in values.groupby(list(PAIR_KEYS), sort=True, dropna=False):
-        by_group = {group: seeds.groupby("seed")["value"].mean()
-                    for group, seeds in frame.groupby(["agent", "setting"], sort=False)}
-        for a, b in itertools.combinations(sorted(by_group, key=lambda g: _rank(*g)), 2):
-            shared = by_group[a].index.intersection(by_group[b].index).sort_values()
+        per_seed = {group: runs.groupby("seed")["value"].agg(["mean", "size"])
+                    for group, runs in frame.groupby(["agent", "setting"], sort=False)}
+        for a, b in itertools.combinations(sorted(per_seed, key=_rank), 2):
+            shared = per_seed[a].index.intersection(per_seed[b].index).sort_values()
             if len(shared) < min_seeds:
                 continue
-            diff = (by_group[a][shared] - by_group[b][shared]).to_numpy(dtype=float)
-            rows.append({**dict(zip(PAIR_KEYS, keys)), "a_agent": a[0], "a_setting": a[1],
-                         "b_agent": b[0], "b_setting": b[1], "seeds": ",".join(str(int(s)) for s in shared),
-                         "n": len(shared), "mean": float(diff.mean()),
-                         "std": float(diff.std(ddof=1)) if len(diff) > 1 else np.nan,
-                         "ahead": int((diff > 0).sum()), "behind": int((diff < 0).sum()),
-                         "per_seed": ", ".join(f"{d:+.{digits}f}" for d in diff)})
+            va, vb = per_seed[a].loc[shared, "mean"].to_numpy(float), per_seed[b].loc[shared, "mean"].to_numpy(float)
+            diff = va - vb
+            tie = np.isclose(va, vb, rtol=1e-9, atol=1e-12)  # 0.1 + 0.2 against 0.3 is a tie
+            rows.append({"metric": metric, **dict(zip(PAIR_KEYS, keys)),
+                         "a_agent": a[0], "a_setting": a[1], "b_agent": b[0], "b_setting": b[1],
+                         "seeds": ",".join(str(s) for s in shared), "n_seeds": len(shared),
+                         "a_runs": int(per_seed[a].loc[shared, "size"].sum()),
+                         "b_runs": int(per_seed[b].loc[shared, "size"].sum()),
+                         "mean": float(diff.mean()), "std": float(diff.std(ddof=1)) if len(diff) > 1 else np.nan,
+                         "ahead": int(((diff > 0) & ~tie).sum()), "behind": int(((diff < 0) & ~tie).sum()),
+                         "per_seed": ", ".join(f"{0.0 if t else d:+.{digits}f}" for d, t in zip(diff, tie))})
     return pd.DataFrame(rows, columns=list(COLUMNS))

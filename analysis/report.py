@@ -5,9 +5,10 @@
     index.md                       everything below, linked relatively
     final.csv                      per-run final values (analysis.tables.final_metrics)
     evaluation.csv                 evaluation summary per run and eval env
+    evaluation_over_seeds.csv      the same, mean ± std over seeds per agent and setting
     evaluation_matrix.csv          success, train env x eval env (when several eval envs)
     tables/table{1,3,4,5}.{md,tex,csv}
-    paired.csv                     paired differences by seed (analysis.paired)
+    paired.csv                     success of agent A - agent B by seed, in points (analysis.paired)
     figures/curves_<env_id>.png    learning curves per training env
     figures/curves_<env_id>.csv    the numbers behind them (analysis.curves.learning_curve_table)
     figures/collisions_<run>_<env>.png, figures/conflicts_<run>_<env>.png,
@@ -24,7 +25,6 @@ in the index. Every file is written atomically; index.md last.
 from __future__ import annotations
 
 import importlib.util
-import json
 import os
 import warnings
 from pathlib import Path
@@ -35,11 +35,11 @@ import pandas as pd
 from analysis import attention as att
 from analysis import collisions as col
 from analysis._io import write_table, write_text
-from analysis.curves import _check_smooth, learning_curve_table, plot_learning_curves
+from analysis.curves import _check_smooth, learning_curve_table, line_label, plot_learning_curves
 from analysis.paired import paired_differences
 from analysis.runs import (EVAL_DIR, NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, evaluated_net_file,
-                           load_episodes, load_runs, network_name, split_env_id)
-from analysis.tables import AGENT_NAMES, _check_k, final_metrics, paper_tables
+                           load_episodes, load_runs, short_overrides, split_env_id)
+from analysis.tables import _check_k, display_name, final_metrics, paper_tables
 
 #: A file every report folder holds: a folder with it was written by this tool and may be replaced.
 REPORT_MARKER = ".imanet-sumo-report"
@@ -114,16 +114,6 @@ def evaluation_summary(episodes: pd.DataFrame) -> pd.DataFrame:
     out = g[metrics].mean()
     out.insert(0, "episodes", g.size())
     return out.reset_index()
-
-
-def short_overrides(text: str) -> str:
-    """A run's overrides (canonical JSON) for a table: file parameters by their network name."""
-    try:
-        overrides = json.loads(text) if isinstance(text, str) else {}
-    except ValueError:
-        return str(text)
-    shown = {k: (network_name(v) if k.endswith("_file") and isinstance(v, str) else v) for k, v in overrides.items()}
-    return ", ".join(f"{k}={v}" for k, v in sorted(shown.items()))
 
 
 def evaluation_over_seeds(episodes: pd.DataFrame, greedy: pd.DataFrame | None = None) -> pd.DataFrame:
@@ -235,8 +225,6 @@ def build_report(
     md += ["## Runs", "", markdown_table(final_out[shown]),
            "Per-run final values: [final.csv](final.csv).", ""]
 
-    md += _paired_section(final, out)
-
     md += ["## Paper tables", ""]
     empty = []
     for key, table in paper_tables(final, k=k).items():
@@ -249,26 +237,29 @@ def build_report(
     if empty:
         md += ["Tables without any of our runs yet: " + "; ".join(empty) + ".", ""]
 
+    md += _paired_section(final, out)
+
     md += ["## Learning curves", ""]
     for env_id in sorted(runs["env_id"].unique()):
         try:
-            png = plot_learning_curves(runs, env_id, out / "figures" / f"curves_{env_id}.png", smooth=smooth)
+            table = learning_curve_table(runs, env_id, smooth=smooth)
         except ValueError as err:
             md += [f"- {env_id}: no curves ({err}).", ""]
             continue
-        numbers = write_table(learning_curve_table(runs, env_id, smooth=smooth), png.with_suffix(".csv"))
+        png = plot_learning_curves(runs, env_id, out / "figures" / f"curves_{env_id}.png", smooth=smooth, table=table)
+        numbers = write_table(table, png.with_suffix(".csv"))
         md += [f"### {env_id}", "", f"![learning curves of {env_id}](figures/{png.name})", "",
                f"Numbers: [{numbers.name}](figures/{numbers.name}).", ""]
 
     if not episodes.empty:
         summary = evaluation_summary(episodes)
         summary = summary.assign(run=summary["run"].map(labels),
-                                 agent=summary["agent"].map(lambda a: AGENT_NAMES.get(str(a).lower(), a)))
+                                 agent=summary["agent"].map(display_name))
         write_table(summary, out / "evaluation.csv")
         md += ["## Evaluation", "", "Mean per evaluation episode, by run and evaluation env.", "",
                markdown_table(summary), "File: [evaluation.csv](evaluation.csv).", ""]
         over = evaluation_over_seeds(episodes, greedy)
-        over["agent"] = over["agent"].map(lambda a: AGENT_NAMES.get(str(a).lower(), a))
+        over["agent"] = over["agent"].map(display_name)
         write_table(over, out / "evaluation_over_seeds.csv")
         md += ["Over seeds: mean ± sample std of the runs' means, per agent, training env and overrides, "
                "and evaluation env; sampled actions, and `success_greedy` for the same episodes replayed "
@@ -277,7 +268,7 @@ def build_report(
                "File: [evaluation_over_seeds.csv](evaluation_over_seeds.csv).", ""]
         if episodes["eval_env"].nunique() > 1:
             matrix = evaluation_matrix(episodes, "success").reset_index()
-            matrix["agent"] = matrix["agent"].map(lambda a: AGENT_NAMES.get(str(a).lower(), a))
+            matrix["agent"] = matrix["agent"].map(display_name)
             write_table(matrix, out / "evaluation_matrix.csv")
             md += ["Success rate, training env (rows) x evaluation env (columns), mean over runs:", "",
                    markdown_table(matrix), "File: [evaluation_matrix.csv](evaluation_matrix.csv).", ""]
@@ -294,27 +285,26 @@ def build_report(
 
 def _paired_section(final: pd.DataFrame, out: Path) -> list[str]:
     # success in percentage points, as the tables show it
-    pairs = paired_differences(final.assign(success=100 * pd.to_numeric(final["success"], errors="coerce")),
-                               digits=1)
+    scaled = final.assign(success_pct=100 * pd.to_numeric(final["success"], errors="coerce"))
+    pairs = paired_differences(scaled, "success_pct", digits=1)
     if pairs.empty:
         return []
-    pairs["a_agent"] = pairs["a_agent"].map(lambda a: AGENT_NAMES.get(str(a).lower(), a))
-    pairs["b_agent"] = pairs["b_agent"].map(lambda a: AGENT_NAMES.get(str(a).lower(), a))
     write_table(pairs, out / "paired.csv")
     shown = pd.DataFrame({
         "env_id": pairs["env_id"], "overrides": pairs["overrides"].map(short_overrides), "basis": pairs["basis"],
         "epochs": pairs["epochs"],
-        "A - B": [f"{a}{f' [{sa}]' if sa else ''} - {b}{f' [{sb}]' if sb else ''}" for a, sa, b, sb in
+        "A - B": [f"{line_label(a, sa)} - {line_label(b, sb)}" for a, sa, b, sb in
                   zip(pairs["a_agent"], pairs["a_setting"], pairs["b_agent"], pairs["b_setting"])],
         "seeds": pairs["seeds"],
         "difference": [f"{m:+.1f}" + ("" if pd.isna(d) else f" ± {d:.1f}") for m, d in zip(pairs["mean"], pairs["std"])],
         "per seed": pairs["per_seed"],
-        "A ahead on": [f"{a} of {n}" for a, n in zip(pairs["ahead"], pairs["n"])],
+        "A ahead, behind": [f"{a}, {b} of {n}" for a, b, n in zip(pairs["ahead"], pairs["behind"], pairs["n_seeds"])],
     })
     return ["## Paired differences by seed", "",
             "Success (percentage points) of agent A minus agent B, seed by seed, over the seeds both have; "
-            "mean ± sample std of the differences. Paired: runs of one training env, overrides, basis "
-            "(eval or progress) and length in epochs.", "",
+            "mean ± sample std of the differences, and on how many seeds A is ahead and behind. Paired are "
+            "runs of one training env, env overrides, trainer settings (epochs included), basis (evaluation "
+            "or progress) and length trained: a pair differs in its agent or model options only.", "",
             markdown_table(shown), "File: [paired.csv](paired.csv).", ""]
 
 

@@ -45,7 +45,8 @@ FAMILIES = ("predator-prey", "grid-junction", "sumo-junction", "sumo-kinematic",
 #: The family whose id names no scenario: a user's network (``@<network>`` in an eval folder's name).
 NETWORK_FAMILY = "sumo-intersection"
 #: columns describing a run, first in every frame this module returns.
-RUN_COLUMNS = ("run", "run_name", "env_id", "family", "level", "scenario", "agent", "setting", "seed", "overrides")
+RUN_COLUMNS = ("run", "run_name", "env_id", "family", "level", "scenario", "agent", "setting", "seed", "overrides",
+               "train")
 #: config["train"] keys that are not part of a run's setting: threads changes speed, not
 #: results; num_envs is derived from batch_size and the env's T_max, so it differs between
 #: envs of one sweep without being a choice; the device changes rounding, not the experiment.
@@ -226,11 +227,24 @@ def _run_columns(info: RunInfo) -> dict[str, Any]:
         "setting": info.setting,
         "seed": info.seed,
         "overrides": json.dumps(info.overrides, sort_keys=True),
+        # the trainer settings that make an experiment (canonical JSON): runs pair only when it is the same
+        "train": json.dumps({k: v for k, v in info.train.items() if k not in SETTING_IGNORED}, sort_keys=True,
+                            default=str),
     }
     for key, value in sorted(info.overrides.items()):
         # An override named like a run column keeps both, the override prefixed.
         cols[f"override_{key}" if key in cols else key] = value
     return cols
+
+
+def short_overrides(text: str) -> str:
+    """A run's overrides (canonical JSON) for a table or a legend: file parameters by their network name."""
+    try:
+        overrides = json.loads(text) if isinstance(text, str) else {}
+    except ValueError:
+        return str(text)
+    shown = {k: (network_name(v) if k.endswith("_file") and isinstance(v, str) else v) for k, v in overrides.items()}
+    return ", ".join(f"{k}={v}" for k, v in sorted(shown.items()))
 
 
 def _prepend(frame: pd.DataFrame, cols: dict[str, Any]) -> pd.DataFrame:

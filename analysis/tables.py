@@ -116,10 +116,20 @@ TABLES: dict[str, TableSpec] = {
 }
 
 
+def check_int(value, name: str, what: str, minimum: int = 1, note: str = "") -> int:
+    """``value`` as an int when it is an integer >= ``minimum``, else a ValueError naming it and ``what`` it is."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name}={value!r}: {what} must be an integer >= {minimum}{note}")
+    return int(value)
+
+
 def _check_k(k: int) -> int:
-    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
-        raise ValueError(f"k={k!r}: the number of final epochs must be an integer >= 1")
-    return int(k)
+    return check_int(k, "k", "the number of final epochs")
+
+
+def display_name(agent: str) -> str:
+    """An agent's name as the paper writes it (``"imanet"`` -> ``"IMANet"``); unknown names as they are."""
+    return AGENT_NAMES.get(str(agent).lower(), str(agent))
 
 
 def final_metrics(
@@ -139,7 +149,7 @@ def final_metrics(
             without such episodes are then left out).
 
     Returns:
-        Columns ``run, env_id, family, scenario, agent, setting, seed, overrides, success,
+        Columns ``run, env_id, family, scenario, agent, setting, seed, overrides, train, success,
         steps, reward, basis`` (``"eval"`` or ``"progress"``), ``n`` (episodes or
         epochs averaged) and ``epochs`` (epochs the run trained).
 
@@ -149,7 +159,7 @@ def final_metrics(
     k = _check_k(k)
     if basis not in BASES:
         raise ValueError(f"basis={basis!r}: must be one of {', '.join(BASES)}")
-    keys = ["run", "env_id", "family", "scenario", "agent", "setting", "seed", "overrides"]
+    keys = ["run", "env_id", "family", "scenario", "agent", "setting", "seed", "overrides", "train"]
     metrics = ["success", "steps", "reward"]
     columns = [*keys, *metrics, "basis", "n", "epochs"]
     if runs.empty:
@@ -302,7 +312,7 @@ class PaperTable:
 
 def row_label(agent: str, setting: str) -> str:
     """The agent's display name, with its setting in parentheses when it has one."""
-    name = AGENT_NAMES.get(agent, agent)
+    name = display_name(agent)
     return f"{name} ({setting})" if setting else name
 
 

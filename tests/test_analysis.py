@@ -17,7 +17,8 @@ import pytest
 from analysis import attention as att
 from analysis import collisions as col
 from analysis.curves import curve_table, learning_curve_table, line_label, plot_learning_curves
-from analysis.paired import paired_differences
+from analysis.paired import PAIR_ORDER, paired_differences
+from imanet_sumo.agent_info import AGENT_INFO
 from analysis.report import build_report, evaluation_matrix, evaluation_summary
 from analysis.runs import BrokenRunWarning, discover_runs, load_episodes, load_runs, split_env_id
 from analysis.tables import TABLES, final_metrics, paper_table, paper_tables
@@ -277,9 +278,10 @@ def test_curves_and_evaluation_keep_settings_apart(setting_runs):
     t = curve_table(runs[runs["agent"] == "commnet"], "success").set_index(["setting", "epoch"])
     assert t.loc[("reward_mode=team", 2), "mean"] == pytest.approx(0.7)  # (0.6 + 0.8) / 2
     assert t.loc[("reward_mode=individual", 2), "mean"] == pytest.approx(0.25)  # (0.1 + 0.4) / 2
-    assert t.loc[("reward_mode=team", 2), "n"] == 2 and len(t) == 4
+    assert t.loc[("reward_mode=team", 2), "n_runs"] == 2 and len(t) == 4
     assert line_label("imanet", "entropy_coef=0.02", 5) == "IMANet [entropy_coef=0.02] (5 seeds)"
     assert line_label("nc", "", 1) == "NC (1 seed)"
+    assert line_label("tarmac", "", None, '{"net_file": "nets/star5.net.xml"}') == "TarMAC [net_file=star5]"
     write_eval(setting_runs / "team0", "predator-prey-small", [(1, 4, 1.0, 0)])
     write_eval(setting_runs / "ind0", "predator-prey-small", [(0, 20, -1.0, 0)])
     eps = load_episodes(setting_runs)
@@ -450,7 +452,7 @@ def test_curve_table_mean_std_and_smoothing(pp_runs):
     imanet = runs[runs["agent"] == "imanet"]
     t = curve_table(imanet, "success").set_index("epoch")
     assert t.loc[1, "mean"] == pytest.approx(0.2) and t.loc[1, "std"] == pytest.approx(0.1)
-    assert t.loc[3, "mean"] == pytest.approx((0.5 + 0.8 + 0.9) / 3) and t.loc[3, "n"] == 3
+    assert t.loc[3, "mean"] == pytest.approx((0.5 + 0.8 + 0.9) / 3) and t.loc[3, "n_runs"] == 3
     s = curve_table(imanet, "success", smooth=2).set_index("epoch")
     # seed 0 smoothed: 0.1, 0.3, 0.5; seed 1: 0.2, 0.4, 0.7; seed 2: 0.3, 0.6, 0.9
     assert s.loc[2, "mean"] == pytest.approx((0.3 + 0.4 + 0.6) / 3)
@@ -467,9 +469,17 @@ def test_learning_curve_table_holds_the_figures_numbers(pp_runs):
     t = learning_curve_table(runs, "predator-prey-small", smooth=2)
     assert set(t["metric"]) == {"reward", "steps", "success"}  # collisions are not recorded
     imanet = t[(t["agent"] == "imanet") & (t["metric"] == "success")].set_index("epoch")
-    assert imanet.loc[2, "mean"] == pytest.approx((0.3 + 0.4 + 0.6) / 3) and imanet.loc[2, "n"] == 3
+    assert imanet.loc[2, "mean"] == pytest.approx((0.3 + 0.4 + 0.6) / 3) and imanet.loc[2, "n_runs"] == 3
     with pytest.raises(ValueError, match="sumo-junction-easy"):
         learning_curve_table(runs, "sumo-junction-easy")
+
+
+def test_curves_keep_runs_with_other_env_overrides_apart(tmp_path):
+    make_run(tmp_path, "a", "predator-prey-small", "nc", 0, [(0.2, 20, 0.0)])
+    make_run(tmp_path, "b", "predator-prey-small", "nc", 1, [(0.6, 20, 0.0)], overrides={"vision": 1})
+    t = learning_curve_table(load_runs(tmp_path), "predator-prey-small")
+    success = t[t["metric"] == "success"].set_index("overrides")["mean"]
+    assert success.to_dict() == {"{}": pytest.approx(0.2), '{"vision": 1}': pytest.approx(0.6)}
 
 
 def test_learning_curve_figure_is_a_png(pp_runs, tmp_path):
@@ -774,11 +784,12 @@ def test_evaluation_over_seeds_is_the_spread_of_the_runs_means():
 
 def _final(rows):
     """A final_metrics-like frame from (agent, setting, seed, epochs, success) rows."""
-    return pd.DataFrame([{"env_id": "e", "overrides": "{}", "basis": "eval", "agent": a, "setting": st,
+    return pd.DataFrame([{"env_id": "e", "overrides": "{}", "train": '{"epochs": 9}', "basis": "eval",
+                          "agent": a, "setting": st,
                           "seed": seed, "epochs": ep, "success": v} for a, st, seed, ep, v in rows])
 
 
-def test_paired_differences_known_answers():
+def test_paired_differences_known_answers(tmp_path):
     final = _final([
         ("commnet", "", 0, 100, 0.8), ("commnet", "", 1, 100, 0.85), ("commnet", "", 2, 100, 0.6),
         ("commnet", "", 3, 100, 0.5),
@@ -788,19 +799,32 @@ def test_paired_differences_known_answers():
         ("tarmac", "", 0, 200, 0.9), ("tarmac", "", 1, 200, 0.9),  # another length: paired with nobody
         ("imanet", "attention=uniform", 1, 100, 0.6), ("imanet", "attention=uniform", 2, 100, 0.7),
     ])
+    other = _final([("commnet", "", 0, 100, 0.2), ("commnet", "", 1, 100, 0.2)]).assign(train='{"epochs": 8}')
+    final = pd.concat([final, other], ignore_index=True)  # other trainer settings: paired with nobody
     pairs = paired_differences(final)
     got = {(r.a_agent, r.a_setting, r.b_agent, r.b_setting): r for r in pairs.itertuples()}
     assert set(got) == {("imanet", "", "commnet", ""), ("imanet", "", "imanet", "attention=uniform"),
                         ("imanet", "attention=uniform", "commnet", "")}
     ic = got[("imanet", "", "commnet", "")]  # IMANet is A although CommNet comes first
-    assert ic.seeds == "0,1,2" and ic.n == 3 and (ic.ahead, ic.behind) == (2, 1)
+    assert ic.seeds == "0,1,2" and ic.n_seeds == 3 and (ic.ahead, ic.behind) == (2, 1)
+    assert (ic.a_runs, ic.b_runs) == (4, 3) and ic.metric == "success"
     assert ic.mean == pytest.approx(0.05) and ic.std == pytest.approx(np.std([0.1, -0.05, 0.1], ddof=1))
     assert ic.per_seed == "+0.100, -0.050, +0.100" and ic.epochs == 100
     iu = got[("imanet", "", "imanet", "attention=uniform")]
     assert iu.seeds == "1,2" and iu.mean == pytest.approx(0.1) and (iu.ahead, iu.behind) == (1, 0)
     assert len(paired_differences(final, min_seeds=1)) == 4  # CommNet - NC on seed 3 now counts
     assert paired_differences(final.iloc[:0]).empty
-    with pytest.raises(ValueError, match="metric 'loss'"):
+    assert set(PAIR_ORDER) == set(AGENT_INFO)  # a new agent gets its place in the order
+    # Equal values are a tie, not a lead, even through rounding (0.1 + 0.2 against 0.3).
+    tie = paired_differences(_final([("nc", "", 0, 1, 0.1 + 0.2), ("nc", "", 1, 1, 0.5),
+                                     ("commnet", "", 0, 1, 0.3), ("commnet", "", 1, 1, 0.25)]))
+    assert tie.loc[0, ["ahead", "behind"]].tolist() == [0, 1] and tie.loc[0, "per_seed"] == "+0.000, -0.250"
+    # final.csv read back: empty settings come back as NaN and still pair
+    path = tmp_path / "final.csv"
+    final.to_csv(path, index=False)
+    again = paired_differences(pd.read_csv(path))
+    pd.testing.assert_frame_equal(again, pairs)
+    with pytest.raises(ValueError, match="column.s. loss"):
         paired_differences(final, "loss")
     with pytest.raises(ValueError, match="min_seeds=0"):
         paired_differences(final, min_seeds=0)
@@ -816,11 +840,15 @@ def test_report_shows_paired_differences_and_the_curves_numbers(tmp_path):
     text = build_report([root], out).read_text()
     assert "## Paired differences by seed" in text
     pairs = pd.read_csv(out / "paired.csv")
-    assert len(pairs) == 1 and pairs.loc[0, "a_agent"] == "IMANet" and pairs.loc[0, "b_agent"] == "CommNet"
+    assert len(pairs) == 1 and pairs.loc[0, "a_agent"] == "imanet" and pairs.loc[0, "b_agent"] == "commnet"
+    assert pairs.loc[0, "metric"] == "success_pct"
     # success per seed: IMANet 100, 100; CommNet 0, 100 (percent) -> +100, 0
     assert pairs.loc[0, "per_seed"] == "+100.0, +0.0" and pairs.loc[0, "ahead"] == 1
-    assert "| +50.0 ± 70.7 |" in text and "1 of 2" in text
+    assert "| IMANet - CommNet |" in text and "| +50.0 ± 70.7 |" in text and "| 1, 0 of 2 |" in text
     curves = pd.read_csv(out / "figures" / "curves_predator-prey-small.csv")
     last = curves[(curves["metric"] == "success") & (curves["epoch"] == 2)].set_index("agent")
     assert last.loc["imanet", "mean"] == pytest.approx(0.65) and last.loc["commnet", "std"] == pytest.approx(np.std([0.5, 0.9], ddof=1))
     assert "(figures/curves_predator-prey-small.csv)" in text
+    build_report([root], tmp_path / "again")  # the same files, byte for byte
+    for name in ("paired.csv", "figures/curves_predator-prey-small.csv", "index.md"):
+        assert (out / name).read_bytes() == (tmp_path / "again" / name).read_bytes(), name
