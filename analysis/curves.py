@@ -15,7 +15,7 @@ import pandas as pd
 
 from analysis._io import new_figure, save_figure
 from analysis.runs import short_overrides
-from analysis.tables import check_int, display_name
+from analysis.tables import int_at_least, display_name
 
 #: metrics drawn by default, with their axis labels.
 CURVE_METRICS = {"reward": "average reward", "steps": "steps taken", "success": "success rate",
@@ -23,7 +23,7 @@ CURVE_METRICS = {"reward": "average reward", "steps": "steps taken", "success": 
 
 
 def _check_smooth(smooth: int) -> int:
-    return check_int(smooth, "smooth", "the smoothing window", note=" (1 = none)")
+    return int_at_least(smooth, "smooth", "the smoothing window", note=" (1 = none)")
 
 
 def curve_table(runs: pd.DataFrame, metric: str, smooth: int = 1, ddof: int = 1) -> pd.DataFrame:
@@ -121,10 +121,13 @@ def plot_learning_curves(
     titles the figure).
 
     Raises:
-        ValueError: no run of ``env_id`` in ``runs``, or none of ``metrics`` recorded.
+        ValueError: no run of ``env_id`` in ``runs``, or none of ``metrics`` recorded
+            (without ``table``); an empty ``table``.
     """
     if table is None:
         table = learning_curve_table(runs, env_id, metrics, smooth=smooth)
+    if table.empty:
+        raise ValueError(f"no curve numbers to draw for {env_id!r}: the table is empty")
     if "overrides" not in table:
         table = table.assign(overrides="")
     shown = list(dict.fromkeys(table["metric"]))

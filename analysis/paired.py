@@ -8,11 +8,14 @@ than two means ± std side by side.
 
 Who is paired: runs of one training env, one set of env overrides, one set of
 trainer settings (the run's ``train`` column of :mod:`analysis.runs`: every
-``config["train"]`` key that makes an experiment, epochs included), one basis of
-their final value (evaluation or progress, :func:`analysis.tables.final_metrics`)
-and one number of epochs trained. So a pair differs in its agent or its model
-options (an ablation such as ``attention=uniform``) and in nothing the trainer
-did. Within that, every two (agent, setting) groups with at least ``min_seeds``
+``config["train"]`` key that makes an experiment, epochs included, apart from
+the reward of :data:`RECIPE_KEYS`), one basis of their final value (evaluation
+or progress, :func:`analysis.tables.final_metrics`; an evaluation on the run's
+own training env) and one number of epochs trained. So a pair differs in its
+agent, its model options (an ablation such as ``attention=uniform``) or its
+reward, and in nothing else the trainer did. The reward counts with the agent:
+CommNet's own recipe is the team mean, the others' individual rewards, and
+CommNet on individual rewards is a second setting of CommNet. Within that, every two (agent, setting) groups with at least ``min_seeds``
 seeds in common make a pair, over the seeds they share. A is the agent first in
 :data:`PAIR_ORDER` (IMANet, the paper's subject, before the baselines); two
 settings of one agent go by their labels.
@@ -21,16 +24,19 @@ settings of one agent go by their labels.
 from __future__ import annotations
 
 import itertools
+import json
 
 import numpy as np
 import pandas as pd
 
-from analysis.tables import check_int
+from analysis.tables import int_at_least
 
 #: who is A in a pair: the earlier agent here (agents not listed come after, by name).
 PAIR_ORDER = ("imanet", "tarmac", "ic3net", "commnet", "nc")
-#: what pairs must share (besides a seed).
+#: what pairs must share (besides a seed); "train" without RECIPE_KEYS.
 PAIR_KEYS = ("env_id", "overrides", "train", "basis", "epochs")
+#: config["train"] keys that belong to an agent's recipe, and so may differ within a pair.
+RECIPE_KEYS = ("reward_mode",)
 COLUMNS = ("metric", *PAIR_KEYS, "a_agent", "a_setting", "b_agent", "b_setting", "seeds", "n_seeds",
            "a_runs", "b_runs", "mean", "std", "ahead", "behind", "per_seed")
 
@@ -39,6 +45,17 @@ def _rank(group: tuple[str, str]) -> tuple:
     agent = str(group[0]).lower()
     place = PAIR_ORDER.index(agent) if agent in PAIR_ORDER else len(PAIR_ORDER)
     return place, agent, str(group[1])
+
+
+def _trainer_settings(train) -> str:
+    """A run's ``train`` column without :data:`RECIPE_KEYS` (canonical JSON; text that is not JSON as it is)."""
+    try:
+        settings = json.loads(train)
+    except (TypeError, ValueError):
+        return "" if pd.isna(train) else str(train)
+    if not isinstance(settings, dict):
+        return str(train)
+    return json.dumps({k: v for k, v in settings.items() if k not in RECIPE_KEYS}, sort_keys=True)
 
 
 def paired_differences(final: pd.DataFrame, metric: str = "success", min_seeds: int = 2,
@@ -52,7 +69,8 @@ def paired_differences(final: pd.DataFrame, metric: str = "success", min_seeds: 
         digits: decimals of the differences in ``per_seed``.
 
     Returns:
-        One row per pair, columns :data:`COLUMNS`: ``seeds`` the shared seeds
+        One row per pair, columns :data:`COLUMNS`: ``train`` the trainer settings
+        both share (without :data:`RECIPE_KEYS`), ``seeds`` the shared seeds
         (``"0,1,2"``), ``n_seeds`` their count, ``a_runs`` / ``b_runs`` the runs
         behind them (more than ``n_seeds`` where a seed was run twice: its runs
         count with their mean), ``mean`` and ``std`` (sample, ddof 1) of the
@@ -68,12 +86,13 @@ def paired_differences(final: pd.DataFrame, metric: str = "success", min_seeds: 
     if missing:
         raise ValueError(f"final values without the column(s) {', '.join(missing)}; columns: "
                          f"{', '.join(map(str, final.columns))}")
-    min_seeds = check_int(min_seeds, "min_seeds", "the fewest shared seeds")
-    digits = check_int(digits, "digits", "the decimals shown", minimum=0)
+    min_seeds = int_at_least(min_seeds, "min_seeds", "the fewest shared seeds")
+    digits = int_at_least(digits, "digits", "the decimals shown", minimum=0)
     values = final.assign(value=pd.to_numeric(final[metric], errors="coerce"),
                           # final.csv read back gives NaN for an empty setting or overrides
                           setting=final["setting"].fillna("").astype(str),
-                          overrides=final["overrides"].fillna("").astype(str))
+                          overrides=final["overrides"].fillna("").astype(str),
+                          train=final["train"].map(_trainer_settings))
     values = values.dropna(subset=["value"])
     rows = []
     for keys, frame in values.groupby(list(PAIR_KEYS), sort=True, dropna=False):

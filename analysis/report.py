@@ -8,7 +8,8 @@
     evaluation_over_seeds.csv      the same, mean ± std over seeds per agent and setting
     evaluation_matrix.csv          success, train env x eval env (when several eval envs)
     tables/table{1,3,4,5}.{md,tex,csv}
-    paired.csv                     success of agent A - agent B by seed, in points (analysis.paired)
+    paired.csv                     success of agent A - agent B by seed, in points (analysis.paired;
+                                   written where at least two agents or settings pair)
     figures/curves_<env_id>.png    learning curves per training env
     figures/curves_<env_id>.csv    the numbers behind them (analysis.curves.learning_curve_table)
     figures/collisions_<run>_<env>.png, figures/conflicts_<run>_<env>.png,
@@ -288,6 +289,7 @@ def _paired_section(final: pd.DataFrame, out: Path) -> list[str]:
     scaled = final.assign(success_pct=100 * pd.to_numeric(final["success"], errors="coerce"))
     pairs = paired_differences(scaled, "success_pct", digits=1)
     if pairs.empty:
+        (out / "paired.csv").unlink(missing_ok=True)  # a sweep rewrites its report folder in place
         return []
     write_table(pairs, out / "paired.csv")
     shown = pd.DataFrame({
@@ -304,7 +306,8 @@ def _paired_section(final: pd.DataFrame, out: Path) -> list[str]:
             "Success (percentage points) of agent A minus agent B, seed by seed, over the seeds both have; "
             "mean ± sample std of the differences, and on how many seeds A is ahead and behind. Paired are "
             "runs of one training env, env overrides, trainer settings (epochs included), basis (evaluation "
-            "or progress) and length trained: a pair differs in its agent or model options only.", "",
+            "on the training env, or progress) and length trained: a pair differs in its agent, model "
+            "options or reward (the reward counts with the agent: CommNet's own is the team mean).", "",
             markdown_table(shown), "File: [paired.csv](paired.csv).", ""]
 
 

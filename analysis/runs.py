@@ -17,6 +17,9 @@ its own values, sorted by key, as ``"key=value"`` joined by ``", "`` (e.g.
 ``"entropy_coef=0.02, reward_mode=individual"``), and ``""`` when nothing
 varies. A key missing from an older config counts as the value None. The label
 thus depends on the set of runs loaded together: a run alone is always ``""``.
+The ``train`` column holds all of a run's trainer settings (canonical JSON, the
+ignored keys left out), for what must be equal whatever varies
+(:mod:`analysis.paired`).
 """
 
 from __future__ import annotations
@@ -319,7 +322,8 @@ def load_runs(paths) -> pd.DataFrame:
         One row per run and epoch: the columns of :data:`RUN_COLUMNS` (``overrides``
         is the overrides as canonical JSON, for grouping; ``setting`` the trainer
         and model settings that vary among the agent's runs, see the module
-        docstring), one column per env
+        docstring; ``train`` all of the run's trainer settings but those of
+        :data:`SETTING_IGNORED`, canonical JSON), one column per env
         override (named like the override; ``override_<name>`` if that name is
         taken), then the ``progress.csv`` columns. Sorted by run and epoch. Runs that
         are broken or half-written (config.json missing or invalid, progress.csv

@@ -116,7 +116,7 @@ TABLES: dict[str, TableSpec] = {
 }
 
 
-def check_int(value, name: str, what: str, minimum: int = 1, note: str = "") -> int:
+def int_at_least(value, name: str, what: str, minimum: int = 1, note: str = "") -> int:
     """``value`` as an int when it is an integer >= ``minimum``, else a ValueError naming it and ``what`` it is."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise ValueError(f"{name}={value!r}: {what} must be an integer >= {minimum}{note}")
@@ -124,7 +124,7 @@ def check_int(value, name: str, what: str, minimum: int = 1, note: str = "") -> 
 
 
 def _check_k(k: int) -> int:
-    return check_int(k, "k", "the number of final epochs")
+    return int_at_least(k, "k", "the number of final epochs")
 
 
 def display_name(agent: str) -> str:
@@ -171,7 +171,7 @@ def final_metrics(
         own_eval = {run: frame for run, frame in own.groupby("run", sort=False)}
     for run, frame in runs.groupby("run", sort=True):
         frame = frame.sort_values("epoch")
-        row = {key: frame[key].iloc[0] for key in keys}
+        row = {key: frame[key].iloc[0] if key in frame else None for key in keys}  # "train": newer frames only
         row["epochs"] = int(frame["epoch"].max())
         ev = own_eval.get(run)
         if ev is not None:

@@ -830,6 +830,23 @@ def test_paired_differences_known_answers(tmp_path):
         paired_differences(final, min_seeds=0)
 
 
+def test_the_reward_counts_with_the_agent_when_pairing(tmp_path):
+    # CommNet's default reward is the team mean, the others' individual: both CommNets pair with IMANet.
+    for name, agent, reward, finals in (("team", "commnet", "team", (0.2, 0.4)),
+                                        ("ind", "commnet", "individual", (0.6, 0.9)),
+                                        ("ima", "imanet", "individual", (0.5, 0.8)),
+                                        ("nc", "nc", "individual", (0.1, 0.1))):
+        for seed, value in enumerate(finals):
+            train = {"reward_mode": reward, "entropy_coef": 0.1 if name != "nc" else 0.03}
+            make_run(tmp_path, f"{name}{seed}", "predator-prey-small", agent, seed, [(value, 9, 1.0)], train=train)
+    final = final_metrics(load_runs(tmp_path), k=1)
+    pairs = {(r.a_agent, r.a_setting, r.b_agent, r.b_setting): r.mean for r in paired_differences(final).itertuples()}
+    assert pairs == {("imanet", "", "commnet", "reward_mode=individual"): pytest.approx(-0.1),
+                     ("imanet", "", "commnet", "reward_mode=team"): pytest.approx(0.35),
+                     ("commnet", "reward_mode=individual", "commnet", "reward_mode=team"): pytest.approx(0.45)}
+    # NC trained with another entropy weight pairs with nobody
+
+
 def test_report_shows_paired_differences_and_the_curves_numbers(tmp_path):
     root = tmp_path / "runs"
     for agent, finals in (("commnet", (0.5, 0.9)), ("imanet", (0.6, 0.7))):
