@@ -51,8 +51,8 @@ import numpy as np
 import pandas as pd
 
 from analysis._io import new_figure, save_figure, write_table
-from analysis.runs import (EVAL_DIR, NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, _prepend, _run_columns,
-                           evaluated_net_file, read_runs, split_env_id)
+from analysis.runs import (NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, _prepend, _run_columns,
+                           eval_dir_name, evaluated_net_file, read_runs, split_env_id)
 
 COLLISIONS_FILE = "collisions.csv"
 CONFLICTS_FILE = "conflicts.csv"
@@ -123,11 +123,13 @@ def normalise_events(events: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-def _load_tables(paths, file_name: str, reader, empty) -> pd.DataFrame:
-    """Every ``eval/*/<file_name>`` of the runs at ``paths``, read by ``reader``, with the run columns."""
+def _load_tables(paths, file_name: str, reader, empty, checkpoint: str = "best") -> pd.DataFrame:
+    """Every ``eval/*/<file_name>`` (``eval-last/`` for the last checkpoint) of the runs at
+    ``paths``, read by ``reader``, with the run columns."""
+    eval_dir = eval_dir_name(checkpoint)
     frames = []
     for info in read_runs(paths):
-        for path in sorted((info.path / EVAL_DIR).glob(f"*/{file_name}")):
+        for path in sorted((info.path / eval_dir).glob(f"*/{file_name}")):
             eval_env = path.parent.name
             try:
                 events = reader(path)
@@ -144,8 +146,9 @@ def _load_tables(paths, file_name: str, reader, empty) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True).sort_values(["run", "eval_env", "episode", "step"], kind="stable", ignore_index=True)
 
 
-def load_collisions(paths) -> pd.DataFrame:
-    """Every collision event in ``eval/*/collisions.csv`` of the runs at ``paths``.
+def load_collisions(paths, checkpoint: str = "best") -> pd.DataFrame:
+    """Every collision event in ``eval/*/collisions.csv`` of the runs at ``paths``
+    (``eval-last/*/`` with ``checkpoint="last"``).
 
     Returns:
         The run columns of :func:`analysis.runs.load_runs`, ``train_env``,
@@ -155,13 +158,13 @@ def load_collisions(paths) -> pd.DataFrame:
         :class:`~analysis.runs.BrokenRunWarning`.
     """
     return _load_tables(paths, COLLISIONS_FILE, read_events,
-                        lambda: normalise_events(pd.DataFrame(columns=list(REQUIRED_EVENTS))))
+                        lambda: normalise_events(pd.DataFrame(columns=list(REQUIRED_EVENTS))), checkpoint)
 
 
-def load_conflicts(paths) -> pd.DataFrame:
+def load_conflicts(paths, checkpoint: str = "best") -> pd.DataFrame:
     """Every SSM conflict in ``eval/*/conflicts.csv`` of the runs at ``paths`` (as :func:`load_collisions`)."""
     return _load_tables(paths, CONFLICTS_FILE, read_conflicts,
-                        lambda: normalise_conflicts(pd.DataFrame(columns=list(REQUIRED_EVENTS))))
+                        lambda: normalise_conflicts(pd.DataFrame(columns=list(REQUIRED_EVENTS))), checkpoint)
 
 
 #: Columns of the event tables that hold names (junction, lane, route ids, kinds).
@@ -323,12 +326,14 @@ def conflicts_path(out_file: str | os.PathLike) -> Path:
 
 
 def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, eval_env: str | None = None,
-                      stats_dir: str | os.PathLike | None = None) -> list[Path]:
+                      stats_dir: str | os.PathLike | None = None, checkpoint: str = "best") -> list[Path]:
     """Write every collision event of ``run_dir`` to ``out_file`` (CSV or Parquet by extension),
     and its SSM conflicts, where it has any, to :func:`conflicts_path` of it.
 
     Args:
         eval_env: keep only this evaluation env (default: all of the run's).
+        checkpoint: the evaluations of the ``best`` checkpoint (``eval/``) or of
+            the ``last`` (``eval-last/``).
         stats_dir: also write the aggregates of collisions and conflicts per
             episode, location, route pair and step there
             (``collisions_<table>`` / ``conflicts_<table>``, CSV and Parquet).
@@ -341,18 +346,20 @@ def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, e
             ``eval_env`` not among them.
     """
     infos = read_runs([run_dir])
-    sumo_evals = sorted(p.name for info in infos for p in (info.path / EVAL_DIR).glob("*")
+    eval_dir = eval_dir_name(checkpoint)
+    sumo_evals = sorted(p.name for info in infos for p in (info.path / eval_dir).glob("*")
                         if p.is_dir() and split_env_id(p.name)[0] in SUMO_FAMILIES)
     if not sumo_evals:
-        raise ValueError(f"{str(run_dir)!r} has no SUMO evaluation (eval/sumo-*): nothing to export; "
-                         "run 'imanet-sumo evaluate RUN --env sumo-junction-<level>' first")
+        raise ValueError(f"{str(run_dir)!r} has no SUMO evaluation of its {checkpoint} checkpoint "
+                         f"({eval_dir}/sumo-*): nothing to export; run 'imanet-sumo evaluate RUN "
+                         f"--env sumo-junction-<level> --checkpoint {checkpoint}' first")
     if eval_env is not None and eval_env not in sumo_evals:
         raise ValueError(f"eval_env {eval_env!r}: not a SUMO evaluation of {str(run_dir)!r}; "
                          f"it has {', '.join(sumo_evals)}")
     suffix = Path(out_file).suffix
     if suffix not in (".csv", ".parquet"):
         raise ValueError(f"out file {str(out_file)!r}: extension {suffix!r}, must be .csv or .parquet")
-    events, conflicts = load_collisions(run_dir), load_conflicts(run_dir)
+    events, conflicts = load_collisions(run_dir, checkpoint), load_conflicts(run_dir, checkpoint)
     if eval_env is not None:
         events = events[events["eval_env"] == eval_env]
         conflicts = conflicts[conflicts["eval_env"] == eval_env]
@@ -361,7 +368,7 @@ def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, e
         written.append(write_table(conflicts.reset_index(drop=True), conflicts_path(out_file)))
     if stats_dir is not None:
         for env in [eval_env] if eval_env else sumo_evals:
-            folder = Path(run_dir) / EVAL_DIR / env
+            folder = Path(run_dir) / eval_dir / env
             eps = pd.read_csv(folder / "episodes.csv") if (folder / "episodes.csv").is_file() else None
             for table, prefix, stats in ((events, "collisions", collision_stats),
                                          (conflicts, "conflicts", conflict_stats)):

@@ -9,7 +9,10 @@
     evaluation_matrix.csv          success, train env x eval env (when several eval envs)
     tables/table{1,3,4,5}.{md,tex,csv}
     paired.csv                     success of agent A - agent B by seed, in points (analysis.paired;
-                                   written where at least two agents or settings pair)
+                                   written where at least two agents or settings pair; the last
+                                   checkpoint's evaluations pair as basis ``eval-last``)
+    checkpoints.csv                best against last checkpoint per agent and setting, over the runs
+                                   evaluated of both (``eval/`` and ``eval-last/``; written where any are)
     figures/curves_<env_id>.png    learning curves per training env
     figures/curves_<env_id>.csv    the numbers behind them (analysis.curves.learning_curve_table)
     figures/collisions_<run>_<env>.png, figures/conflicts_<run>_<env>.png,
@@ -42,11 +45,13 @@ from analysis.runs import (EVAL_DIR, NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWar
                            load_episodes, load_runs, short_overrides, split_env_id)
 from analysis.tables import _check_k, display_name, final_metrics, paper_tables
 
+#: The basis of a final value from an evaluation of the last checkpoint (``eval-last/``).
+LAST_BASIS = "eval-last"
 #: A file every report folder holds: a folder with it was written by this tool and may be replaced.
 REPORT_MARKER = ".imanet-sumo-report"
 #: Everything a report folder may hold (reports older than the marker are told by this).
 REPORT_ENTRIES = frozenset({REPORT_MARKER, "index.md", "final.csv", "evaluation.csv", "evaluation_matrix.csv",
-                            "evaluation_over_seeds.csv", "paired.csv", "tables", "figures", "collisions", "attention"})
+                            "evaluation_over_seeds.csv", "paired.csv", "checkpoints.csv", "tables", "figures", "collisions", "attention"})
 
 
 def is_report_folder(path: str | os.PathLike) -> bool:
@@ -201,6 +206,7 @@ def build_report(
         runs = load_runs(run_paths)
         episodes = load_episodes(run_paths)
         greedy = load_episodes(run_paths, actions="greedy")
+        last = load_episodes(run_paths, checkpoint="last")
         events = col.load_collisions(run_paths)
     skipped: list[str] = []
     for w in caught:  # each loader meets the same broken run: pass each on once, list it in the index
@@ -238,7 +244,10 @@ def build_report(
     if empty:
         md += ["Tables without any of our runs yet: " + "; ".join(empty) + ".", ""]
 
-    md += _paired_section(final, out)
+    # The last checkpoint's evaluations (where runs have them) pair and compare on their own basis.
+    final_last = final_metrics(runs, last, k=k, basis="eval").assign(basis=LAST_BASIS)
+    md += _paired_section(pd.concat([final, final_last], ignore_index=True) if len(final_last) else final, out)
+    md += _checkpoints_section(final, final_last, out)
 
     md += ["## Learning curves", ""]
     for env_id in sorted(runs["env_id"].unique()):
@@ -306,9 +315,74 @@ def _paired_section(final: pd.DataFrame, out: Path) -> list[str]:
             "Success (percentage points) of agent A minus agent B, seed by seed, over the seeds both have; "
             "mean ± sample std of the differences, and on how many seeds A is ahead and behind. Paired are "
             "runs of one training env, env overrides, trainer settings (epochs included), basis (evaluation "
-            "on the training env, or progress) and length trained: a pair differs in its agent, model "
+            "on the training env of the best checkpoint, `eval`, or of the last, `eval-last`, or progress) and "
+            "length trained: a pair differs in its agent, model "
             "options or reward (the reward counts with the agent: CommNet's own is the team mean).", "",
             markdown_table(shown), "File: [paired.csv](paired.csv).", ""]
+
+
+def checkpoint_comparison(final: pd.DataFrame, final_last: pd.DataFrame) -> pd.DataFrame:
+    """Success of the best checkpoint against the last, per agent and setting, over the runs
+    evaluated of both on their own env (``final_metrics`` rows of basis ``eval`` and
+    :data:`LAST_BASIS`), in percent.
+
+    The best checkpoint is the epoch of highest training success, a maximum over many
+    noisy estimates, so its evaluation is biased upward, and it hides a policy that
+    collapsed after it; the last checkpoint is where training ended.
+
+    Returns:
+        One row per ``(env_id, overrides, train, epochs, agent, setting)``: ``runs``,
+        ``best``/``best_std``, ``last``/``last_std`` (mean and sample std over runs),
+        ``last_minus_best``/``last_minus_best_std`` (run by run) and ``last_below``
+        (runs whose last checkpoint scores below their best).
+    """
+    keys = ["env_id", "overrides", "train", "epochs", "agent", "setting"]
+    columns = [*keys, "runs", "best", "best_std", "last", "last_std", "last_minus_best", "last_minus_best_std",
+               "last_below"]
+    best = final[final["basis"] == "eval"]
+    if best.empty or final_last.empty:
+        return pd.DataFrame(columns=columns)
+    both = best.merge(final_last[["run", "success"]], on="run", suffixes=("", "_last"))
+    both = both.assign(best=100 * pd.to_numeric(both["success"], errors="coerce"),
+                       last=100 * pd.to_numeric(both["success_last"], errors="coerce"),
+                       setting=both["setting"].fillna(""), overrides=both["overrides"].fillna(""))
+    both["last_minus_best"] = both["last"] - both["best"]
+    rows = []
+    for group, frame in both.groupby(keys, sort=True, dropna=False):
+        row = dict(zip(keys, group), runs=len(frame))
+        for m in ("best", "last", "last_minus_best"):
+            row[m] = float(frame[m].mean())
+            row[f"{m}_std"] = float(frame[m].std(ddof=1)) if len(frame) > 1 else np.nan
+        row["last_below"] = int((frame["last_minus_best"] < 0).sum())
+        rows.append(row)
+    return pd.DataFrame(rows, columns=columns)
+
+
+def _checkpoints_section(final: pd.DataFrame, final_last: pd.DataFrame, out: Path) -> list[str]:
+    table = checkpoint_comparison(final, final_last)
+    if table.empty:
+        (out / "checkpoints.csv").unlink(missing_ok=True)  # a sweep rewrites its report folder in place
+        return []
+    write_table(table, out / "checkpoints.csv")
+
+    def pm(mean, std) -> str:
+        return f"{mean:.1f}" + ("" if pd.isna(std) else f" ± {std:.1f}")
+
+    shown = pd.DataFrame({
+        "env_id": table["env_id"], "overrides": table["overrides"].map(short_overrides), "epochs": table["epochs"],
+        "agent": [line_label(a, st) for a, st in zip(table["agent"], table["setting"])], "runs": table["runs"],
+        "best": [pm(m, d) for m, d in zip(table["best"], table["best_std"])],
+        "last": [pm(m, d) for m, d in zip(table["last"], table["last_std"])],
+        "last - best": [f"{m:+.1f}" + ("" if pd.isna(d) else f" ± {d:.1f}")
+                        for m, d in zip(table["last_minus_best"], table["last_minus_best_std"])],
+        "last below best": [f"{b} of {n}" for b, n in zip(table["last_below"], table["runs"])],
+    })
+    return ["## Best and last checkpoint", "",
+            "Success (%) of each run's best checkpoint (the epoch of highest training success) and of its "
+            "last (where training ended), on the same evaluation episodes, over the runs evaluated of both. "
+            "The best is a maximum over many noisy epochs, so it reads high, and it hides a collapse after "
+            "it; the last shows what training holds at its end.", "",
+            markdown_table(shown), "File: [checkpoints.csv](checkpoints.csv).", ""]
 
 
 def _collision_section(episodes, labels, out: Path, net_files) -> list[str]:

@@ -1,7 +1,7 @@
 """Reading run folders (docs/CONTRACTS.md) into tidy pandas tables.
 
 A run folder holds ``config.json`` and ``progress.csv`` (one row per epoch), and
-after evaluation ``eval/<env_id>/episodes.csv``. :func:`load_runs` and
+after evaluation ``eval/<env_id>/episodes.csv`` (``eval-last/`` for the last checkpoint). :func:`load_runs` and
 :func:`load_episodes` accept run folders or any folder above them, find the runs
 recursively, and skip (with a warning naming the folder and the reason) every run
 that is broken or half-written, so that one crashed run never stops a report.
@@ -36,8 +36,8 @@ from typing import Any
 import pandas as pd
 
 from imanet_sumo.registry import SUMO_FAMILIES  # noqa: F401 - re-exported: the families that run SUMO
-from imanet_sumo.runs import (CONFIG_FILE, EPISODES_FILE, EVAL_DIR, FAILED_FILE,  # noqa: F401 - re-exported
-                              GREEDY_EPISODES_FILE, PROGRESS_FILE, network_name)
+from imanet_sumo.runs import (CONFIG_FILE, EPISODES_FILE, EVAL_DIR, EVAL_DIRS, FAILED_FILE,  # noqa: F401 - re-exported
+                              GREEDY_EPISODES_FILE, PROGRESS_FILE, eval_dir_name, network_name)
 
 #: progress.csv columns a run must have to be usable (the rest are optional).
 REQUIRED_PROGRESS = ("epoch", "success", "steps", "reward")
@@ -347,11 +347,12 @@ def load_runs(paths) -> pd.DataFrame:
     return out.sort_values(["run", "epoch"], kind="stable", ignore_index=True)
 
 
-def load_episodes(paths, actions: str = "sampled") -> pd.DataFrame:
+def load_episodes(paths, actions: str = "sampled", checkpoint: str = "best") -> pd.DataFrame:
     """Every evaluation episode (``eval/<env_id>/episodes.csv``) of the runs at ``paths``.
 
     ``actions="greedy"`` reads the greedy replays of the same episodes instead
-    (``episodes_greedy.csv``, where an evaluation has one).
+    (``episodes_greedy.csv``, where an evaluation has one); ``checkpoint="last"``
+    the evaluations of the last checkpoint (``eval-last/<env_id>/``).
 
     Returns:
         One row per run, evaluation env and episode: the run columns of
@@ -363,15 +364,16 @@ def load_episodes(paths, actions: str = "sampled") -> pd.DataFrame:
     """
     if actions not in ("sampled", "greedy"):
         raise ValueError(f"actions={actions!r}: must be sampled or greedy")
+    eval_dir = eval_dir_name(checkpoint)
     frames = []
     for info in read_runs(paths):
         name = EPISODES_FILE if actions == "sampled" else GREEDY_EPISODES_FILE
-        for folder in sorted((info.path / EVAL_DIR).glob(f"*/{name}")):
+        for folder in sorted((info.path / eval_dir).glob(f"*/{name}")):
             eval_env = folder.parent.name
             try:
                 episodes = read_csv_checked(folder, REQUIRED_EPISODES)
             except ValueError as err:
-                _warn(info.path, f"{EVAL_DIR}/{eval_env}/{err}")
+                _warn(info.path, f"{eval_dir}/{eval_env}/{err}")
                 continue
             cols = _run_columns(info)
             e_family, e_level, e_scenario = split_env_id(eval_env)

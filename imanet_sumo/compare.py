@@ -266,11 +266,12 @@ def compare(
             evaluate(run_dir, env_id=env_id, episodes=episodes, seed=seed, greedy=greedy, checkpoint=checkpoint,
                      overrides=overrides, num_envs=min(num_envs, episodes), save_attention=save_attention,
                      greedy_replay=False)  # compare reads the evaluation's own episodes only
-            frame = pd.read_csv(run_dir / "eval" / env_id / "episodes.csv")
+            folder = runs.evaluation_dir(run_dir, env_id, checkpoint)  # eval/ or eval-last/
+            frame = pd.read_csv(folder / runs.EPISODES_FILE)
             for column, name in METRICS.items():
                 row[(env_id, name)] = float(frame[column].mean()) if column in frame else float("nan")
             if env_spec(env_id).family in SUMO_FAMILIES:
-                agree.append({"run": row["run"], "env": env_id, **agreement(run_dir / "eval" / env_id)})
+                agree.append({"run": row["run"], "env": env_id, **agreement(folder)})
         side.append(row)
     side_by_side = pd.DataFrame(side).set_index("run")
     from analysis import load_episodes

@@ -1,7 +1,10 @@
 """Evaluation of a trained run: per-episode metrics, summary, attention, collision events.
 
 ``evaluate`` plays ``episodes`` episodes with the run's model and writes
-``RUN_DIR/eval/<env_id>/``:
+``RUN_DIR/eval/<env_id>/`` for the best checkpoint, ``RUN_DIR/eval-last/<env_id>/``
+for the last (:func:`imanet_sumo.runs.evaluation_dir`; the best checkpoint is the
+maximum over many noisy epochs, so the last one beside it shows what training
+holds at its end, a collapse after the best epoch included):
 
 - ``episodes.csv``: one row per episode (``episode, seed`` then every metric the
   env reports), episode i played on env seed ``seed + i``;
@@ -291,7 +294,7 @@ def _stats(rows: list[dict]) -> dict[str, dict[str, float | None]]:
 
 #: The keyword options of :func:`evaluate` besides the run and the env (a sweep's ``[evaluate]`` table).
 OPTIONS = ("episodes", "seed", "greedy", "checkpoint", "num_envs", "save_attention", "greedy_replay")
-CHECKPOINTS = ("best", "last")
+CHECKPOINTS = tuple(runs.EVAL_DIRS)  # best, last: the checkpoints an evaluation may be of
 
 
 def check_options(**options: Any) -> None:
@@ -314,7 +317,8 @@ def evaluate(
     checkpoint: str = "best", overrides: dict[str, Any] | None = None, num_envs: int = 50,
     save_attention: bool = True, greedy_replay: bool = True,
 ) -> dict[str, Any]:
-    """Evaluate a run and write ``RUN_DIR/eval/<env_id>/`` (see module docstring).
+    """Evaluate a run and write ``RUN_DIR/eval/<env_id>/`` (``eval-last/`` for the last
+    checkpoint; see module docstring).
 
     Args:
         run_dir: a run folder written by :func:`imanet_sumo.train.train`.
@@ -322,7 +326,7 @@ def evaluate(
         episodes: number of episodes.
         seed: env seed of episode 0 (episode i gets ``seed + i``).
         greedy: take the most likely action instead of sampling.
-        checkpoint: ``best`` or ``last``.
+        checkpoint: ``best`` or ``last``; each has its own evaluation folder.
         overrides: env overrides (default: the run's, when ``env_id`` is the run's env).
         num_envs: envs stepped together.
         save_attention: also write ``attention.npz`` when the model has attention.
@@ -343,7 +347,7 @@ def evaluate(
     model, run_config, checkpoint_epoch = load_model_and_epoch(run_dir, checkpoint)
     env, env_id, overrides = _open_env(run_config, env_id, overrides, min(num_envs, episodes))
     save_attention = save_attention and model.has_attention  # only models that attend have weights to keep
-    out_dir = Path(run_dir) / "eval" / eval_folder_name(run_config, env_id, overrides)
+    out_dir = runs.evaluation_dir(run_dir, eval_folder_name(run_config, env_id, overrides), checkpoint)
     with runs.replaced_folder(out_dir) as fresh:
         # Every file goes into a fresh folder that replaces the old one in one rename:
         # an interrupted evaluation leaves the previous one whole, never a mix of both.

@@ -61,7 +61,10 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None]) -> Path:
 
 CONFIG_FILE = "config.json"
 PROGRESS_FILE = "progress.csv"
-EVAL_DIR = "eval"  # eval/<env id>[@<network>]/ per evaluation
+EVAL_DIR = "eval"  # eval/<env id>[@<network>]/ per evaluation of the best checkpoint
+#: The folder of each checkpoint's evaluations: the last checkpoint's sit beside the best's,
+#: so that a policy that collapsed after its best epoch shows beside the best it once had.
+EVAL_DIRS = {"best": EVAL_DIR, "last": "eval-last"}
 EPISODES_FILE = "episodes.csv"
 #: The same episodes replayed with greedy actions (beside sampled ones, the default).
 GREEDY_EPISODES_FILE = "episodes_greedy.csv"
@@ -74,6 +77,18 @@ PROGRESS_COLUMNS = (
     "entropy", "policy_loss", "value_loss", "wall_time",
 )
 CONFIG_KEYS = ("env_id", "agent", "seed", "overrides", "train", "model", "obs_dim", "n_agents", "n_actions")
+
+
+def eval_dir_name(checkpoint: str) -> str:
+    """``eval`` (the best checkpoint's evaluations) or ``eval-last`` (the last's)."""
+    if checkpoint not in EVAL_DIRS:
+        raise ValueError(f"checkpoint={checkpoint!r}: must be one of {', '.join(EVAL_DIRS)}")
+    return EVAL_DIRS[checkpoint]
+
+
+def evaluation_dir(run_dir: str | os.PathLike, folder: str, checkpoint: str = "best") -> Path:
+    """``RUN_DIR/eval/<folder>`` (best checkpoint) or ``RUN_DIR/eval-last/<folder>`` (last)."""
+    return Path(run_dir) / eval_dir_name(checkpoint) / folder
 
 
 def network_name(net_file: str | os.PathLike) -> str:

@@ -20,6 +20,7 @@ A sweep file names what to cross and how to train::
     [evaluate]         # optional: evaluate each run after training
     episodes = 100     # keywords of imanet_sumo.evaluate.evaluate, plus
     envs = ["grid-junction-easy"]   # the env ids to evaluate on (default: the run's)
+    checkpoints = ["best", "last"]  # each checkpoint's own evaluation (default: checkpoint's)
 
     [quick]            # what --quick changes, for a smoke run
     seeds = [0]
@@ -61,7 +62,7 @@ stacking, ``order`` orders the cells; all seeds of a cell finish together.
 The output folder holds the run folders (a failed one also ``failed.json``:
 the call, exit code, stderr tail, time), ``logs/<run>.train.stdout|stderr``
 (``logs/<cell>/seeds-<s>-<s>.train.*`` for a stacked group) and
-``.evaluate-<env>.*`` (appended to, one header line per attempt), ``runs.csv``
+``.evaluate-<env>[-last].*`` (appended to, one header line per attempt), ``runs.csv``
 (every run's status and last epoch) and ``report/`` (:func:`analysis.build_report`).
 
 A run's process gets its own session: a stop signals the whole session (SUMO's
@@ -150,6 +151,8 @@ class Sweep:
         train: the ``imanet-sumo train`` options, ``epochs`` among them.
         evaluate: the ``imanet-sumo evaluate`` options, or None for no evaluation.
         eval_envs: env ids to evaluate on; empty means each run's own env.
+        eval_checkpoints: the checkpoints each is evaluated of, one evaluation each
+            (``eval/`` and ``eval-last/``); empty means ``evaluate``'s own ``checkpoint``.
         source: the file it came from.
         order: ``"envs"`` or ``"seeds"``, the outermost loop of :meth:`runs`.
         stack_seeds: train the seeds of one cell in one process, stacked
@@ -165,6 +168,7 @@ class Sweep:
     train: dict[str, Any]
     evaluate: dict[str, Any] | None
     eval_envs: tuple[str, ...] = ()
+    eval_checkpoints: tuple[str, ...] = ()
     source: Path | None = None
     order: str = "envs"
     stack_seeds: bool = True
@@ -372,18 +376,26 @@ def load_sweep(
 
     evaluate = data.get("evaluate")
     eval_envs: tuple[str, ...] = ()
+    eval_checkpoints: tuple[str, ...] = ()
     if evaluate is not None:
         if not isinstance(evaluate, dict):
             _fail(source, "evaluate must be a table of `imanet-sumo evaluate` options")
         evaluate = {k.replace("-", "_"): v for k, v in evaluate.items()}
         if "envs" in evaluate:
             eval_envs = _str_list(source, evaluate.pop("envs"), "evaluate.envs", ENV_IDS)
+        if "checkpoints" in evaluate:
+            if "checkpoint" in evaluate:
+                _fail(source, "[evaluate] has checkpoint and checkpoints: give one "
+                      "(checkpoints = [\"best\", \"last\"] evaluates both)")
+            eval_checkpoints = _str_list(source, evaluate.pop("checkpoints"), "evaluate.checkpoints",
+                                         tuple(runs.EVAL_DIRS))
     _check_train(source, train, agents)
     if evaluate is not None:
         _check_evaluate(source, evaluate)
     return Sweep(
         name=name, out=Path(out_dir), agents=agents, envs=envs, seeds=seeds, overrides=sets,
-        train=train, evaluate=evaluate, eval_envs=eval_envs, source=path, order=order, stack_seeds=stack_seeds,
+        train=train, evaluate=evaluate, eval_envs=eval_envs, eval_checkpoints=eval_checkpoints, source=path,
+        order=order, stack_seeds=stack_seeds,
     )
 
 
@@ -496,7 +508,8 @@ def _check_evaluate(source: str, evaluate: dict[str, Any]) -> None:
         if key in _EVAL_SWITCHES:  # the command line's spelling
             _fail(source, f"[evaluate] {key}: write {_EVAL_SWITCHES[key]} = false")
         if key not in ev.OPTIONS:
-            _fail(source, f"[evaluate] unknown option {key!r}; evaluation takes: envs, {', '.join(ev.OPTIONS)}")
+            _fail(source, f"[evaluate] unknown option {key!r}; evaluation takes: envs, checkpoints, "
+                  f"{', '.join(ev.OPTIONS)}")
     hints = typing.get_type_hints(ev.evaluate)
     for key, value in evaluate.items():
         _check_type(source, "evaluate", key, value, hints[key])
@@ -539,8 +552,16 @@ def checkpoint_epoch(run_dir: Path, which: str = "last") -> int:
 _SUMMARY_SETTINGS = ("checkpoint", "episodes", "seed", "greedy")
 
 
+def evaluation_options(evaluate: dict[str, Any] | None, checkpoints: Sequence[str] = ()) -> list[dict[str, Any]]:
+    """The options of each evaluation a run gets on one env: one per checkpoint of
+    ``checkpoints`` (``[evaluate] checkpoints``), else ``evaluate`` as it is."""
+    base = dict(evaluate or {})
+    return [{**base, "checkpoint": c} for c in checkpoints] or [base]
+
+
 def evaluation_is_current(run_dir: Path, env_id: str, evaluate: dict[str, Any] | None = None) -> bool:
-    """Whether ``eval/ENV_ID/`` is a whole evaluation, with the sweep's ``evaluate`` options,
+    """Whether ``eval/ENV_ID/`` (``eval-last/ENV_ID/`` when ``evaluate`` says
+    ``checkpoint = "last"``) is a whole evaluation, with the sweep's ``evaluate`` options,
     of the checkpoint the run has now.
 
     summary.json is an evaluation's last file: without it the folder is not a whole
@@ -550,7 +571,8 @@ def evaluation_is_current(run_dir: Path, env_id: str, evaluate: dict[str, Any] |
     and its old summary must not pass for the new one's; nor may a summary of other
     settings (``checkpoint``, ``episodes``, ``seed``, ``greedy``) than the file's now.
     """
-    path = run_dir / "eval" / env_id / "summary.json"
+    wanted = _evaluation_settings(evaluate)
+    path = runs.evaluation_dir(run_dir, env_id, wanted["checkpoint"]) / runs.SUMMARY_FILE
     try:
         summary = json.loads(path.read_text())
     except (OSError, ValueError):
@@ -561,7 +583,7 @@ def evaluation_is_current(run_dir: Path, env_id: str, evaluate: dict[str, Any] |
         return True  # a summary that does not say what it evaluated is taken as it is
     # the wanted checkpoint is a valid name (the file's options are checked when it loads),
     # so a summary that passes this names one of the run's checkpoints
-    if any(summary.get(key, value) != value for key, value in _evaluation_settings(evaluate).items()):
+    if any(summary.get(key, value) != value for key, value in wanted.items()):
         return False
     return checkpoint_epoch(run_dir, summary["checkpoint"]) == summary["checkpoint_epoch"]
 
@@ -574,8 +596,9 @@ def _evaluation_settings(evaluate: dict[str, Any] | None) -> dict[str, Any]:
     return {key: (evaluate or {}).get(key, defaults[key].default) for key in _SUMMARY_SETTINGS}
 
 
-def run_state(run_dir: Path, epochs: int, eval_envs: Sequence[str], evaluate: dict[str, Any] | None = None) -> str:
-    """What a rerun does with a run folder.
+def run_state(run_dir: Path, epochs: int, eval_envs: Sequence[str], evaluate: dict[str, Any] | None = None,
+              checkpoints: Sequence[str] = ()) -> str:
+    """What a rerun does with a run folder (``checkpoints``: as :func:`evaluation_options`).
 
     Returns:
         ``failed`` (a ``failed.json`` is there), ``done`` (all epochs and every
@@ -589,7 +612,8 @@ def run_state(run_dir: Path, epochs: int, eval_envs: Sequence[str], evaluate: di
     # the trainer appends the epoch's row before it writes last.pt: a run stopped
     # in between has every row but must still redo its last epoch
     if progress_epochs(run_dir) >= epochs and checkpoint_epoch(run_dir) >= epochs:
-        if all(evaluation_is_current(run_dir, e, evaluate) for e in eval_envs):
+        if all(evaluation_is_current(run_dir, e, options) for e in eval_envs
+               for options in evaluation_options(evaluate, checkpoints)):
             return "done"
         return "evaluate"
     if (run_dir / "config.json").exists():
@@ -666,6 +690,7 @@ class RunPlan:
             saved config before it is resumed or skipped).
         evaluate: :func:`imanet_sumo.evaluate.evaluate` keywords, None for no evaluation.
         eval_envs: env ids to evaluate on.
+        eval_checkpoints: the checkpoints evaluated on each (:func:`evaluation_options`).
         threads: CPU threads the run may use (OMP/MKL/torch).
         train_workers, eval_workers: the SUMO worker processes its training and its
             evaluation start beside their own process (B, where a SUMO env runs its B
@@ -683,6 +708,7 @@ class RunPlan:
     evaluate: dict[str, Any] | None
     eval_envs: tuple[str, ...]
     threads: int
+    eval_checkpoints: tuple[str, ...] = ()
     train_workers: int = 0
     eval_workers: int = 0
     retry_failed: bool = False
@@ -907,14 +933,14 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None)
             name, run_dir = plan.run.name, plan.run_dir
             try:
                 check_run_folder(run_dir, plan.run, plan.train)
-                state = run_state(run_dir, plan.epochs, plan.eval_envs, plan.evaluate)
+                state = run_state(run_dir, plan.epochs, plan.eval_envs, plan.evaluate, plan.eval_checkpoints)
                 if state == "failed":
                     if not plan.retry_failed:
                         outcomes[name] = RunOutcome(name, "skipped-failed", error=_failure_message(run_dir),
                                                     action="failed")
                         continue
                     (run_dir / "failed.json").unlink()
-                    state = run_state(run_dir, plan.epochs, plan.eval_envs, plan.evaluate)
+                    state = run_state(run_dir, plan.epochs, plan.eval_envs, plan.evaluate, plan.eval_checkpoints)
             except (ValueError, OSError, RuntimeError) as err:
                 # a folder we must not touch, a disk error: the sweep reports it and goes on
                 outcomes[name] = RunOutcome(name, "failed", time.monotonic() - start, str(err))
@@ -1014,14 +1040,17 @@ def _log_base(plans: Sequence[RunPlan], what: str) -> Path:
 
 
 def _evaluate(plan: RunPlan, stop, start: float, action: str) -> RunOutcome:
-    """Evaluate a trained run on each of its eval envs (those without an evaluation of its checkpoint now)."""
+    """Evaluate a trained run on each of its eval envs, of each of its checkpoints (those
+    without an evaluation of that checkpoint now)."""
     run_dir, name = plan.run_dir, plan.run.name
-    for eval_env in plan.eval_envs:
-        if evaluation_is_current(run_dir, eval_env, plan.evaluate):
+    for eval_env, options in ((e, o) for e in plan.eval_envs
+                              for o in evaluation_options(plan.evaluate, plan.eval_checkpoints)):
+        if evaluation_is_current(run_dir, eval_env, options):
             continue
-        call = Call("evaluate", (run_dir,), (plan.run.seed,), eval_env, options=dict(plan.evaluate or {}))
-        rc, tail = _run_process(call, _log_base([plan], f"evaluate-{eval_env}"), plan.threads, plan.job, stop)
-        if rc != 0 or not evaluation_is_current(run_dir, eval_env, plan.evaluate):
+        call = Call("evaluate", (run_dir,), (plan.run.seed,), eval_env, options=options)
+        what = f"evaluate-{eval_env}" + ("-last" if options.get("checkpoint") == "last" else "")
+        rc, tail = _run_process(call, _log_base([plan], what), plan.threads, plan.job, stop)
+        if rc != 0 or not evaluation_is_current(run_dir, eval_env, options):
             msg = f"{_exit_message(f'evaluate on {eval_env}', rc)}" + ("" if rc else " without summary.json")
             _record_failure(run_dir, call, rc, tail, msg)
             return RunOutcome(name, "failed", time.monotonic() - start, msg, action)
@@ -1294,7 +1323,7 @@ def plan_runs(
         RunPlan(
             run=run, run_dir=out / run.name, log_dir=out / "logs", epochs=sweep.epochs,
             train=dict(sweep.train), evaluate=None if sweep.evaluate is None else dict(sweep.evaluate),
-            eval_envs=sweep.eval_envs_of(run), threads=threads,
+            eval_envs=sweep.eval_envs_of(run), eval_checkpoints=sweep.eval_checkpoints, threads=threads,
             train_workers=workers[0], eval_workers=workers[1], retry_failed=retry_failed, job=job,
         )
         for run in sweep.runs()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import struct
 import subprocess
 import sys
@@ -47,9 +48,10 @@ def make_run(root: Path, name: str, env_id: str, agent: str, seed: int, rows, ov
     return run
 
 
-def write_eval(run: Path, env_id: str, episodes, events=None) -> Path:
-    """eval/<env_id>/episodes.csv from (success, steps, avg_reward, collisions) rows, plus collisions.csv."""
-    folder = run / "eval" / env_id
+def write_eval(run: Path, env_id: str, episodes, events=None, eval_dir: str = "eval") -> Path:
+    """eval/<env_id>/episodes.csv from (success, steps, avg_reward, collisions) rows, plus collisions.csv
+    (``eval_dir="eval-last"``: an evaluation of the last checkpoint)."""
+    folder = run / eval_dir / env_id
     folder.mkdir(parents=True)
     lines = [EPISODE_HEADER] + [f"{i},{100 + i},{s},{st},{st / 2},{r},{c}" for i, (s, st, r, c) in enumerate(episodes)]
     (folder / "episodes.csv").write_text("\n".join(lines) + "\n")
@@ -601,6 +603,20 @@ def test_export_of_a_run_without_sumo_evaluations_is_an_error_not_an_empty_file(
     assert not (tmp_path / "c.csv").exists()
 
 
+def test_collisions_of_the_last_checkpoint_are_read_and_exported_apart(tmp_path):
+    run = make_run(tmp_path / "runs", "r", "sumo-junction-easy", "nc", 0, [(1.0, 20, -1.0)])
+    write_eval(run, "sumo-junction-easy", [(1, 20, -1.0, 1)], events=EVENTS[:1])
+    with pytest.raises(ValueError, match="no SUMO evaluation of its last checkpoint.*--checkpoint last"):
+        col.export_collisions(run, tmp_path / "c.csv", checkpoint="last")
+    write_eval(run, "sumo-junction-easy", [(0, 20, -1.0, len(EVENTS))], events=EVENTS, eval_dir="eval-last")
+    assert len(col.load_collisions(run)) == 1 and len(col.load_collisions(run, checkpoint="last")) == len(EVENTS) > 1
+    col.export_collisions(run, tmp_path / "best.csv")
+    col.export_collisions(run, tmp_path / "last.csv", checkpoint="last")
+    assert len(pd.read_csv(tmp_path / "best.csv")) == 1 and len(pd.read_csv(tmp_path / "last.csv")) == len(EVENTS)
+    with pytest.raises(ValueError, match="checkpoint='first'"):
+        col.load_conflicts(run, checkpoint="first")
+
+
 def test_load_collisions_empty_and_truncated_files(tmp_path):
     a = make_run(tmp_path, "a", "sumo-junction-easy", "nc", 0, [(1.0, 20, -1.0)])
     b = make_run(tmp_path, "b", "sumo-junction-easy", "nc", 1, [(1.0, 20, -1.0)])
@@ -869,3 +885,39 @@ def test_report_shows_paired_differences_and_the_curves_numbers(tmp_path):
     build_report([root], tmp_path / "again")  # the same files, byte for byte
     for name in ("paired.csv", "figures/curves_predator-prey-small.csv", "index.md"):
         assert (out / name).read_bytes() == (tmp_path / "again" / name).read_bytes(), name
+
+
+def test_report_sets_the_last_checkpoint_beside_the_best(tmp_path):
+    """eval-last/ holds each run's last checkpoint's evaluation: the report compares it with the
+    best's run by run, pairs the agents on it too, and no table mixes the two."""
+    root = tmp_path / "runs"
+    # success of (best, last) per seed, 4 episodes each: CommNet collapses on seed 0
+    cells = {"commnet": ((1.0, 0.0), (1.0, 1.0)), "imanet": ((1.0, 1.0), (0.0, 0.5))}
+    for agent, seeds in cells.items():
+        for seed, (best, last) in enumerate(seeds):
+            run = make_run(root, f"{agent}{seed}", "predator-prey-small", agent, seed, [(0.1, 20, 0.0), (0.5, 9, 1.0)])
+            write_eval(run, "predator-prey-small", [(1, 9, 1.0, 0) if i < 4 * best else (0, 20, 0.0, 0) for i in range(4)])
+            write_eval(run, "predator-prey-small", [(1, 9, 1.0, 0) if i < 4 * last else (0, 20, 0.0, 0) for i in range(4)],
+                       eval_dir="eval-last")
+    assert len(load_episodes(root)) == 16 and load_episodes(root)["success"].mean() == pytest.approx(0.75)
+    assert load_episodes(root, checkpoint="last")["success"].mean() == pytest.approx(0.625)
+    with pytest.raises(ValueError, match="checkpoint='latest': must be one of best, last"):
+        load_episodes(root, checkpoint="latest")
+    out = tmp_path / "report"
+    text = build_report([root], out).read_text()
+    table = pd.read_csv(out / "checkpoints.csv").set_index("agent")
+    assert table.loc["commnet", ["best", "last", "last_minus_best", "last_below", "runs"]].tolist() == \
+        pytest.approx([100.0, 50.0, -50.0, 1, 2])
+    assert table.loc["commnet", "last_std"] == pytest.approx(np.std([0, 100], ddof=1))
+    assert table.loc["imanet", ["best", "last", "last_minus_best", "last_below"]].tolist() == pytest.approx([50, 75, 25, 0])
+    assert "## Best and last checkpoint" in text and "| -50.0 ± 70.7 | 1 of 2 |" in text
+    pairs = pd.read_csv(out / "paired.csv").set_index("basis")
+    assert pairs.loc["eval", "per_seed"] == "+0.0, -100.0"  # IMANet - CommNet, best checkpoints
+    assert pairs.loc["eval-last", "per_seed"] == "+100.0, -50.0"  # the same seeds, last checkpoints
+    final = pd.read_csv(out / "final.csv")  # the per-run table and the paper tables stay the best's
+    assert set(final["basis"]) == {"eval"} and final["success"].mean() == pytest.approx(0.75)
+    for run in root.iterdir():  # evaluations of the best only: no section, and the old file goes
+        shutil.rmtree(run / "eval-last")
+    text = build_report([root], out).read_text()
+    assert not (out / "checkpoints.csv").exists() and "Best and last" not in text
+    assert set(pd.read_csv(out / "paired.csv")["basis"]) == {"eval"}

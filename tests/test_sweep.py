@@ -405,6 +405,10 @@ BAD = [  # (text replaced in TINY, replacement, what the error must say)
      "[train] no_normalize_advantages: write normalize_advantages = false"),
     ("batch_size = 40", "batch_size = 40\nscale_scores = true", "[train] scale_scores: agent 'nc' has no such"),
     ("episodes = 6", "episods = 6", "[evaluate] unknown option 'episods'"),
+    ("episodes = 6", "episodes = 6\ncheckpoints = ['best', 'worst']",
+     "evaluate.checkpoints: unknown evaluate.checkpoint 'worst'; allowed: best, last"),
+    ("episodes = 6", "episodes = 6\ncheckpoints = ['last']\ncheckpoint = 'last'",
+     "[evaluate] has checkpoint and checkpoints: give one"),
     ('out = "OUT"', "", "missing key 'out'"),
     ("seeds = [0, 1]", 'seeds = [0, 1]\norder = "agents"', "order = 'agents': must be one of 'envs', 'seeds'"),
 ]
@@ -464,9 +468,13 @@ def test_run_state_follows_the_checkpoint(tmp_path):
     (run_dir / "eval" / "grid-junction-easy" / "summary.json").write_text("{}")
     assert sw.run_state(run_dir, 3, ("grid-junction-easy",)) == "done"  # it does not say what it evaluated
     summary = run_dir / "eval" / "grid-junction-easy" / "summary.json"
+    last_summary = run_dir / "eval-last" / "grid-junction-easy" / "summary.json"  # the last's own folder
     env, last = ("grid-junction-easy",), {"checkpoint": "last"}
-    summary.write_text(json.dumps({"checkpoint": "last", "checkpoint_epoch": 3, "episodes": 100}))
+    assert sw.run_state(run_dir, 3, env, last) == "evaluate"  # eval/ holds no evaluation of the last
+    last_summary.parent.mkdir(parents=True)
+    last_summary.write_text(json.dumps({"checkpoint": "last", "checkpoint_epoch": 3, "episodes": 100}))
     assert sw.run_state(run_dir, 3, env, last) == "done"
+    summary.write_text(json.dumps({"checkpoint": "last", "checkpoint_epoch": 3, "episodes": 100}))
     assert sw.run_state(run_dir, 3, env) == "evaluate"  # the sweep evaluates the best checkpoint, not the last
     assert sw.run_state(run_dir, 3, env, {**last, "episodes": 50}) == "evaluate"  # other settings
     runs.append_progress(run_dir, {"epoch": 4, "success": 0.0, "steps": 1.0, "reward": 0.0})
@@ -476,6 +484,11 @@ def test_run_state_follows_the_checkpoint(tmp_path):
     assert sw.run_state(run_dir, 4, env) == "evaluate"  # no best.pt
     runs.save_checkpoint(run_dir, "best", {"epoch": 2})
     assert sw.run_state(run_dir, 4, env) == "done"  # the best is still epoch 2's
+    both = ("best", "last")  # [evaluate] checkpoints: done only when each has its evaluation now
+    assert sw.run_state(run_dir, 4, env, None, both) == "evaluate"  # the last's is of epoch 3
+    last_summary.write_text(json.dumps({"checkpoint": "last", "checkpoint_epoch": 4}))
+    assert sw.run_state(run_dir, 4, env, None, both) == "done"
+    assert sw.run_state(run_dir, 4, env, None, ("last",)) == "done"
     for text in (json.dumps({"checkpoint": "nonsense", "checkpoint_epoch": 2}), "{trunc", "null", "[]"):
         summary.write_text(text)
         assert sw.run_state(run_dir, 4, env) == "evaluate", text
@@ -501,7 +514,7 @@ def test_a_run_trained_on_before_its_evaluation_is_evaluated_again(tmp_path):
     one = sw.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 1"), "one.toml"))
     two = sw.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 2"), "two.toml"))
     run_dir = one.out / "predator-prey-small/nc/seed-0"
-    summary = run_dir / "eval" / "predator-prey-small" / "summary.json"
+    summary = run_dir / "eval-last" / "predator-prey-small" / "summary.json"
     assert [r.status for r in sw.run_sweep(one, workers=1, progress=False).outcomes] == ["done"]
     assert json.loads(summary.read_text())["checkpoint_epoch"] == 1
     resume(run_dir, epochs=2, progress=False)  # the training half of the raised sweep
@@ -514,6 +527,32 @@ def test_a_run_trained_on_before_its_evaluation_is_evaluated_again(tmp_path):
         "episodes = 3", "episodes = 4"), "more.toml"))  # the file's evaluation changed: evaluated again
     sw.run_sweep(more, workers=1, progress=False)
     assert json.loads(summary.read_text())["episodes"] == 4
+
+
+def test_a_sweep_evaluates_the_best_and_the_last_checkpoint_each_in_its_folder(tmp_path):
+    from imanet_sumo.train import resume
+
+    text = NC_THREE_SEEDS.replace("seeds = [0, 1, 2]", "seeds = [0]").replace(
+        "episodes = 6", 'episodes = 3\ncheckpoints = ["best", "last"]')
+    spec = sw.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 2")))
+    assert spec.eval_checkpoints == ("best", "last") and "checkpoint" not in spec.evaluate
+    run_dir = spec.out / "predator-prey-small/nc/seed-0"
+    assert [r.status for r in sw.run_sweep(spec, workers=1, progress=False).outcomes] == ["done"]
+    summaries = {c: run_dir / d / "predator-prey-small" / "summary.json" for c, d in (("best", "eval"), ("last", "eval-last"))}
+    for which, path in summaries.items():
+        summary = json.loads(path.read_text())
+        assert summary["checkpoint"] == which and summary["episodes"] == 3
+        assert summary["checkpoint_epoch"] == sw.checkpoint_epoch(run_dir, which)
+    assert json.loads(summaries["last"].read_text())["checkpoint_epoch"] == 2
+    assert (spec.out / "logs" / "predator-prey-small/nc/seed-0.evaluate-predator-prey-small-last.stdout").is_file()
+    before = summaries["best"].read_bytes()
+    resume(run_dir, epochs=3, progress=False)  # trained on: the last checkpoint moved, the best may not have
+    raised = sw.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 3"), "raised.toml"))
+    sw.run_sweep(raised, workers=1, progress=False)
+    assert json.loads(summaries["last"].read_text())["checkpoint_epoch"] == 3
+    if sw.checkpoint_epoch(run_dir, "best") == json.loads(before)["checkpoint_epoch"]:
+        assert summaries["best"].read_bytes() == before  # still current: not evaluated again
+    assert sw.run_state(run_dir, 3, ("predator-prey-small",), raised.evaluate, raised.eval_checkpoints) == "done"
 
 
 def test_a_folder_of_another_run_is_never_touched(tmp_path):

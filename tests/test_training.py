@@ -176,6 +176,20 @@ def test_evaluate_writes_episodes_and_summary(trained_imanet):
         assert data["attention"].shape == (7, 40, 8, 8)
 
 
+def test_the_last_checkpoint_is_evaluated_in_its_own_folder(trained_imanet, capsys):
+    from imanet_sumo.cli import main
+
+    best = evaluate(trained_imanet, episodes=3, seed=5, num_envs=3, save_attention=False)
+    last = evaluate(trained_imanet, episodes=4, seed=5, num_envs=2, checkpoint="last", save_attention=False)
+    folders = {c: trained_imanet / d / "predator-prey-normal" for c, d in (("best", "eval"), ("last", "eval-last"))}
+    for which, summary, n in (("best", best, 3), ("last", last, 4)):  # the last did not replace the best
+        written = json.loads((folders[which] / "summary.json").read_text())
+        assert written["checkpoint"] == which and written["episodes"] == n and written["metrics"] == summary["metrics"]
+    assert main(["evaluate", str(trained_imanet), "--checkpoint", "last", "--episodes", "2", "--no-attention"]) == 0
+    assert f"written to {folders['last']}/" in capsys.readouterr().out
+    assert json.loads((folders["best"] / "summary.json").read_text())["episodes"] == 3
+
+
 def test_greedy_episodes_do_not_depend_on_batch_size(trained_imanet):
     a = evaluate(trained_imanet, episodes=6, seed=2, greedy=True, num_envs=2)
     b = evaluate(trained_imanet, episodes=6, seed=2, greedy=True, num_envs=6)

@@ -13,7 +13,8 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "evaluate",
         help="evaluate a trained run: episodes.csv, summary.json and a printed summary",
-        description="Play episodes with the policy of RUN_DIR and write RUN_DIR/eval/ENV_ID/: "
+        description="Play episodes with the policy of RUN_DIR and write RUN_DIR/eval/ENV_ID/ "
+        "(RUN_DIR/eval-last/ENV_ID/ with --checkpoint last, so both can be kept): "
         "episodes.csv (one row per episode), summary.json (mean and std), collisions.csv where "
         "the env reports collision events, attention.npz for IMANet. Another env id with the "
         "same observation size is allowed (grid policy on a SUMO junction).",
@@ -25,7 +26,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--greedy", action="store_true", help="take the most likely action instead of sampling")
     p.add_argument("--no-greedy-replay", action="store_true", help="with sampled actions, do not also replay the "
                    "same episodes greedily (episodes_greedy.csv, summary.json's greedy_metrics)")
-    p.add_argument("--checkpoint", choices=CHECKPOINTS, default="best", help="which weights (default: best)")
+    p.add_argument("--checkpoint", choices=CHECKPOINTS, default="best", help="which weights: best (the epoch with the highest training "
+                   "success) or last (where training ended); default: best")
     p.add_argument("--num-envs", type=int, default=50, help="envs stepped together (default: 50)")
     p.add_argument("--no-attention", action="store_true", help="do not write attention.npz")
     p.add_argument("--collisions", metavar="FILE", help="also write this evaluation's collision events to FILE "
@@ -38,6 +40,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from imanet_sumo.evaluate import evaluate
+    from imanet_sumo.runs import evaluation_dir
 
     if args.collisions and Path(args.collisions).suffix not in (".csv", ".parquet"):
         raise ValueError(f"--collisions {args.collisions!r}: the file must end in .csv or .parquet")
@@ -58,13 +61,14 @@ def run(args: argparse.Namespace) -> int:
         greedy = pd.DataFrame(summary["greedy_metrics"]).T[["mean", "std"]]
         table[["greedy mean", "greedy std"]] = greedy[["mean", "std"]]
     print(table.to_string(float_format=lambda v: f"{v:.4f}"))
-    print(f"written to {Path(args.run_dir) / 'eval' / summary.get('folder', summary['env_id'])}/")
+    folder = evaluation_dir(args.run_dir, summary.get("folder", summary["env_id"]), args.checkpoint)
+    print(f"written to {folder}/")
     if args.collisions:
         from analysis.collisions import COLLISIONS_FILE, export_collisions
 
-        if not (Path(args.run_dir) / "eval" / summary["env_id"] / COLLISIONS_FILE).is_file():
+        if not (folder / COLLISIONS_FILE).is_file():
             print(f"no collision event in this evaluation: {args.collisions} not written")
         else:
-            written = export_collisions(args.run_dir, args.collisions, summary["env_id"])
+            written = export_collisions(args.run_dir, args.collisions, folder.name, checkpoint=args.checkpoint)
             print("collision events (and SSM conflicts) written: " + ", ".join(map(str, written)))
     return 0

@@ -11,7 +11,8 @@ def add_parser(subparsers) -> None:
         help="write the paper tables, learning curves, collision and attention figures of runs",
         description="Read every run folder under RUNS (run folders or folders holding them) and "
         "write into --out: the paper's Tables 1, 3, 4, 5 (markdown, CSV, LaTeX) beside the paper's "
-        "numbers, paired differences by seed between agents, learning curves per env (figures and "
+        "numbers, paired differences by seed between agents, the best checkpoint against the last "
+        "(where runs were evaluated with --checkpoint last too), learning curves per env (figures and "
         "their numbers as CSV), evaluation summaries, collision statistics and maps, "
         "IMANet attention figures, and an index.md that shows them. Broken or half-written run "
         "folders are reported and skipped.",
