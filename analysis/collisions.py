@@ -52,7 +52,7 @@ import pandas as pd
 
 from analysis._io import new_figure, save_figure, write_table
 from analysis.runs import (NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, _prepend, _run_columns,
-                           eval_dir_name, evaluated_net_file, read_runs, split_env_id)
+                           eval_dir_name, evaluated_net_file, misfiled_evaluation, read_runs, split_env_id)
 
 COLLISIONS_FILE = "collisions.csv"
 CONFLICTS_FILE = "conflicts.csv"
@@ -131,6 +131,10 @@ def _load_tables(paths, file_name: str, reader, empty, checkpoint: str = "best")
     for info in read_runs(paths):
         for path in sorted((info.path / eval_dir).glob(f"*/{file_name}")):
             eval_env = path.parent.name
+            misfiled = misfiled_evaluation(path.parent, checkpoint)
+            if misfiled:
+                warnings.warn(f"skipping {str(path)!r}: {misfiled}", BrokenRunWarning, stacklevel=2)
+                continue
             try:
                 events = reader(path)
             except ValueError as err:

@@ -11,7 +11,7 @@ trainer settings (the run's ``train`` column of :mod:`analysis.runs`: every
 ``config["train"]`` key that makes an experiment, epochs included, apart from
 the reward of :data:`RECIPE_KEYS`), one basis of their final value (evaluation
 or progress, :func:`analysis.tables.final_metrics`; an evaluation on the run's
-own training env) and one number of epochs trained. So a pair differs in its
+own training env; the report adds ``eval-last``, the last checkpoint's evaluation) and one number of epochs trained. So a pair differs in its
 agent, its model options (an ablation such as ``attention=uniform``) or its
 reward, and in nothing else the trainer did. The reward counts with the agent:
 CommNet's own recipe is the team mean, the others' individual rewards, and

@@ -42,7 +42,7 @@ from analysis._io import write_table, write_text
 from analysis.curves import _check_smooth, learning_curve_table, line_label, plot_learning_curves
 from analysis.paired import paired_differences
 from analysis.runs import (EVAL_DIR, NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, evaluated_net_file,
-                           load_episodes, load_runs, short_overrides, split_env_id)
+                           load_episodes, load_runs, misfiled_evaluation, short_overrides, split_env_id)
 from analysis.tables import _check_k, display_name, final_metrics, paper_tables
 
 #: The basis of a final value from an evaluation of the last checkpoint (``eval-last/``).
@@ -266,7 +266,9 @@ def build_report(
         summary = summary.assign(run=summary["run"].map(labels),
                                  agent=summary["agent"].map(display_name))
         write_table(summary, out / "evaluation.csv")
-        md += ["## Evaluation", "", "Mean per evaluation episode, by run and evaluation env.", "",
+        md += ["## Evaluation", "", "Mean per evaluation episode, by run and evaluation env "
+               "(the best checkpoint's evaluations, `eval/`; this section and the collision and attention "
+               "ones below are all of the best checkpoint).", "",
                markdown_table(summary), "File: [evaluation.csv](evaluation.csv).", ""]
         over = evaluation_over_seeds(episodes, greedy)
         over["agent"] = over["agent"].map(display_name)
@@ -379,7 +381,8 @@ def _checkpoints_section(final: pd.DataFrame, final_last: pd.DataFrame, out: Pat
     })
     return ["## Best and last checkpoint", "",
             "Success (%) of each run's best checkpoint (the epoch of highest training success) and of its "
-            "last (where training ended), on the same evaluation episodes, over the runs evaluated of both. "
+            "last (where training ended), over the runs evaluated of both (the same episodes where one "
+            "evaluation setting made both, as a sweep's `checkpoints = [\"best\", \"last\"]` does). "
             "The best is a maximum over many noisy epochs, so it reads high, and it hides a collapse after "
             "it; the last shows what training holds at its end.", "",
             markdown_table(shown), "File: [checkpoints.csv](checkpoints.csv).", ""]
@@ -388,7 +391,8 @@ def _checkpoints_section(final: pd.DataFrame, final_last: pd.DataFrame, out: Pat
 def _collision_section(episodes, labels, out: Path, net_files) -> list[str]:
     md: list[str] = []
     for run, label in labels.items():
-        for folder in sorted(p for p in (Path(run) / EVAL_DIR).glob("*") if p.is_dir()):
+        for folder in sorted(p for p in (Path(run) / EVAL_DIR).glob("*")
+                             if p.is_dir() and not misfiled_evaluation(p, "best")):  # the best checkpoint's
             eval_env, path = folder.name, folder / col.COLLISIONS_FILE
             if path.is_file():
                 try:
@@ -464,7 +468,8 @@ def _conflicts_part(folder: Path, label: str, eval_env: str, eps, out: Path, rel
 def _attention_section(labels, out: Path) -> list[str]:
     md: list[str] = []
     for run, label in labels.items():
-        for path in sorted((Path(run) / EVAL_DIR).glob(f"*/{att.ATTENTION_FILE}")):
+        for path in sorted(p for p in (Path(run) / EVAL_DIR).glob(f"*/{att.ATTENTION_FILE}")
+                           if not misfiled_evaluation(p.parent, "best")):
             eval_env = path.parent.name
             try:
                 data = att.flatten_attention(att.load_attention(path))

@@ -215,6 +215,21 @@ def evaluated_net_file(folder: Path) -> str | None:
     return net if isinstance(net, str) and net else None
 
 
+def misfiled_evaluation(folder: Path, checkpoint: str) -> str | None:
+    """Why an evaluation folder under ``eval_dir_name(checkpoint)`` is not of that checkpoint
+    (its ``summary.json`` names another: before ``eval-last/`` existed, ``--checkpoint last``
+    wrote to ``eval/``), or None where it is, or where the summary does not say."""
+    try:
+        named = json.loads((Path(folder) / "summary.json").read_text()).get("checkpoint")
+    except (OSError, ValueError, AttributeError):
+        return None
+    if named in EVAL_DIRS and named != checkpoint:
+        return (f"{eval_dir_name(checkpoint)}/{Path(folder).name}/ holds an evaluation of the {named} checkpoint "
+                f"(summary.json), not of the {checkpoint}; evaluate again to file it under "
+                f"{eval_dir_name(named)}/")
+    return None
+
+
 def _run_columns(info: RunInfo) -> dict[str, Any]:
     family, level, scenario = split_env_id(info.env_id)
     if family == NETWORK_FAMILY and scenario is None and info.overrides.get("net_file"):
@@ -370,6 +385,10 @@ def load_episodes(paths, actions: str = "sampled", checkpoint: str = "best") -> 
         name = EPISODES_FILE if actions == "sampled" else GREEDY_EPISODES_FILE
         for folder in sorted((info.path / eval_dir).glob(f"*/{name}")):
             eval_env = folder.parent.name
+            misfiled = misfiled_evaluation(folder.parent, checkpoint)
+            if misfiled:  # never count one checkpoint's episodes as the other's
+                _warn(info.path, misfiled)
+                continue
             try:
                 episodes = read_csv_checked(folder, REQUIRED_EPISODES)
             except ValueError as err:

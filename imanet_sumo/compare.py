@@ -277,7 +277,7 @@ def compare(
     from analysis import load_episodes
     from analysis.report import evaluation_matrix
 
-    episodes_frame = load_episodes([str(p) for p in run_dirs])
+    episodes_frame = load_episodes([str(p) for p in run_dirs], checkpoint=checkpoint)  # the checkpoint compared
     episodes_frame = episodes_frame[episodes_frame["eval_env"].isin(env_ids)]
     return {
         "side_by_side": side_by_side,

@@ -20,7 +20,8 @@ A sweep file names what to cross and how to train::
     [evaluate]         # optional: evaluate each run after training
     episodes = 100     # keywords of imanet_sumo.evaluate.evaluate, plus
     envs = ["grid-junction-easy"]   # the env ids to evaluate on (default: the run's)
-    checkpoints = ["best", "last"]  # each checkpoint's own evaluation (default: checkpoint's)
+    checkpoints = ["best", "last"]  # evaluate both, each in its own folder (default: the one
+                                    # `checkpoint` names, best)
 
     [quick]            # what --quick changes, for a smoke run
     seeds = [0]
@@ -342,7 +343,11 @@ def load_sweep(
         merged.update({k: v for k, v in extra.items() if k not in ("train", "evaluate", "out")})
         merged["train"] = {**data["train"], **extra.get("train", {})}
         if "evaluate" in extra:
-            merged["evaluate"] = {**data.get("evaluate", {}), **extra["evaluate"]}
+            base = dict(data.get("evaluate", {}))
+            for one, other in (("checkpoint", "checkpoints"), ("checkpoints", "checkpoint")):
+                if one in extra["evaluate"]:  # [quick]'s choice of checkpoints replaces the file's
+                    base.pop(other, None)
+            merged["evaluate"] = {**base, **extra["evaluate"]}
         merged["out"] = extra.get("out", f"{data['out']}-quick" if isinstance(data["out"], str) else data["out"])
         data = merged
 
@@ -1048,10 +1053,11 @@ def _evaluate(plan: RunPlan, stop, start: float, action: str) -> RunOutcome:
         if evaluation_is_current(run_dir, eval_env, options):
             continue
         call = Call("evaluate", (run_dir,), (plan.run.seed,), eval_env, options=options)
-        what = f"evaluate-{eval_env}" + ("-last" if options.get("checkpoint") == "last" else "")
-        rc, tail = _run_process(call, _log_base([plan], what), plan.threads, plan.job, stop)
+        log_name = f"evaluate-{eval_env}" + ("-last" if options.get("checkpoint") == "last" else "")
+        rc, tail = _run_process(call, _log_base([plan], log_name), plan.threads, plan.job, stop)
         if rc != 0 or not evaluation_is_current(run_dir, eval_env, options):
-            msg = f"{_exit_message(f'evaluate on {eval_env}', rc)}" + ("" if rc else " without summary.json")
+            what = f"evaluate on {eval_env}" + (f" ({options['checkpoint']} checkpoint)" if plan.eval_checkpoints else "")
+            msg = f"{_exit_message(what, rc)}" + ("" if rc else " without summary.json")
             _record_failure(run_dir, call, rc, tail, msg)
             return RunOutcome(name, "failed", time.monotonic() - start, msg, action)
     return RunOutcome(name, "done", time.monotonic() - start, action=action)

@@ -603,6 +603,17 @@ def test_export_of_a_run_without_sumo_evaluations_is_an_error_not_an_empty_file(
     assert not (tmp_path / "c.csv").exists()
 
 
+def test_an_evaluation_filed_under_the_other_checkpoint_is_skipped_not_counted(tmp_path):
+    """Before eval-last/ existed, --checkpoint last wrote to eval/: summary.json tells."""
+    run = make_run(tmp_path / "runs", "r", "predator-prey-small", "nc", 0, [(0.5, 20, -1.0)])
+    folder = write_eval(run, "predator-prey-small", [(1, 9, 1.0, 0)])
+    (folder / "summary.json").write_text(json.dumps({"checkpoint": "last", "checkpoint_epoch": 1}))
+    with pytest.warns(BrokenRunWarning, match="holds an evaluation of the last checkpoint.*under eval-last/"):
+        assert load_episodes(run).empty
+    (folder / "summary.json").write_text(json.dumps({"checkpoint": "best", "checkpoint_epoch": 1}))
+    assert len(load_episodes(run)) == 1
+
+
 def test_collisions_of_the_last_checkpoint_are_read_and_exported_apart(tmp_path):
     run = make_run(tmp_path / "runs", "r", "sumo-junction-easy", "nc", 0, [(1.0, 20, -1.0)])
     write_eval(run, "sumo-junction-easy", [(1, 20, -1.0, 1)], events=EVENTS[:1])
@@ -615,6 +626,10 @@ def test_collisions_of_the_last_checkpoint_are_read_and_exported_apart(tmp_path)
     assert len(pd.read_csv(tmp_path / "best.csv")) == 1 and len(pd.read_csv(tmp_path / "last.csv")) == len(EVENTS)
     with pytest.raises(ValueError, match="checkpoint='first'"):
         col.load_conflicts(run, checkpoint="first")
+    from imanet_sumo.cli import main
+
+    assert main(["export-collisions", str(run), "--out", str(tmp_path / "cli.csv"), "--checkpoint", "last"]) == 0
+    assert len(pd.read_csv(tmp_path / "cli.csv")) == len(EVENTS)
 
 
 def test_load_collisions_empty_and_truncated_files(tmp_path):

@@ -12,6 +12,7 @@ import csv
 import dataclasses
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -529,7 +530,7 @@ def test_a_run_trained_on_before_its_evaluation_is_evaluated_again(tmp_path):
     assert json.loads(summary.read_text())["episodes"] == 4
 
 
-def test_a_sweep_evaluates_the_best_and_the_last_checkpoint_each_in_its_folder(tmp_path):
+def test_a_sweep_evaluates_the_best_and_the_last_checkpoint_each_in_its_folder(tmp_path, capsys):
     from imanet_sumo.train import resume
 
     text = NC_THREE_SEEDS.replace("seeds = [0, 1, 2]", "seeds = [0]").replace(
@@ -553,6 +554,14 @@ def test_a_sweep_evaluates_the_best_and_the_last_checkpoint_each_in_its_folder(t
     if sw.checkpoint_epoch(run_dir, "best") == json.loads(before)["checkpoint_epoch"]:
         assert summaries["best"].read_bytes() == before  # still current: not evaluated again
     assert sw.run_state(run_dir, 3, ("predator-prey-small",), raised.evaluate, raised.eval_checkpoints) == "done"
+    from imanet_sumo.cli import main
+
+    shutil.rmtree(run_dir / "eval-last")  # the dry run sees the missing evaluation of the last checkpoint
+    assert main(["sweep", str(tmp_path / "raised.toml"), "--dry-run"]) == 0
+    assert "evaluate predator-prey-small/nc/seed-0" in " ".join(capsys.readouterr().out.split())
+    quick = sw.load_sweep(write_sweep(tmp_path, text + '[quick]\nevaluate = { checkpoint = "last" }\n', "quick.toml"),
+                          quick=True)  # [quick]'s checkpoint replaces the file's checkpoints
+    assert quick.eval_checkpoints == () and quick.evaluate["checkpoint"] == "last"
 
 
 def test_a_folder_of_another_run_is_never_touched(tmp_path):

@@ -15,7 +15,7 @@ def add_parser(subparsers) -> None:
         "completed and mean travel steps side by side; how SUMO's collisions and the grid-rule "
         "(same cell) collisions on SUMO positions agree; and the train env x eval env success "
         "matrix. A run trained with obs_speed is not played on the grid (no speeds there). The "
-        "evaluations are also kept in each run's eval/ folder.",
+        "evaluations are also kept in each run's eval/ folder (eval-last/ with --checkpoint last).",
     )
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders trained on a junction env")
     p.add_argument("--level", default="easy", choices=("easy", "medium", "hard"), help="junction level (default: easy)")

@@ -21,14 +21,18 @@ def add_parser(subparsers) -> None:
     p.add_argument("--env", dest="eval_env", metavar="ENV_ID", help="only this evaluation env (default: all)")
     p.add_argument("--stats", metavar="DIR", default=None,
                    help="also write the aggregates (per episode, junction, route pair and step) of "
-                   "collisions and conflicts to DIR/<env>/")
+                   "collisions and conflicts to DIR/<env>/ (give each checkpoint its own DIR)")
+    p.add_argument("--checkpoint", choices=("best", "last"), default="best",
+                   help="the evaluations of the best checkpoint (eval/, the default) or of the last "
+                   "(eval-last/, 'imanet-sumo evaluate --checkpoint last')")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from analysis.collisions import export_collisions
 
-    written = export_collisions(args.run_dir, args.out, eval_env=args.eval_env, stats_dir=args.stats)
+    written = export_collisions(args.run_dir, args.out, eval_env=args.eval_env, stats_dir=args.stats,
+                                checkpoint=args.checkpoint)
     print(f"collision events written: {written[0]}")
     if len(written) > 1 and written[1].name.startswith(written[0].stem + "_conflicts"):
         print(f"SSM conflicts written: {written[1]}")

@@ -65,7 +65,7 @@ def _dry_run(spec, args) -> int:
         print("  the seeds of each env x overrides x agent cell train in one process, stacked")
     for run in runs:
         run_dir = spec.out / run.name
-        state = sw.run_state(run_dir, spec.epochs, spec.eval_envs_of(run), spec.evaluate)
+        state = sw.run_state(run_dir, spec.epochs, spec.eval_envs_of(run), spec.evaluate, spec.eval_checkpoints)
         if state == "failed" and args.retry_failed:
             state = "retry"
         print(f"  {state:8s} {run.name}")
