@@ -52,7 +52,7 @@ import pandas as pd
 
 from analysis._io import new_figure, save_figure, write_table
 from analysis.runs import (NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, _prepend, _run_columns,
-                           eval_dir_name, evaluated_net_file, misfiled_evaluation, read_runs, split_env_id)
+                           eval_dir_name, evaluated_net_file, evaluation_folders, read_runs, split_env_id)
 
 COLLISIONS_FILE = "collisions.csv"
 CONFLICTS_FILE = "conflicts.csv"
@@ -126,15 +126,11 @@ def normalise_events(events: pd.DataFrame) -> pd.DataFrame:
 def _load_tables(paths, file_name: str, reader, empty, checkpoint: str = "best") -> pd.DataFrame:
     """Every ``eval/*/<file_name>`` (``eval-last/`` for the last checkpoint) of the runs at
     ``paths``, read by ``reader``, with the run columns."""
-    eval_dir = eval_dir_name(checkpoint)
+    eval_dir_name(checkpoint)  # a bad name fails before anything is read
     frames = []
     for info in read_runs(paths):
-        for path in sorted((info.path / eval_dir).glob(f"*/{file_name}")):
+        for path in (folder / file_name for folder in evaluation_folders(info.path, checkpoint, file_name)):
             eval_env = path.parent.name
-            misfiled = misfiled_evaluation(path.parent, checkpoint)
-            if misfiled:
-                warnings.warn(f"skipping {str(path)!r}: {misfiled}", BrokenRunWarning, stacklevel=2)
-                continue
             try:
                 events = reader(path)
             except ValueError as err:

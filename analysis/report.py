@@ -41,8 +41,8 @@ from analysis import collisions as col
 from analysis._io import write_table, write_text
 from analysis.curves import _check_smooth, learning_curve_table, line_label, plot_learning_curves
 from analysis.paired import paired_differences
-from analysis.runs import (EVAL_DIR, NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, evaluated_net_file,
-                           load_episodes, load_runs, misfiled_evaluation, short_overrides, split_env_id)
+from analysis.runs import (NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, evaluated_net_file,
+                           evaluation_folders, load_episodes, load_runs, short_overrides, split_env_id)
 from analysis.tables import _check_k, display_name, final_metrics, paper_tables
 
 #: The basis of a final value from an evaluation of the last checkpoint (``eval-last/``).
@@ -295,6 +295,11 @@ def build_report(
     return write_text(out / "index.md", "\n".join(md))
 
 
+def _mean_std(mean: float, std: float, signed: bool = False) -> str:
+    """``91.3 ± 2.4`` (``+3.2 ± 3.4`` signed), one decimal, without the spread where there is none."""
+    return f"{mean:{'+' if signed else ''}.1f}" + ("" if pd.isna(std) else f" ± {std:.1f}")
+
+
 def _paired_section(final: pd.DataFrame, out: Path) -> list[str]:
     # success in percentage points, as the tables show it
     scaled = final.assign(success_pct=100 * pd.to_numeric(final["success"], errors="coerce"))
@@ -309,7 +314,7 @@ def _paired_section(final: pd.DataFrame, out: Path) -> list[str]:
         "A - B": [f"{line_label(a, sa)} - {line_label(b, sb)}" for a, sa, b, sb in
                   zip(pairs["a_agent"], pairs["a_setting"], pairs["b_agent"], pairs["b_setting"])],
         "seeds": pairs["seeds"],
-        "difference": [f"{m:+.1f}" + ("" if pd.isna(d) else f" ± {d:.1f}") for m, d in zip(pairs["mean"], pairs["std"])],
+        "difference": [_mean_std(m, d, signed=True) for m, d in zip(pairs["mean"], pairs["std"])],
         "per seed": pairs["per_seed"],
         "A ahead, behind": [f"{a}, {b} of {n}" for a, b, n in zip(pairs["ahead"], pairs["behind"], pairs["n_seeds"])],
     })
@@ -366,16 +371,12 @@ def _checkpoints_section(final: pd.DataFrame, final_last: pd.DataFrame, out: Pat
         (out / "checkpoints.csv").unlink(missing_ok=True)  # a sweep rewrites its report folder in place
         return []
     write_table(table, out / "checkpoints.csv")
-
-    def pm(mean, std) -> str:
-        return f"{mean:.1f}" + ("" if pd.isna(std) else f" ± {std:.1f}")
-
     shown = pd.DataFrame({
         "env_id": table["env_id"], "overrides": table["overrides"].map(short_overrides), "epochs": table["epochs"],
         "agent": [line_label(a, st) for a, st in zip(table["agent"], table["setting"])], "runs": table["runs"],
-        "best": [pm(m, d) for m, d in zip(table["best"], table["best_std"])],
-        "last": [pm(m, d) for m, d in zip(table["last"], table["last_std"])],
-        "last - best": [f"{m:+.1f}" + ("" if pd.isna(d) else f" ± {d:.1f}")
+        "best": [_mean_std(m, d) for m, d in zip(table["best"], table["best_std"])],
+        "last": [_mean_std(m, d) for m, d in zip(table["last"], table["last_std"])],
+        "last - best": [_mean_std(m, d, signed=True)
                         for m, d in zip(table["last_minus_best"], table["last_minus_best_std"])],
         "last below best": [f"{b} of {n}" for b, n in zip(table["last_below"], table["runs"])],
     })
@@ -391,8 +392,7 @@ def _checkpoints_section(final: pd.DataFrame, final_last: pd.DataFrame, out: Pat
 def _collision_section(episodes, labels, out: Path, net_files) -> list[str]:
     md: list[str] = []
     for run, label in labels.items():
-        for folder in sorted(p for p in (Path(run) / EVAL_DIR).glob("*")
-                             if p.is_dir() and not misfiled_evaluation(p, "best")):  # the best checkpoint's
+        for folder in evaluation_folders(run, "best", warn=False):  # load_collisions has warned of the others
             eval_env, path = folder.name, folder / col.COLLISIONS_FILE
             if path.is_file():
                 try:
@@ -468,8 +468,7 @@ def _conflicts_part(folder: Path, label: str, eval_env: str, eps, out: Path, rel
 def _attention_section(labels, out: Path) -> list[str]:
     md: list[str] = []
     for run, label in labels.items():
-        for path in sorted(p for p in (Path(run) / EVAL_DIR).glob(f"*/{att.ATTENTION_FILE}")
-                           if not misfiled_evaluation(p.parent, "best")):
+        for path in (f / att.ATTENTION_FILE for f in evaluation_folders(run, "best", att.ATTENTION_FILE, warn=False)):
             eval_env = path.parent.name
             try:
                 data = att.flatten_attention(att.load_attention(path))

@@ -230,6 +230,25 @@ def misfiled_evaluation(folder: Path, checkpoint: str) -> str | None:
     return None
 
 
+def evaluation_folders(run: Path, checkpoint: str = "best", holding: str | None = None,
+                       warn: bool = True) -> list[Path]:
+    """The evaluation folders of one checkpoint of a run (``RUN/eval/*`` or ``RUN/eval-last/*``),
+    sorted, that hold the file ``holding`` where one is named; a folder holding the other
+    checkpoint's evaluation (:func:`misfiled_evaluation`) is left out, with a
+    :class:`BrokenRunWarning` unless ``warn`` is false (a caller after a loader that warned)."""
+    folders = []
+    for folder in sorted(p for p in (Path(run) / eval_dir_name(checkpoint)).glob("*") if p.is_dir()):
+        if holding is not None and not (folder / holding).is_file():
+            continue
+        misfiled = misfiled_evaluation(folder, checkpoint)
+        if misfiled:  # never count one checkpoint's episodes as the other's
+            if warn:
+                _warn(Path(run), misfiled)
+            continue
+        folders.append(folder)
+    return folders
+
+
 def _run_columns(info: RunInfo) -> dict[str, Any]:
     family, level, scenario = split_env_id(info.env_id)
     if family == NETWORK_FAMILY and scenario is None and info.overrides.get("net_file"):
@@ -383,14 +402,10 @@ def load_episodes(paths, actions: str = "sampled", checkpoint: str = "best") -> 
     frames = []
     for info in read_runs(paths):
         name = EPISODES_FILE if actions == "sampled" else GREEDY_EPISODES_FILE
-        for folder in sorted((info.path / eval_dir).glob(f"*/{name}")):
-            eval_env = folder.parent.name
-            misfiled = misfiled_evaluation(folder.parent, checkpoint)
-            if misfiled:  # never count one checkpoint's episodes as the other's
-                _warn(info.path, misfiled)
-                continue
+        for folder in evaluation_folders(info.path, checkpoint, name):
+            eval_env = folder.name
             try:
-                episodes = read_csv_checked(folder, REQUIRED_EPISODES)
+                episodes = read_csv_checked(folder / name, REQUIRED_EPISODES)
             except ValueError as err:
                 _warn(info.path, f"{eval_dir}/{eval_env}/{err}")
                 continue

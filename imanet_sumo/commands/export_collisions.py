@@ -22,7 +22,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--stats", metavar="DIR", default=None,
                    help="also write the aggregates (per episode, junction, route pair and step) of "
                    "collisions and conflicts to DIR/<env>/ (give each checkpoint its own DIR)")
-    p.add_argument("--checkpoint", choices=("best", "last"), default="best",
+    from imanet_sumo.runs import EVAL_DIRS
+
+    p.add_argument("--checkpoint", choices=tuple(EVAL_DIRS), default="best",
                    help="the evaluations of the best checkpoint (eval/, the default) or of the last "
                    "(eval-last/, 'imanet-sumo evaluate --checkpoint last')")
     p.set_defaults(func=run)
