@@ -52,7 +52,7 @@ import pandas as pd
 
 from analysis._io import new_figure, save_figure, write_table
 from analysis.runs import (NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, _prepend, _run_columns,
-                           eval_dir_name, evaluated_net_file, evaluation_folders, read_runs, split_env_id)
+                           eval_dir_name, evaluated_net_file, evaluation_folders, read_runs, runs_at, split_env_id)
 
 COLLISIONS_FILE = "collisions.csv"
 CONFLICTS_FILE = "conflicts.csv"
@@ -128,7 +128,7 @@ def _load_tables(paths, file_name: str, reader, empty, checkpoint: str = "best")
     ``paths``, read by ``reader``, with the run columns."""
     eval_dir_name(checkpoint)  # a bad name fails before anything is read
     frames = []
-    for info in read_runs(paths):
+    for info in runs_at(paths):
         for path in (folder / file_name for folder in evaluation_folders(info.path, checkpoint, file_name)):
             eval_env = path.parent.name
             try:

@@ -42,7 +42,7 @@ from analysis._io import write_table, write_text
 from analysis.curves import _check_smooth, learning_curve_table, line_label, plot_learning_curves
 from analysis.paired import paired_differences
 from analysis.runs import (NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, evaluated_net_file,
-                           evaluation_folders, load_episodes, load_runs, short_overrides, split_env_id)
+                           evaluation_folders, load_episodes, load_runs, read_runs, short_overrides, split_env_id)
 from analysis.tables import _check_k, display_name, final_metrics, paper_tables
 
 #: The basis of a final value from an evaluation of the last checkpoint (``eval-last/``).
@@ -203,13 +203,14 @@ def build_report(
     out = Path(out_dir)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", BrokenRunWarning)
-        runs = load_runs(run_paths)
-        episodes = load_episodes(run_paths)
-        greedy = load_episodes(run_paths, actions="greedy")
-        last = load_episodes(run_paths, checkpoint="last")
-        events = col.load_collisions(run_paths)
+        infos = read_runs(run_paths)  # once: every loader reads the same runs
+        runs = load_runs(infos)
+        episodes = load_episodes(infos)
+        greedy = load_episodes(infos, actions="greedy")
+        last = load_episodes(infos, checkpoint="last")
+        events = col.load_collisions(infos)
     skipped: list[str] = []
-    for w in caught:  # each loader meets the same broken run: pass each on once, list it in the index
+    for w in caught:  # pass each warning on once, list it in the index
         if str(w.message) in skipped:
             continue
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)

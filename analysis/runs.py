@@ -345,12 +345,21 @@ def read_runs(paths) -> list[RunInfo]:
     return [replace(info, setting=label) for info, label in zip(infos, setting_labels(infos))]
 
 
+def runs_at(paths) -> list[RunInfo]:
+    """The runs at ``paths`` (:func:`read_runs`), or ``paths`` itself when it is what
+    :func:`read_runs` returned: a caller with several loaders reads the folders once
+    (and hears of a broken run once)."""
+    if isinstance(paths, list) and paths and all(isinstance(p, RunInfo) for p in paths):
+        return paths
+    return read_runs(paths)
+
+
 def load_runs(paths) -> pd.DataFrame:
     """Every run's config and ``progress.csv`` in one tidy frame.
 
     Args:
         paths: a run folder, a folder holding run folders (searched recursively),
-            or a list of those.
+            or a list of those; or the runs :func:`read_runs` returned (see :func:`runs_at`).
 
     Returns:
         One row per run and epoch: the columns of :data:`RUN_COLUMNS` (``overrides``
@@ -368,7 +377,7 @@ def load_runs(paths) -> pd.DataFrame:
         ValueError: a path that does not exist.
     """
     frames = []
-    for info in read_runs(paths):
+    for info in runs_at(paths):
         try:
             progress = read_csv_checked(info.path / PROGRESS_FILE, REQUIRED_PROGRESS)
         except ValueError as err:
@@ -400,7 +409,7 @@ def load_episodes(paths, actions: str = "sampled", checkpoint: str = "best") -> 
         raise ValueError(f"actions={actions!r}: must be sampled or greedy")
     eval_dir = eval_dir_name(checkpoint)
     frames = []
-    for info in read_runs(paths):
+    for info in runs_at(paths):
         name = EPISODES_FILE if actions == "sampled" else GREEDY_EPISODES_FILE
         for folder in evaluation_folders(info.path, checkpoint, name):
             eval_env = folder.name

@@ -21,7 +21,7 @@ from analysis.curves import curve_table, learning_curve_table, line_label, plot_
 from analysis.paired import PAIR_ORDER, paired_differences
 from imanet_sumo.agent_info import AGENT_INFO
 from analysis.report import build_report, evaluation_matrix, evaluation_summary
-from analysis.runs import BrokenRunWarning, discover_runs, load_episodes, load_runs, split_env_id
+from analysis.runs import BrokenRunWarning, discover_runs, load_episodes, load_runs, read_runs, runs_at, split_env_id
 from analysis.tables import TABLES, final_metrics, paper_table, paper_tables
 
 PROGRESS_HEADER = "epoch,env_steps,episodes,success,steps,reward,collisions,entropy,policy_loss,value_loss,wall_time"
@@ -193,6 +193,27 @@ def test_load_episodes_names_train_and_eval_env(pp_runs):
     assert set(sumo["train_env"]) == {"predator-prey-small"}
     assert set(sumo["eval_family"]) == {"sumo-junction"} and set(sumo["eval_level"]) == {"easy"}
     assert sumo["collisions"].tolist() == [2, 0]
+
+
+def test_loaders_take_the_runs_read_once(pp_runs):
+    """A caller with several loaders reads the folders once: given read_runs' list, the loaders
+    read no config again (so a broken run is warned of once) and answer as from the folders."""
+    write_eval(pp_runs / "s0", "predator-prey-small", [(1, 4, 0.5, 0)])
+    (pp_runs / "broken").mkdir()
+    (pp_runs / "broken" / "config.json").write_text("{")
+    with pytest.warns(BrokenRunWarning, match="'.*broken'"):
+        infos = read_runs(pp_runs)
+    assert runs_at(infos) is infos
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BrokenRunWarning)  # the broken config is not read again
+        runs, eps = load_runs(infos), load_episodes(infos)
+        events = col.load_collisions(infos)
+    with pytest.warns(BrokenRunWarning):
+        pd.testing.assert_frame_equal(runs, load_runs(pp_runs))
+    with pytest.warns(BrokenRunWarning):
+        pd.testing.assert_frame_equal(eps, load_episodes(pp_runs))
+    assert len(eps) == 1 and events.empty
+    assert runs_at([]) == []  # an empty list is no runs, not a list of runs to trust
 
 
 def test_evaluation_matrix_train_by_eval_env(pp_runs):
