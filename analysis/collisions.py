@@ -148,7 +148,7 @@ def _load_tables(paths, file_name: str, reader, empty, checkpoint: str = "best")
 
 def load_collisions(paths, checkpoint: str = "best") -> pd.DataFrame:
     """Every collision event in ``eval/*/collisions.csv`` of the runs at ``paths``
-    (``eval-last/*/`` with ``checkpoint="last"``).
+    (``eval-last/*/`` with ``checkpoint="last"``; ``paths`` as :func:`analysis.runs.load_runs` takes them).
 
     Returns:
         The run columns of :func:`analysis.runs.load_runs`, ``train_env``,
@@ -359,7 +359,7 @@ def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, e
     suffix = Path(out_file).suffix
     if suffix not in (".csv", ".parquet"):
         raise ValueError(f"out file {str(out_file)!r}: extension {suffix!r}, must be .csv or .parquet")
-    events, conflicts = load_collisions(run_dir, checkpoint), load_conflicts(run_dir, checkpoint)
+    events, conflicts = load_collisions(infos, checkpoint), load_conflicts(infos, checkpoint)
     if eval_env is not None:
         events = events[events["eval_env"] == eval_env]
         conflicts = conflicts[conflicts["eval_env"] == eval_env]

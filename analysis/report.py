@@ -42,7 +42,7 @@ from analysis._io import write_table, write_text
 from analysis.curves import _check_smooth, learning_curve_table, line_label, plot_learning_curves
 from analysis.paired import paired_differences
 from analysis.runs import (NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, evaluated_net_file,
-                           evaluation_folders, load_episodes, load_runs, read_runs, short_overrides, split_env_id)
+                           evaluation_folders, load_episodes, load_runs, runs_at, short_overrides, split_env_id)
 from analysis.tables import _check_k, display_name, final_metrics, paper_tables
 
 #: The basis of a final value from an evaluation of the last checkpoint (``eval-last/``).
@@ -188,8 +188,8 @@ def build_report(
     """Write the report of the runs at ``run_paths`` into ``out_dir``; return ``index.md``.
 
     Args:
-        run_paths: run folders or folders holding them (see
-            :func:`analysis.runs.load_runs`).
+        run_paths: run folders or folders holding them, or the runs
+            :func:`analysis.runs.read_runs` returned (see :func:`analysis.runs.load_runs`).
         out_dir: the report folder (created; files in it are replaced).
         k: last epochs averaged for a run's final value when it has no evaluation.
         smooth: rolling window of the learning curves, in epochs.
@@ -203,14 +203,14 @@ def build_report(
     out = Path(out_dir)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", BrokenRunWarning)
-        infos = read_runs(run_paths)  # once: every loader reads the same runs
+        infos = runs_at(run_paths)  # once: every loader reads the same runs
         runs = load_runs(infos)
         episodes = load_episodes(infos)
         greedy = load_episodes(infos, actions="greedy")
         last = load_episodes(infos, checkpoint="last")
         events = col.load_collisions(infos)
     skipped: list[str] = []
-    for w in caught:  # pass each warning on once, list it in the index
+    for w in caught:  # a misfiled evaluation meets several loaders: pass each skip on once, list it in the index
         if str(w.message) in skipped:
             continue
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)

@@ -2,8 +2,8 @@
 
 A run folder holds ``config.json`` and ``progress.csv`` (one row per epoch), and
 after evaluation ``eval/<env_id>/episodes.csv`` (``eval-last/`` for the last checkpoint). :func:`load_runs` and
-:func:`load_episodes` accept run folders or any folder above them, find the runs
-recursively, and skip (with a warning naming the folder and the reason) every run
+:func:`load_episodes` accept run folders or any folder above them (or the runs
+:func:`read_runs` returned, see :func:`runs_at`), find the runs recursively, and skip (with a warning naming the folder and the reason) every run
 that is broken or half-written, so that one crashed run never stops a report.
 
 Every frame carries a run's ``setting``: runs of one agent and env trained with
@@ -346,11 +346,18 @@ def read_runs(paths) -> list[RunInfo]:
 
 
 def runs_at(paths) -> list[RunInfo]:
-    """The runs at ``paths`` (:func:`read_runs`), or ``paths`` itself when it is what
-    :func:`read_runs` returned: a caller with several loaders reads the folders once
-    (and hears of a broken run once)."""
-    if isinstance(paths, list) and paths and all(isinstance(p, RunInfo) for p in paths):
-        return paths
+    """The runs at ``paths`` (:func:`read_runs`), or, when ``paths`` is a list of
+    :class:`RunInfo` (what :func:`read_runs` returned), those runs without reading a file:
+    a caller with several loaders reads the folders once, and hears of a broken run once.
+    Their ``setting`` is worked out again over the list given, by the module's rule.
+
+    Raises:
+        ValueError: a list mixing runs and paths.
+    """
+    if isinstance(paths, (list, tuple)) and any(isinstance(p, RunInfo) for p in paths):
+        if not all(isinstance(p, RunInfo) for p in paths):
+            raise ValueError("run paths: a list of runs read (RunInfo) and paths mixed; give one or the other")
+        return [replace(info, setting=label) for info, label in zip(paths, setting_labels(list(paths)))]
     return read_runs(paths)
 
 
@@ -391,7 +398,8 @@ def load_runs(paths) -> pd.DataFrame:
 
 
 def load_episodes(paths, actions: str = "sampled", checkpoint: str = "best") -> pd.DataFrame:
-    """Every evaluation episode (``eval/<env_id>/episodes.csv``) of the runs at ``paths``.
+    """Every evaluation episode (``eval/<env_id>/episodes.csv``) of the runs at ``paths``
+    (what :func:`load_runs` takes).
 
     ``actions="greedy"`` reads the greedy replays of the same episodes instead
     (``episodes_greedy.csv``, where an evaluation has one); ``checkpoint="last"``

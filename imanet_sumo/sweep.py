@@ -1460,11 +1460,11 @@ def install_stop_handlers(stop: threading.Event) -> Callable[[], None]:
 
 def final_frame(run_dirs: Sequence[Path]):
     """One row per finished run (final success, steps, reward), from :mod:`analysis`."""
-    from analysis.runs import load_episodes, load_runs
+    from analysis.runs import load_episodes, load_runs, read_runs
     from analysis.tables import final_metrics
 
-    paths = [str(p) for p in run_dirs]
-    return final_metrics(load_runs(paths), load_episodes(paths))
+    infos = read_runs([str(p) for p in run_dirs])  # once for both loaders
+    return final_metrics(load_runs(infos), load_episodes(infos))
 
 
 def aggregate(sweep: Sweep, run_dirs: Sequence[Path]) -> str:

@@ -195,15 +195,16 @@ def test_load_episodes_names_train_and_eval_env(pp_runs):
     assert sumo["collisions"].tolist() == [2, 0]
 
 
-def test_loaders_take_the_runs_read_once(pp_runs):
+def test_loaders_take_the_runs_read_once(pp_runs, tmp_path, monkeypatch):
     """A caller with several loaders reads the folders once: given read_runs' list, the loaders
     read no config again (so a broken run is warned of once) and answer as from the folders."""
+    import analysis.runs as runs_module
+
     write_eval(pp_runs / "s0", "predator-prey-small", [(1, 4, 0.5, 0)])
     (pp_runs / "broken").mkdir()
     (pp_runs / "broken" / "config.json").write_text("{")
     with pytest.warns(BrokenRunWarning, match="'.*broken'"):
         infos = read_runs(pp_runs)
-    assert runs_at(infos) is infos
     with warnings.catch_warnings():
         warnings.simplefilter("error", BrokenRunWarning)  # the broken config is not read again
         runs, eps = load_runs(infos), load_episodes(infos)
@@ -213,7 +214,21 @@ def test_loaders_take_the_runs_read_once(pp_runs):
     with pytest.warns(BrokenRunWarning):
         pd.testing.assert_frame_equal(eps, load_episodes(pp_runs))
     assert len(eps) == 1 and events.empty
-    assert runs_at([]) == []  # an empty list is no runs, not a list of runs to trust
+    # A subset is labelled over itself, as if read alone: one run's setting is always "".
+    varied = make_run(tmp_path / "v", "a", "predator-prey-small", "imanet", 0, [(0.1, 20, 0.0)], train={"lr": 0.1})
+    make_run(tmp_path / "v", "b", "predator-prey-small", "imanet", 1, [(0.1, 20, 0.0)], train={"lr": 0.2})
+    both = read_runs(tmp_path / "v")
+    assert [i.setting for i in both] == ["lr=0.1", "lr=0.2"]
+    assert [i.setting for i in runs_at(both[:1])] == [""] == [i.setting for i in read_runs(varied)]
+    with pytest.raises(ValueError, match="mixed"):
+        load_runs([both[0], str(tmp_path / "v" / "b")])
+
+    calls = []  # build_report reads each config once, whatever its loaders
+    real = runs_module.read_config
+    monkeypatch.setattr(runs_module, "read_config", lambda folder: calls.append(folder) or real(folder))
+    with pytest.warns(BrokenRunWarning):
+        build_report(pp_runs, tmp_path / "report")
+    assert len(calls) == len(discover_runs(pp_runs)) == len(set(calls))
 
 
 def test_evaluation_matrix_train_by_eval_env(pp_runs):
