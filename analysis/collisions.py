@@ -342,10 +342,13 @@ def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, e
         The files written.
 
     Raises:
-        ValueError: bad extension, a run without SUMO evaluations, or
-            ``eval_env`` not among them.
+        ValueError: bad extension, ``run_dir`` holding several runs, a run
+            without SUMO evaluations, or ``eval_env`` not among them.
     """
     infos = read_runs([run_dir])
+    if len(infos) > 1:  # the stats pair each run's events with its own episodes
+        raise ValueError(f"{str(run_dir)!r} holds {len(infos)} runs; export-collisions takes one run folder "
+                         f"(e.g. {str(infos[0].path)!r})")
     eval_dir = eval_dir_name(checkpoint)
     sumo_evals = sorted(p.name for info in infos for p in (info.path / eval_dir).glob("*")
                         if p.is_dir() and split_env_id(p.name)[0] in SUMO_FAMILIES)
@@ -368,7 +371,7 @@ def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, e
         written.append(write_table(conflicts.reset_index(drop=True), conflicts_path(out_file)))
     if stats_dir is not None:
         for env in [eval_env] if eval_env else sumo_evals:
-            folder = Path(run_dir) / eval_dir / env
+            folder = infos[0].path / eval_dir / env  # run_dir may name its config.json
             eps = pd.read_csv(folder / "episodes.csv") if (folder / "episodes.csv").is_file() else None
             for table, prefix, stats in ((events, "collisions", collision_stats),
                                          (conflicts, "conflicts", conflict_stats)):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -327,6 +328,17 @@ def test_train_evaluate_transfer_export_report(nets, tmp_path):
     assert other["folder"] == f"{ENV}@rand" and (run / "eval" / f"{ENV}@rand" / "episodes.csv").is_file()
     written = export_collisions(run, tmp_path / "events.csv")
     assert written and all(p.is_file() for p in written)
+    # Its config.json names the run too, stats and all; a folder of several runs is refused.
+    export_collisions(run, tmp_path / "again.csv", stats_dir=tmp_path / "stats")
+    by_config = export_collisions(run / "config.json", tmp_path / "again.csv", stats_dir=tmp_path / "stats-c")
+    per_step = tmp_path / "stats-c" / ENV / "collisions_per_step.csv"
+    assert per_step in by_config
+    assert per_step.read_text() == (tmp_path / "stats" / ENV / "collisions_per_step.csv").read_text()
+    for name in ("a", "b"):
+        shutil.copytree(run, tmp_path / "two" / name)
+    with pytest.raises(ValueError, match="holds 2 runs; export-collisions takes one run folder"):
+        export_collisions(tmp_path / "two", tmp_path / "none.csv")
+    assert not (tmp_path / "none.csv").exists()
     from analysis.collisions import load_conflicts
 
     conflicts = load_conflicts([run])
