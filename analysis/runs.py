@@ -1,9 +1,10 @@
 """Reading run folders (docs/CONTRACTS.md) into tidy pandas tables.
 
 A run folder holds ``config.json`` and ``progress.csv`` (one row per epoch), and
-after evaluation ``eval/<env_id>/episodes.csv`` (``eval-last/`` for the last checkpoint). :func:`load_runs` and
-:func:`load_episodes` accept run folders or any folder above them (or the runs
-:func:`read_runs` returned, see :func:`runs_at`), find the runs recursively, and skip (with a warning naming the folder and the reason) every run
+after evaluation ``eval/<env_id>/episodes.csv`` (``eval-last/`` for the last checkpoint).
+:func:`load_runs` and :func:`load_episodes` accept run folders or any folder above
+them (or the runs :func:`read_runs` returned, see :func:`runs_at`), find the runs
+recursively, and skip (with a warning naming the folder and the reason) every run
 that is broken or half-written, so that one crashed run never stops a report.
 
 Every frame carries a run's ``setting``: runs of one agent and env trained with
