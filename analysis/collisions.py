@@ -350,8 +350,8 @@ def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, e
         raise ValueError(f"{str(run_dir)!r} holds {len(infos)} runs; export-collisions takes one run folder "
                          f"(e.g. {str(infos[0].path)!r})")
     eval_dir = eval_dir_name(checkpoint)
-    sumo_evals = sorted(p.name for info in infos for p in (info.path / eval_dir).glob("*")
-                        if p.is_dir() and split_env_id(p.name)[0] in SUMO_FAMILIES)
+    sumo_evals = [p.name for info in infos for p in evaluation_folders(info.path, checkpoint, warn=False)
+                  if split_env_id(p.name)[0] in SUMO_FAMILIES]  # load_collisions warns of a misfiled one
     if not sumo_evals:
         raise ValueError(f"{str(run_dir)!r} has no SUMO evaluation of its {checkpoint} checkpoint "
                          f"({eval_dir}/sumo-*): nothing to export; run 'imanet-sumo evaluate RUN "
