@@ -179,6 +179,9 @@ class TrafficJunctionCore(BatchCore):
         self.num_envs = check_int("num_envs", num_envs, 1)
         self.n_agents = config.n_max
         self.max_steps = config.max_steps
+        # The arrival probability in force: the task's, unless training's arrival curriculum
+        # (imanet_sumo.train) lowers it for an epoch. The arrival draws do not depend on it.
+        self.p_arrive = config.p_arrive
         self.rng = CounterRNG(self.num_envs)
         self._draws: np.ndarray | None = None  # arrival draws taken ahead, [B, _DRAW_AHEAD, 2, E]
         self._draw_next = 0
@@ -310,7 +313,7 @@ class TrafficJunctionCore(BatchCore):
                 return
             env, slot, route = placed
         else:
-            want = (u[:, 0] < self.config.p_arrive) & open_envs[:, None]
+            want = (u[:, 0] < self.p_arrive) & open_envs[:, None]
             if not want.any():
                 return
             free = ~(self.alive | freed)
@@ -354,7 +357,7 @@ class TrafficJunctionCore(BatchCore):
                    freed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """:meth:`_arrive`'s choice of (env, slot, route) for the new cars, in plain
         Python: for a few envs (B = 1) cheaper than numpy's per-call overhead. None if no car arrives."""
-        p_arrive = self.config.p_arrive
+        p_arrive = self.p_arrive
         n_routes, routes = self._entry_n_routes.tolist(), self._entry_routes.tolist()
         busy = None
         env, slot, route = [], [], []

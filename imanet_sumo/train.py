@@ -13,6 +13,12 @@ rollout are derived from (run seed, epoch, update, round), and model, optimizer
 and torch RNG state are checkpointed atomically after every epoch, so a run that
 is stopped and resumed ends with the same progress.csv (apart from wall_time)
 and weights as one that never stopped. Ctrl-C loses at most the unfinished epoch.
+
+Arrival curriculum (Traffic Junction envs, ``curriculum_p_arrive``): the arrival
+probability of each epoch is a function of the epoch alone, set on the envs
+before it; the arrival draws do not depend on it, so a run at a lowered rate
+meets the same random numbers. Training success at a lower rate is that of an
+easier task, so the best checkpoint is kept only from ``curriculum_end`` on.
 """
 
 from __future__ import annotations
@@ -67,6 +73,14 @@ class TrainConfig:
     normalize_advantages: bool = field(default=True, metadata={"help": (
         "normalise advantages over the live entries of each batch (mean 0, std 1), so the entropy "
         "weight means the same on every task")})
+    curriculum_p_arrive: float = field(default=0.0, metadata={"help": (
+        "arrival curriculum (Traffic Junction envs): train at this arrival probability up to epoch "
+        "curriculum_start, raise it linearly to the env's p_arrive by epoch curriculum_end, and keep the "
+        "best checkpoint only from there on (IC3Net's published recipes ramp it over epochs 250-1250 of "
+        "2000, e.g. 0.1 to 0.3 on its easy junction); 0 turns it off")})
+    curriculum_start: int = field(default=0, metadata={"help": "last epoch at curriculum_p_arrive"})
+    curriculum_end: int = field(default=0, metadata={"help": (
+        "first epoch at the env's own p_arrive (at most epochs)")})
     threads: int = field(default=1, metadata={"help": "torch CPU threads (1 keeps runs bit-for-bit repeatable)"})
     device: str = field(default="cpu", metadata={"help": (
         "where the model runs: cpu, or cuda / cuda:N where torch sees a GPU (a run repeats bit for bit on the "
@@ -90,6 +104,43 @@ class TrainConfig:
         if not isinstance(self.normalize_advantages, bool):
             raise ValueError(f"normalize_advantages={self.normalize_advantages!r}: must be true or false")
         check_device(self.device, available=False)  # the format here; whether it exists when training starts
+        check_float("curriculum_p_arrive", self.curriculum_p_arrive, 0.0, 1.0)
+        check_int("curriculum_start", self.curriculum_start, 0)
+        check_int("curriculum_end", self.curriculum_end, 0)
+        if self.curriculum_p_arrive == 0:
+            if self.curriculum_start or self.curriculum_end:
+                raise ValueError(f"curriculum_start={self.curriculum_start}, curriculum_end={self.curriculum_end}: "
+                                 "give curriculum_p_arrive (above 0) to use an arrival curriculum")
+        elif not self.curriculum_start < self.curriculum_end <= self.epochs:
+            raise ValueError(f"curriculum_start={self.curriculum_start}, curriculum_end={self.curriculum_end}: "
+                             f"need curriculum_start < curriculum_end <= epochs ({self.epochs})")
+
+    @property
+    def curriculum(self) -> bool:
+        """Whether the arrival probability ramps up over training (``curriculum_p_arrive`` above 0)."""
+        return self.curriculum_p_arrive > 0
+
+    def arrival_probability(self, epoch: int, target: float) -> float:
+        """The arrival probability of (1-based) ``epoch`` under the curriculum, ``target`` being the
+        env's own: ``curriculum_p_arrive`` up to ``curriculum_start``, then linear to ``target`` at
+        ``curriculum_end`` and after. Without a curriculum, ``target``."""
+        if not self.curriculum or epoch >= self.curriculum_end:
+            return target
+        share = max(0, epoch - self.curriculum_start) / (self.curriculum_end - self.curriculum_start)
+        return self.curriculum_p_arrive + share * (target - self.curriculum_p_arrive)
+
+    def saved(self) -> dict[str, Any]:
+        """The fields as a run's config.json keeps them: the curriculum's only where it is on,
+        so a run without one has the config of a run trained before the option existed."""
+        out = asdict(self)
+        if not self.curriculum:
+            for name in CURRICULUM_FIELDS:
+                del out[name]
+        return out
+
+
+#: TrainConfig fields of the arrival curriculum (absent from a config.json where it is off).
+CURRICULUM_FIELDS = ("curriculum_p_arrive", "curriculum_start", "curriculum_end")
 
 
 def check_device(device: Any, available: bool = True) -> torch.device:
@@ -555,7 +606,11 @@ def train_runs(
     agent_class(agent)
     spec = env_spec(env_id)
     overrides = spec.resolved(overrides)
-    max_steps = spec.config(**overrides).max_steps
+    task = spec.config(**overrides)
+    max_steps = task.max_steps
+    if config.curriculum and not hasattr(task, "p_arrive"):
+        raise ValueError(f"curriculum_p_arrive={config.curriculum_p_arrive}: {env_id} has no arrival probability "
+                         "(p_arrive) to ramp; the arrival curriculum is for the Traffic Junction envs")
     if len({d.resolve() for d in run_dirs}) != len(run_dirs):
         raise ValueError("two seeds would train into one run folder")
     check_device(config.device)  # before anything is written
@@ -582,7 +637,7 @@ def _train_new_group(
             model = build_agent(agent, env.obs_dim, env.n_actions, **model_options)
             members.append(_Member(run_dir, {
                 "env_id": env_id, "agent": agent, "seed": seed, "overrides": overrides,
-                "train": {**asdict(config), "reward_mode": resolve_reward_mode(config.reward_mode, agent),
+                "train": {**config.saved(), "reward_mode": resolve_reward_mode(config.reward_mode, agent),
                           "num_envs": batch},
                 "model": model.model_config(), "obs_dim": env.obs_dim, "n_agents": env.n_agents,
                 "n_actions": env.n_actions, "package_version": _package_version(),
@@ -822,6 +877,8 @@ def _run_group(
             episodes: list[list[dict]] = [[] for _ in members]
             stats: list[list[dict]] = [[] for _ in members]
             steps = [0] * len(members)
+            if config.curriculum:
+                env.p_arrive = config.arrival_probability(epoch + 1, env.config.p_arrive)
             try:
                 for update in range(config.updates_per_epoch):
                     batches = collect_batches(model, env, config, seeds, [epoch] * len(members), update)
@@ -863,7 +920,8 @@ def _run_group(
                 member.model_state = member_state(model, k)
                 member.optimizer_state = member_optimizer_state(optimizer, model, k)
                 score = (row["success"], row["reward"])
-                if member.best is None or score > tuple(member.best):
+                at_full_rate = epoch + 1 >= config.curriculum_end  # an easier epoch's success is no best
+                if at_full_rate and (member.best is None or score > tuple(member.best)):
                     member.best = score
                     runs.save_checkpoint(run_dir, "best", {"epoch": epoch + 1, "model": member.model_state,
                                                            "score": member.best})

@@ -582,6 +582,11 @@ def test_a_folder_of_another_run_is_never_touched(tmp_path):
     outcome = sw.execute_run(plan)
     assert outcome.status == "failed" and "trained with batch_size=500, the sweep file now says 40" in outcome.error
     assert sorted(p.name for p in run_dir.iterdir()) == ["config.json"]
+    # a config.json without the curriculum's keys was trained without one
+    (run_dir / "config.json").write_text(json.dumps({**other_settings, "train": {"batch_size": 40}}))
+    sw.check_run_folder(run_dir, run, {"batch_size": 40, "curriculum_p_arrive": 0.0})
+    with pytest.raises(ValueError, match="trained with curriculum_p_arrive=0.0, the sweep file now says 0.02"):
+        sw.check_run_folder(run_dir, run, {"batch_size": 40, "curriculum_p_arrive": 0.02})
 
 
 @pytest.mark.parametrize("name", ["paper-predator-prey", "paper-density", "paper-traffic-junction"])

@@ -581,3 +581,62 @@ def test_training_leaves_torchs_global_random_state_alone(tmp_path):
     build_agent("ic3net", runs.load_config(tmp_path / "r")["obs_dim"], 5)
     assert torch.equal(after_training, torch.get_rng_state())
     assert torch.equal(runs.load_checkpoint(tmp_path / "r", "last")["torch_rng"], after_training)
+
+
+def test_arrival_curriculum_ramps_the_arrivals_and_keeps_no_easier_best(tmp_path):
+    ramp = TrainConfig(epochs=4, updates_per_epoch=1, batch_size=40, curriculum_p_arrive=0.05,
+                       curriculum_start=1, curriculum_end=3)
+    # epoch 1 at 0.05, epoch 2 halfway to the env's 0.25, epochs 3-4 at 0.25
+    assert [ramp.arrival_probability(e, 0.25) for e in (1, 2, 3, 4)] == pytest.approx([0.05, 0.15, 0.25, 0.25])
+    assert TrainConfig().arrival_probability(1, 0.25) == 0.25
+    ramped = train("grid-junction-easy", "imanet", seed=2, out=tmp_path / "ramp", config=ramp, progress=False)
+    plain = train("grid-junction-easy", "imanet", seed=2, out=tmp_path / "plain",
+                  config=TrainConfig(epochs=4, updates_per_epoch=1, batch_size=40), progress=False)
+    saved = runs.load_config(ramped)["train"]
+    assert (saved["curriculum_p_arrive"], saved["curriculum_start"], saved["curriculum_end"]) == (0.05, 1, 3)
+    # without a curriculum, config.json is that of a run trained before the option existed
+    assert not {"curriculum_p_arrive", "curriculum_start", "curriculum_end"} & set(runs.load_config(plain)["train"])
+    # fewer cars on the road in epoch 1: fewer collisions, and a smaller waiting penalty
+    first_ramped, first_plain = runs.read_progress(ramped)[0], runs.read_progress(plain)[0]
+    assert float(first_ramped["collisions"]) < float(first_plain["collisions"])
+    assert float(first_ramped["reward"]) > float(first_plain["reward"])
+    # the best checkpoint is of an epoch at the env's own arrival probability
+    assert runs.load_checkpoint(ramped, "best")["epoch"] >= 3
+
+
+def test_a_curriculum_at_the_envs_own_rate_changes_nothing_and_resumes_exactly(tmp_path):
+    plain = train("grid-junction-easy", "nc", seed=1, out=tmp_path / "plain", config=SMALL, progress=False)
+    level = TrainConfig(epochs=4, updates_per_epoch=2, batch_size=40, curriculum_p_arrive=0.25,
+                        curriculum_start=0, curriculum_end=1)
+    same = train("grid-junction-easy", "nc", seed=1, out=tmp_path / "same", config=level, progress=False)
+    assert _progress(same) == _progress(plain)  # the arrival draws do not depend on the probability
+
+    ramp = TrainConfig(epochs=4, updates_per_epoch=2, batch_size=40, curriculum_p_arrive=0.1,
+                       curriculum_start=1, curriculum_end=4)
+    full = train("grid-junction-easy", "nc", seed=1, out=tmp_path / "full", config=ramp, progress=False)
+
+    def stop_after_two(epoch, row):
+        if epoch == 2:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        train("grid-junction-easy", "nc", seed=1, out=tmp_path / "cut", config=ramp, progress=False,
+              on_epoch=stop_after_two)
+    resume(tmp_path / "cut", progress=False)
+    assert _progress(tmp_path / "cut") == _progress(full) != _progress(plain)
+    assert _same_weights(_weights(tmp_path / "cut"), _weights(full))
+
+
+def test_bad_arrival_curriculum_is_refused_before_anything_is_written(tmp_path):
+    with pytest.raises(ValueError, match="curriculum_start=5, curriculum_end=0: give curriculum_p_arrive"):
+        TrainConfig(curriculum_start=5)
+    with pytest.raises(ValueError, match="curriculum_end=20: need curriculum_start < curriculum_end <= epochs"):
+        TrainConfig(epochs=10, curriculum_p_arrive=0.02, curriculum_start=0, curriculum_end=20)
+    with pytest.raises(ValueError, match="curriculum_start=4, curriculum_end=4"):
+        TrainConfig(epochs=10, curriculum_p_arrive=0.02, curriculum_start=4, curriculum_end=4)
+    with pytest.raises(ValueError, match="curriculum_p_arrive=2"):
+        TrainConfig(epochs=10, curriculum_p_arrive=2, curriculum_end=4)
+    ramp = TrainConfig(epochs=2, updates_per_epoch=1, batch_size=20, curriculum_p_arrive=0.1, curriculum_end=2)
+    with pytest.raises(ValueError, match="predator-prey-small has no arrival probability"):
+        train("predator-prey-small", "nc", out=tmp_path / "pp", config=ramp, progress=False)
+    assert not (tmp_path / "pp").exists()
