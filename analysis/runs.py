@@ -16,7 +16,9 @@ separately, the settings (every key of ``config["train"]`` except those of
 not the same in all runs of that agent; a run's ``setting`` is those keys with
 its own values, sorted by key, as ``"key=value"`` joined by ``", "`` (e.g.
 ``"entropy_coef=0.02, reward_mode=individual"``), and ``""`` when nothing
-varies. A key missing from an older config counts as the value None. The label
+varies. A key missing from an older config counts as the value None, except a
+model option (its agent's default) and a key of ``imanet_sumo.runs.TRAIN_OPTIONAL``
+(its off value). The label
 thus depends on the set of runs loaded together: a run alone is always ``""``.
 The ``train`` column holds all of a run's trainer settings (canonical JSON, the
 ignored keys left out), for what must be equal whatever varies
@@ -38,7 +40,7 @@ import pandas as pd
 
 from imanet_sumo.registry import SUMO_FAMILIES  # noqa: F401 - re-exported: the families that run SUMO
 from imanet_sumo.runs import (CONFIG_FILE, EPISODES_FILE, EVAL_DIR, EVAL_DIRS, FAILED_FILE,  # noqa: F401 - re-exported
-                              GREEDY_EPISODES_FILE, PROGRESS_FILE, eval_dir_name, network_name)
+                              GREEDY_EPISODES_FILE, PROGRESS_FILE, TRAIN_OPTIONAL, eval_dir_name, network_name)
 
 #: progress.csv columns a run must have to be usable (the rest are optional).
 REQUIRED_PROGRESS = ("epoch", "success", "steps", "reward")
@@ -295,7 +297,8 @@ def _prepend(frame: pd.DataFrame, cols: dict[str, Any]) -> pd.DataFrame:
 def _settings(info: RunInfo) -> dict[str, Any]:
     from imanet_sumo.agent_info import AGENT_INFO
 
-    settings = {k: v for k, v in info.train.items() if k not in SETTING_IGNORED}
+    # a trainer option a config leaves out where it is off (the curriculum) has its off value
+    settings = {k: v for k, v in {**TRAIN_OPTIONAL, **info.train}.items() if k not in SETTING_IGNORED}
     known = AGENT_INFO[info.agent].model_defaults if info.agent in AGENT_INFO else {}
     model = {**known, **info.model}  # an option the config leaves out has its default value
     settings.update({(f"model.{k}" if k in settings else k): v for k, v in model.items()})

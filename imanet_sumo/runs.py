@@ -77,6 +77,10 @@ PROGRESS_COLUMNS = (
     "entropy", "policy_loss", "value_loss", "wall_time",
 )
 CONFIG_KEYS = ("env_id", "agent", "seed", "overrides", "train", "model", "obs_dim", "n_agents", "n_actions")
+#: config.json's "train" keys that a run leaves out where they are off (the arrival curriculum,
+#: added after the first runs), with the values their absence means: so a run without a
+#: curriculum has the config of one trained before the option existed.
+TRAIN_OPTIONAL = {"curriculum_p_arrive": 0.0, "curriculum_start": 0, "curriculum_end": 0}
 
 
 def eval_dir_name(checkpoint: str) -> str:

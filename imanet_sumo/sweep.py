@@ -668,11 +668,7 @@ def check_run_folder(run_dir: Path, run: RunSpec, train: dict[str, Any] | None =
             f"{run_dir} holds another run ({found}), not {expected}; "
             "move it away or give the sweep another output folder"
         )
-    from imanet_sumo.train import CURRICULUM_FIELDS, TrainConfig
-
-    # A config.json leaves the curriculum's fields out where it is off: absent means the default.
-    saved = {**{k: getattr(TrainConfig, k) for k in CURRICULUM_FIELDS}, **config.get("model", {}),
-             **config.get("train", {})}
+    saved = {**runs.TRAIN_OPTIONAL, **config.get("model", {}), **config.get("train", {})}  # absent: off
     for key, value in (train or {}).items():
         if key == "epochs" or key not in saved or (key, value) in (("reward_mode", "auto"), ("num_envs", 0)):
             continue

@@ -134,13 +134,9 @@ class TrainConfig:
         so a run without one has the config of a run trained before the option existed."""
         out = asdict(self)
         if not self.curriculum:
-            for name in CURRICULUM_FIELDS:
+            for name in runs.TRAIN_OPTIONAL:
                 del out[name]
         return out
-
-
-#: TrainConfig fields of the arrival curriculum (absent from a config.json where it is off).
-CURRICULUM_FIELDS = ("curriculum_p_arrive", "curriculum_start", "curriculum_end")
 
 
 def check_device(device: Any, available: bool = True) -> torch.device:

@@ -367,6 +367,15 @@ def test_setting_with_a_key_missing_from_an_old_config(tmp_path):
     assert len(table.loc[table.index.str.startswith("IMANet")]) == 3  # three settings, three rows
 
 
+def test_a_curriculum_left_out_of_a_config_reads_as_off(tmp_path):
+    ramp = {"curriculum_p_arrive": 0.02, "curriculum_start": 50, "curriculum_end": 200}
+    make_run(tmp_path, "ramp", "grid-junction-hard", "imanet", 0, [(0.5, 80, -1.0)], train=ramp)
+    make_run(tmp_path, "plain", "grid-junction-hard", "imanet", 0, [(0.4, 80, -1.0)])
+    labels = load_runs(tmp_path).groupby("run_name")["setting"].first().to_dict()
+    assert labels == {"ramp": "curriculum_end=200, curriculum_p_arrive=0.02, curriculum_start=50",
+                      "plain": "curriculum_end=0, curriculum_p_arrive=0.0, curriculum_start=0"}
+
+
 def test_evaluation_matrix_keeps_runs_with_other_env_overrides_apart(tmp_path):
     """Runs of one agent and env with other env overrides (obs_speed) are other experiments."""
     for seed, obs_speed in ((0, False), (1, True), (2, False)):
