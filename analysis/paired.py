@@ -9,11 +9,11 @@ than two means ± std side by side.
 Who is paired: runs of one training env, one set of env overrides, one set of
 trainer settings (the run's ``train`` column of :mod:`analysis.runs`: every
 ``config["train"]`` key that makes an experiment, epochs included, apart from
-the reward of :data:`RECIPE_KEYS`), one basis of their final value (evaluation
+the reward and the arrival curriculum of :data:`RECIPE_KEYS`), one basis of their final value (evaluation
 or progress, :func:`analysis.tables.final_metrics`; an evaluation on the run's
 own training env; the report adds ``eval-last``, the last checkpoint's evaluation) and one number of epochs trained. So a pair differs in its
-agent, its model options (an ablation such as ``attention=uniform``) or its
-reward, and in nothing else the trainer did. The reward counts with the agent:
+agent, its model options (an ablation such as ``attention=uniform``), its
+reward or its arrival curriculum, and in nothing else the trainer did. The reward counts with the agent:
 CommNet's own recipe is the team mean, the others' individual rewards, and
 CommNet on individual rewards is a second setting of CommNet. Within that, every two (agent, setting) groups with at least ``min_seeds``
 seeds in common make a pair, over the seeds they share. A is the agent first in
@@ -30,13 +30,15 @@ import numpy as np
 import pandas as pd
 
 from analysis.tables import int_at_least
+from imanet_sumo.runs import TRAIN_OPTIONAL
 
 #: who is A in a pair: the earlier agent here (agents not listed come after, by name).
 PAIR_ORDER = ("imanet", "tarmac", "ic3net", "commnet", "nc")
 #: what pairs must share (besides a seed); "train" without RECIPE_KEYS.
 PAIR_KEYS = ("env_id", "overrides", "train", "basis", "epochs")
-#: config["train"] keys that belong to an agent's recipe, and so may differ within a pair.
-RECIPE_KEYS = ("reward_mode",)
+#: config["train"] keys that belong to an agent's recipe, and so may differ within a pair:
+#: the reward, and the arrival curriculum (a pair with and without it, the same agent or not).
+RECIPE_KEYS = ("reward_mode", *TRAIN_OPTIONAL)
 COLUMNS = ("metric", *PAIR_KEYS, "a_agent", "a_setting", "b_agent", "b_setting", "seeds", "n_seeds",
            "a_runs", "b_runs", "mean", "std", "ahead", "behind", "per_seed")
 

@@ -325,7 +325,8 @@ def _paired_section(final: pd.DataFrame, out: Path) -> list[str]:
             "runs of one training env, env overrides, trainer settings (epochs included), basis (evaluation "
             "on the training env of the best checkpoint, `eval`, or of the last, `eval-last`, or progress) and "
             "length trained: a pair differs in its agent, model "
-            "options or reward (the reward counts with the agent: CommNet's own is the team mean).", "",
+            "options, reward or arrival curriculum (the reward counts with the agent: CommNet's own is the "
+            "team mean).", "",
             markdown_table(shown), "File: [paired.csv](paired.csv).", ""]
 
 
@@ -334,7 +335,8 @@ def checkpoint_comparison(final: pd.DataFrame, final_last: pd.DataFrame) -> pd.D
     evaluated of both on their own env (``final_metrics`` rows of basis ``eval`` and
     :data:`LAST_BASIS`), in percent.
 
-    The best checkpoint is the epoch of highest training success, a maximum over many
+    The best checkpoint is the epoch of highest training success (with an arrival
+    curriculum, among the epochs at the env's own rate), a maximum over many
     noisy estimates, so its evaluation is biased upward, and it hides a policy that
     collapsed after it; the last checkpoint is where training ended.
 

@@ -291,6 +291,20 @@ def save_checkpoint(run_dir: str | os.PathLike, which: str, payload: dict[str, A
     atomic_write_bytes(checkpoint_path(run_dir, which), buf.getvalue())
 
 
+def _why_missing(run_dir: str | os.PathLike, which: str) -> str:
+    """Why a run has no checkpoint ``which``: no epoch done yet, or (with an arrival
+    curriculum) none yet at the env's own arrival probability, which the best needs."""
+    if which == "best" and checkpoint_path(run_dir, "last").is_file():
+        try:
+            end = int(load_config(run_dir)["train"].get("curriculum_end", 0))
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            end = 0
+        if end:
+            return (f"with its arrival curriculum the best checkpoint is kept only from epoch {end} on, "
+                    "which the run has not reached; use --checkpoint last")
+    return "the run has not finished an epoch yet"
+
+
 def load_checkpoint(run_dir: str | os.PathLike, which: str = "last") -> dict[str, Any]:
     """Load checkpoint ``which``: tensors and plain data only, never code.
 
@@ -308,7 +322,7 @@ def load_checkpoint(run_dir: str | os.PathLike, which: str = "last") -> dict[str
 
     path = checkpoint_path(run_dir, which)
     if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint {str(path)!r}: the run has not finished an epoch yet")
+        raise FileNotFoundError(f"no checkpoint {str(path)!r}: {_why_missing(run_dir, which)}")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except (RuntimeError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile, ValueError, AttributeError,

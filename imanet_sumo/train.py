@@ -74,10 +74,11 @@ class TrainConfig:
         "normalise advantages over the live entries of each batch (mean 0, std 1), so the entropy "
         "weight means the same on every task")})
     curriculum_p_arrive: float = field(default=0.0, metadata={"help": (
-        "arrival curriculum (Traffic Junction envs): train at this arrival probability up to epoch "
-        "curriculum_start, raise it linearly to the env's p_arrive by epoch curriculum_end, and keep the "
-        "best checkpoint only from there on (IC3Net's published recipes ramp it over epochs 250-1250 of "
-        "2000, e.g. 0.1 to 0.3 on its easy junction); 0 turns it off")})
+        "arrival curriculum (Traffic Junction envs, grid and SUMO, and sumo-intersection): train at this "
+        "arrival probability (below the env's p_arrive) up to epoch curriculum_start, raise it linearly to "
+        "the env's p_arrive by epoch curriculum_end, and keep the best checkpoint only from there on "
+        "(IC3Net's published recipes ramp it, in steps of 0.01, over epochs 250-1250 of 2000, e.g. 0.02 to "
+        "0.05 on its hard junction); 0 turns it off")})
     curriculum_start: int = field(default=0, metadata={"help": "last epoch at curriculum_p_arrive"})
     curriculum_end: int = field(default=0, metadata={"help": (
         "first epoch at the env's own p_arrive (at most epochs)")})
@@ -111,6 +112,9 @@ class TrainConfig:
             if self.curriculum_start or self.curriculum_end:
                 raise ValueError(f"curriculum_start={self.curriculum_start}, curriculum_end={self.curriculum_end}: "
                                  "give curriculum_p_arrive (above 0) to use an arrival curriculum")
+        elif not self.curriculum_end:
+            raise ValueError(f"curriculum_p_arrive={self.curriculum_p_arrive}: give curriculum_end too, the first "
+                             "epoch at the env's own p_arrive")
         elif not self.curriculum_start < self.curriculum_end <= self.epochs:
             raise ValueError(f"curriculum_start={self.curriculum_start}, curriculum_end={self.curriculum_end}: "
                              f"need curriculum_start < curriculum_end <= epochs ({self.epochs})")
@@ -607,6 +611,9 @@ def train_runs(
     if config.curriculum and not hasattr(task, "p_arrive"):
         raise ValueError(f"curriculum_p_arrive={config.curriculum_p_arrive}: {env_id} has no arrival probability "
                          "(p_arrive) to ramp; the arrival curriculum is for the Traffic Junction envs")
+    if config.curriculum and config.curriculum_p_arrive >= task.p_arrive:
+        raise ValueError(f"curriculum_p_arrive={config.curriculum_p_arrive}: must be below {env_id}'s own "
+                         f"p_arrive ({task.p_arrive}), which the curriculum ramps up to")
     if len({d.resolve() for d in run_dirs}) != len(run_dirs):
         raise ValueError("two seeds would train into one run folder")
     check_device(config.device)  # before anything is written

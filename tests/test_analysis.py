@@ -865,6 +865,17 @@ def _final(rows):
                           "seed": seed, "epochs": ep, "success": v} for a, st, seed, ep, v in rows])
 
 
+def test_a_run_with_an_arrival_curriculum_pairs_with_one_without():
+    plain = _final([("imanet", "", 0, 300, 0.7), ("imanet", "", 1, 300, 0.6)])
+    ramp = _final([("imanet", "curriculum_end=200", 0, 300, 0.8), ("imanet", "curriculum_end=200", 1, 300, 0.5)])
+    ramp = ramp.assign(train='{"curriculum_end": 200, "curriculum_p_arrive": 0.02, "curriculum_start": 50, '
+                             '"epochs": 9}')
+    pairs = paired_differences(pd.concat([plain, ramp], ignore_index=True))
+    assert len(pairs) == 1 and pairs.loc[0, "per_seed"] == "-0.100, +0.100"
+    other = ramp.assign(train='{"curriculum_end": 200, "epochs": 9, "lr": 0.01}')  # another lr: no pair
+    assert paired_differences(pd.concat([plain, other], ignore_index=True)).empty
+
+
 def test_paired_differences_known_answers(tmp_path):
     final = _final([
         ("commnet", "", 0, 100, 0.8), ("commnet", "", 1, 100, 0.85), ("commnet", "", 2, 100, 0.6),

@@ -112,6 +112,8 @@ def test_optimizer_states_round_trip_through_the_solo_format():
     ("commnet", "predator-prey-small", TrainConfig(epochs=2, updates_per_epoch=2, batch_size=80, grad_clip=0.5)),
     ("nc", "sumo-junction-easy", TrainConfig(epochs=2, updates_per_epoch=1, batch_size=40)),
     ("ic3net", "grid-junction-easy", TrainConfig(epochs=2, updates_per_epoch=1, batch_size=20, num_envs=1)),
+    ("nc", "grid-junction-easy", TrainConfig(epochs=3, updates_per_epoch=1, batch_size=40, curriculum_p_arrive=0.1,
+                                             curriculum_start=1, curriculum_end=3)),  # the rate set on the group
 ])
 def test_each_seed_of_a_group_is_its_solo_run(tmp_path, agent, env_id, config):
     # ic3net: a small model with one env per seed, whose products take other kernels batched than solo

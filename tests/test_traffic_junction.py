@@ -412,3 +412,19 @@ def test_simulator_hooks_see_every_car_enter_and_leave_once():
     assert entered == core.cars_entered.sum() > 0 and left == core.cars_completed.sum() > 0
     core.reset()
     assert [c for c in core.calls if c[0] == "reset"] == [("reset", 2), ("reset", None)]
+
+
+def test_a_lowered_arrival_probability_draws_the_same_numbers_and_admits_fewer_cars():
+    """The arrival curriculum's premise: env b's random stream does not depend on p_arrive."""
+    full, low = (make_batch_env("grid-junction-hard", num_envs=4) for _ in range(2))
+    low.p_arrive = 0.02  # what imanet_sumo.train sets on an epoch of the ramp
+    full.reset(seed=7)
+    low.reset(seed=7)
+    assert not (low.alive & ~full.alive).any()  # at reset the cars of the lower rate are a subset
+    forward = np.zeros((4, full.n_agents), dtype=np.int64)
+    for _ in range(40):
+        full.step(forward)
+        low.step(forward)
+        assert (low.rng._counter, low._draw_next) == (full.rng._counter, full._draw_next)
+    assert low.cars_entered.sum() < full.cars_entered.sum()
+    assert low.config.p_arrive == full.config.p_arrive == 0.05  # the task itself is unchanged

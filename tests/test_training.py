@@ -604,13 +604,8 @@ def test_arrival_curriculum_ramps_the_arrivals_and_keeps_no_easier_best(tmp_path
     assert runs.load_checkpoint(ramped, "best")["epoch"] >= 3
 
 
-def test_a_curriculum_at_the_envs_own_rate_changes_nothing_and_resumes_exactly(tmp_path):
+def test_a_curriculum_run_resumes_exactly(tmp_path):
     plain = train("grid-junction-easy", "nc", seed=1, out=tmp_path / "plain", config=SMALL, progress=False)
-    level = TrainConfig(epochs=4, updates_per_epoch=2, batch_size=40, curriculum_p_arrive=0.25,
-                        curriculum_start=0, curriculum_end=1)
-    same = train("grid-junction-easy", "nc", seed=1, out=tmp_path / "same", config=level, progress=False)
-    assert _progress(same) == _progress(plain)  # the arrival draws do not depend on the probability
-
     ramp = TrainConfig(epochs=4, updates_per_epoch=2, batch_size=40, curriculum_p_arrive=0.1,
                        curriculum_start=1, curriculum_end=4)
     full = train("grid-junction-easy", "nc", seed=1, out=tmp_path / "full", config=ramp, progress=False)
@@ -636,7 +631,29 @@ def test_bad_arrival_curriculum_is_refused_before_anything_is_written(tmp_path):
         TrainConfig(epochs=10, curriculum_p_arrive=0.02, curriculum_start=4, curriculum_end=4)
     with pytest.raises(ValueError, match="curriculum_p_arrive=2"):
         TrainConfig(epochs=10, curriculum_p_arrive=2, curriculum_end=4)
+    with pytest.raises(ValueError, match="curriculum_p_arrive=0.02: give curriculum_end too"):
+        TrainConfig(curriculum_p_arrive=0.02)
     ramp = TrainConfig(epochs=2, updates_per_epoch=1, batch_size=20, curriculum_p_arrive=0.1, curriculum_end=2)
     with pytest.raises(ValueError, match="predator-prey-small has no arrival probability"):
         train("predator-prey-small", "nc", out=tmp_path / "pp", config=ramp, progress=False)
-    assert not (tmp_path / "pp").exists()
+    down = TrainConfig(epochs=2, updates_per_epoch=1, batch_size=20, curriculum_p_arrive=0.25, curriculum_end=2)
+    with pytest.raises(ValueError, match=r"curriculum_p_arrive=0.25: must be below grid-junction-easy's own "
+                                         r"p_arrive \(0.25\)"):
+        train("grid-junction-easy", "nc", out=tmp_path / "tj", config=down, progress=False)
+    assert not (tmp_path / "pp").exists() and not (tmp_path / "tj").exists()
+    # the off values a config.json leaves out are the trainer's defaults
+    assert runs.TRAIN_OPTIONAL == {k: getattr(TrainConfig(), k) for k in runs.TRAIN_OPTIONAL}
+
+
+def test_a_curriculum_run_before_its_end_says_why_it_has_no_best_checkpoint(tmp_path):
+    ramp = TrainConfig(epochs=4, updates_per_epoch=1, batch_size=20, curriculum_p_arrive=0.1, curriculum_end=4)
+
+    def stop_after_two(epoch, row):
+        if epoch == 2:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        train("grid-junction-easy", "nc", out=tmp_path / "r", config=ramp, progress=False, on_epoch=stop_after_two)
+    with pytest.raises(FileNotFoundError, match="best checkpoint is kept only from epoch 4 on.*--checkpoint last"):
+        evaluate(tmp_path / "r", episodes=2)
+    assert evaluate(tmp_path / "r", episodes=2, checkpoint="last")

@@ -27,7 +27,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--no-greedy-replay", action="store_true", help="with sampled actions, do not also replay the "
                    "same episodes greedily (episodes_greedy.csv, summary.json's greedy_metrics)")
     p.add_argument("--checkpoint", choices=CHECKPOINTS, default="best", help="which weights: best (the epoch with the highest training "
-                   "success) or last (where training ended); default: best")
+                   "success; with an arrival curriculum, from its curriculum_end on) or last (where training ended); default: best")
     p.add_argument("--num-envs", type=int, default=50, help="envs stepped together (default: 50)")
     p.add_argument("--no-attention", action="store_true", help="do not write attention.npz")
     p.add_argument("--collisions", metavar="FILE", help="also write this evaluation's collision events to FILE "
