@@ -15,6 +15,8 @@ many seeds and epochs they rest on; a cell with no runs shows "—".
 
 from __future__ import annotations
 
+import json
+
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -143,7 +145,8 @@ def final_metrics(
     Args:
         runs: the frame of :func:`analysis.runs.load_runs`.
         episodes: the frame of :func:`analysis.runs.load_episodes` (or None).
-        k: number of last epochs averaged when the basis is progress.csv.
+        k: number of last epochs averaged when the basis is progress.csv (with an
+            arrival curriculum, of those from ``curriculum_end`` on, at the env's own rate).
         basis: ``"auto"`` (evaluation episodes on the run's own env when there are
             any, else the last ``k`` epochs), ``"progress"`` or ``"eval"`` (runs
             without such episodes are then left out).
@@ -179,7 +182,8 @@ def final_metrics(
         elif basis == "eval":
             continue
         else:
-            source, used = "progress", frame.tail(k)
+            # with an arrival curriculum, only epochs at the env's own rate: the others are an easier task
+            source, used = "progress", frame[frame["epoch"] >= _curriculum_end(row["train"])].tail(k)
         for m in metrics:
             # episodes.csv names the reward avg_reward (eq. 23); progress.csv names it reward
             name = "avg_reward" if source == "eval" and m == "reward" and "avg_reward" in used else m
@@ -187,6 +191,14 @@ def final_metrics(
         row.update(basis=source, n=len(used))
         rows.append(row)
     return pd.DataFrame(rows, columns=columns)
+
+
+def _curriculum_end(train) -> int:
+    """The first epoch at the env's own arrival rate, from a run's ``train`` column (0: no curriculum)."""
+    try:
+        return int(json.loads(train).get("curriculum_end", 0) or 0)
+    except (TypeError, ValueError, AttributeError):
+        return 0
 
 
 @dataclass
