@@ -18,7 +18,7 @@ its own values, sorted by key, as ``"key=value"`` joined by ``", "`` (e.g.
 ``"entropy_coef=0.02, reward_mode=individual"``), and ``""`` when nothing
 varies. A key missing from an older config counts as the value None, except a
 model option (its agent's default) and a key of ``imanet_sumo.runs.TRAIN_OPTIONAL``
-(its off value). The label
+(its off value; such a key is named only in the labels of runs where it is on). The label
 thus depends on the set of runs loaded together: a run alone is always ``""``.
 The ``train`` column holds all of a run's trainer settings (canonical JSON, the
 ignored keys left out), for what must be equal whatever varies
@@ -327,7 +327,11 @@ def setting_labels(infos: list[RunInfo]) -> list[str]:
         # Compare canonical JSON: a missing key is null, and True is not 1.
         values = {k: {json.dumps(s.get(k), sort_keys=True, default=str) for s in mine} for k in keys}
         varying[agent] = sorted(k for k in keys if len(values[k]) > 1)
-    return [", ".join(f"{k}={_plain(s.get(k))}" for k in varying[i.agent]) for i, s in zip(infos, settings)]
+    # an option that is off where it is not in use (the curriculum) is named only where it is on,
+    # so that one curriculum study does not relabel every other run of its agent
+    return [", ".join(f"{k}={_plain(s.get(k))}" for k in varying[i.agent]
+                      if not (k in TRAIN_OPTIONAL and s.get(k) == TRAIN_OPTIONAL[k]))
+            for i, s in zip(infos, settings)]
 
 
 def read_runs(paths) -> list[RunInfo]:

@@ -372,8 +372,7 @@ def test_a_curriculum_left_out_of_a_config_reads_as_off(tmp_path):
     make_run(tmp_path, "ramp", "grid-junction-hard", "imanet", 0, [(0.5, 80, -1.0)], train=ramp)
     make_run(tmp_path, "plain", "grid-junction-hard", "imanet", 0, [(0.4, 80, -1.0)])
     labels = load_runs(tmp_path).groupby("run_name")["setting"].first().to_dict()
-    assert labels == {"ramp": "curriculum_end=200, curriculum_p_arrive=0.02, curriculum_start=50",
-                      "plain": "curriculum_end=0, curriculum_p_arrive=0.0, curriculum_start=0"}
+    assert labels == {"ramp": "curriculum_end=200, curriculum_p_arrive=0.02, curriculum_start=50", "plain": ""}
     # on the progress basis, only the epochs at the env's own rate count
     short = make_run(tmp_path, "short", "grid-junction-hard", "nc", 0, [(0.9, 80, -1.0)] * 4 + [(0.3, 80, -1.0)] * 2,
                      train={"curriculum_p_arrive": 0.02, "curriculum_end": 5})
