@@ -13,7 +13,8 @@ the reward and the arrival curriculum of :data:`RECIPE_KEYS`), one basis of thei
 or progress, :func:`analysis.tables.final_metrics`; an evaluation on the run's
 own training env; the report adds ``eval-last``, the last checkpoint's evaluation) and one number of epochs trained. So a pair differs in its
 agent, its model options (an ablation such as ``attention=uniform``), its
-reward or its arrival curriculum, and in nothing else the trainer did. The reward counts with the agent:
+reward or (two settings of one agent) its arrival curriculum, and in nothing
+else the trainer did. The reward counts with the agent:
 CommNet's own recipe is the team mean, the others' individual rewards, and
 CommNet on individual rewards is a second setting of CommNet. Within that, every two (agent, setting) groups with at least ``min_seeds``
 seeds in common make a pair, over the seeds they share. A is the agent first in
@@ -36,8 +37,9 @@ from imanet_sumo.runs import TRAIN_OPTIONAL
 PAIR_ORDER = ("imanet", "tarmac", "ic3net", "commnet", "nc")
 #: what pairs must share (besides a seed); "train" without RECIPE_KEYS.
 PAIR_KEYS = ("env_id", "overrides", "train", "basis", "epochs")
-#: config["train"] keys that belong to an agent's recipe, and so may differ within a pair:
-#: the reward, and the arrival curriculum (a pair with and without it, the same agent or not).
+#: config["train"] keys that belong to an agent's recipe, and so may differ within a pair: the
+#: reward, and the arrival curriculum (only between two settings of one agent: two agents
+#: are paired only where both trained with the same curriculum, or both without).
 RECIPE_KEYS = ("reward_mode", *TRAIN_OPTIONAL)
 COLUMNS = ("metric", *PAIR_KEYS, "a_agent", "a_setting", "b_agent", "b_setting", "seeds", "n_seeds",
            "a_runs", "b_runs", "mean", "std", "ahead", "behind", "per_seed")
@@ -58,6 +60,16 @@ def _trainer_settings(train) -> str:
     if not isinstance(settings, dict):
         return str(train)
     return json.dumps({k: v for k, v in settings.items() if k not in RECIPE_KEYS}, sort_keys=True)
+
+
+def _curriculum(train) -> str:
+    """A run's arrival curriculum from its ``train`` column (canonical JSON; absent keys are off)."""
+    try:
+        settings = json.loads(train)
+    except (TypeError, ValueError):
+        settings = {}
+    settings = settings if isinstance(settings, dict) else {}
+    return json.dumps({k: settings.get(k, off) for k, off in TRAIN_OPTIONAL.items()}, sort_keys=True)
 
 
 def paired_differences(final: pd.DataFrame, metric: str = "success", min_seeds: int = 2,
@@ -94,13 +106,17 @@ def paired_differences(final: pd.DataFrame, metric: str = "success", min_seeds: 
                           # final.csv read back gives NaN for an empty setting or overrides
                           setting=final["setting"].fillna("").astype(str),
                           overrides=final["overrides"].fillna("").astype(str),
-                          train=final["train"].map(_trainer_settings))
+                          train=final["train"].map(_trainer_settings),
+                          curriculum=final["train"].map(_curriculum))
     values = values.dropna(subset=["value"])
     rows = []
     for keys, frame in values.groupby(list(PAIR_KEYS), sort=True, dropna=False):
         per_seed = {group: runs.groupby("seed")["value"].agg(["mean", "size"])
-                    for group, runs in frame.groupby(["agent", "setting"], sort=False)}
+                    for group, runs in frame.groupby(["agent", "setting", "curriculum"], sort=False)}
         for a, b in itertools.combinations(sorted(per_seed, key=_rank), 2):
+            if a[0] != b[0] and a[2] != b[2]:
+                continue  # two agents, one with a curriculum: two differences at once
+
             shared = per_seed[a].index.intersection(per_seed[b].index).sort_values()
             if len(shared) < min_seeds:
                 continue

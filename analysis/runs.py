@@ -18,7 +18,8 @@ its own values, sorted by key, as ``"key=value"`` joined by ``", "`` (e.g.
 ``"entropy_coef=0.02, reward_mode=individual"``), and ``""`` when nothing
 varies. A key missing from an older config counts as the value None, except a
 model option (its agent's default) and a key of ``imanet_sumo.runs.TRAIN_OPTIONAL``
-(its off value; such a key is named only in the labels of runs where it is on). The label
+(its off value; those keys are named only in the labels of runs where the curriculum
+is on, so a run without one is labelled as if they did not vary). The label
 thus depends on the set of runs loaded together: a run alone is always ``""``.
 The ``train`` column holds all of a run's trainer settings (canonical JSON, the
 ignored keys left out), for what must be equal whatever varies
@@ -329,9 +330,9 @@ def setting_labels(infos: list[RunInfo]) -> list[str]:
         varying[agent] = sorted(k for k in keys if len(values[k]) > 1)
     # an option that is off where it is not in use (the curriculum) is named only where it is on,
     # so that one curriculum study does not relabel every other run of its agent
-    return [", ".join(f"{k}={_plain(s.get(k))}" for k in varying[i.agent]
-                      if not (k in TRAIN_OPTIONAL and s.get(k) == TRAIN_OPTIONAL[k]))
-            for i, s in zip(infos, settings)]
+    off = [all(s.get(k) == v for k, v in TRAIN_OPTIONAL.items()) for s in settings]
+    return [", ".join(f"{k}={_plain(s.get(k))}" for k in varying[i.agent] if not (k in TRAIN_OPTIONAL and is_off))
+            for i, s, is_off in zip(infos, settings, off)]
 
 
 def read_runs(paths) -> list[RunInfo]:

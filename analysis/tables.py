@@ -2,7 +2,8 @@
 
 A run's *final* value of a metric is, by default (``basis="auto"``), the mean over
 its evaluation episodes on its own training env when ``eval/<env_id>/episodes.csv``
-exists, and otherwise the mean of its last ``k`` epochs of ``progress.csv``. A
+exists, and otherwise the mean of its last ``k`` epochs of ``progress.csv`` (with an
+arrival curriculum, of those at the env's own rate, from ``curriculum_end`` on). A
 table cell is the mean ± sample std (ddof 1) of the final values over the runs
 (seeds) of one env, agent and trainer setting (:mod:`analysis.runs`) trained
 without env overrides; a run with overrides is another task and is left out (the
@@ -16,7 +17,6 @@ many seeds and epochs they rest on; a cell with no runs shows "—".
 from __future__ import annotations
 
 import json
-
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -154,7 +154,8 @@ def final_metrics(
     Returns:
         Columns ``run, env_id, family, scenario, agent, setting, seed, overrides, train, success,
         steps, reward, basis`` (``"eval"`` or ``"progress"``), ``n`` (episodes or
-        epochs averaged) and ``epochs`` (epochs the run trained).
+        epochs averaged; 0, with NaN values, for a run on the progress basis that has
+        not yet reached its ``curriculum_end``) and ``epochs`` (epochs the run trained).
 
     Raises:
         ValueError: bad ``k`` or ``basis``.
@@ -197,7 +198,7 @@ def _curriculum_end(train) -> int:
     """The first epoch at the env's own arrival rate, from a run's ``train`` column (0: no curriculum)."""
     try:
         return int(json.loads(train).get("curriculum_end", 0) or 0)
-    except (TypeError, ValueError, AttributeError):
+    except (TypeError, ValueError, AttributeError, OverflowError):
         return 0
 
 
@@ -387,6 +388,8 @@ def paper_table(final: pd.DataFrame, key: str, k: int = 10, ddof: int = 1) -> Pa
         how = "final = mean over evaluation episodes on the training env, sampled actions"
     else:
         how = f"final = mean of the last {k} training epochs"
+    if n_prog and "train" in used and (used.loc[used["basis"] == "progress", "train"].map(_curriculum_end) > 0).any():
+        how += " (with an arrival curriculum, of those at the env's own rate)"
     ours = cells[(cells.source == "ours") & (cells.n_seeds > 0)]
     if len(ours):
         mine_text = (f"Ours: {how}; mean ± std (ddof {ddof}) over {_range(ours['n_seeds'])} seeds per cell, "

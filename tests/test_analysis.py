@@ -378,6 +378,20 @@ def test_a_curriculum_left_out_of_a_config_reads_as_off(tmp_path):
                      train={"curriculum_p_arrive": 0.02, "curriculum_end": 5})
     final = final_metrics(load_runs(short), k=10).iloc[0]
     assert (final["success"], final["n"]) == (pytest.approx(0.3), 2)
+    early = make_run(tmp_path, "early", "grid-junction-hard", "nc", 1, [(0.9, 80, -1.0)] * 3,
+                     train={"curriculum_p_arrive": 0.02, "curriculum_end": 5})
+    final = final_metrics(load_runs(early)).iloc[0]  # not yet at the full rate: no final value
+    assert final["n"] == 0 and np.isnan(final["success"])
+
+
+def test_a_curriculum_from_epoch_0_is_named_in_its_label(tmp_path):
+    for name, start in (("from0", 0), ("from50", 50)):
+        make_run(tmp_path, name, "grid-junction-hard", "imanet", 0, [(0.5, 80, -1.0)],
+                 train={"curriculum_p_arrive": 0.02, "curriculum_start": start, "curriculum_end": 200})
+    make_run(tmp_path, "plain", "grid-junction-hard", "imanet", 0, [(0.4, 80, -1.0)])
+    labels = load_runs(tmp_path).groupby("run_name")["setting"].first().to_dict()
+    assert labels == {"from0": "curriculum_end=200, curriculum_p_arrive=0.02, curriculum_start=0",
+                      "from50": "curriculum_end=200, curriculum_p_arrive=0.02, curriculum_start=50", "plain": ""}
 
 
 def test_evaluation_matrix_keeps_runs_with_other_env_overrides_apart(tmp_path):
@@ -876,6 +890,13 @@ def test_a_run_with_an_arrival_curriculum_pairs_with_one_without():
                              '"epochs": 9}')
     pairs = paired_differences(pd.concat([plain, ramp], ignore_index=True))
     assert len(pairs) == 1 and pairs.loc[0, "per_seed"] == "-0.100, +0.100"
+    # two agents pair only where both trained with the same curriculum (or both without)
+    nc = _final([("nc", "", 0, 300, 0.5), ("nc", "", 1, 300, 0.4)])
+    pairs = paired_differences(pd.concat([plain, ramp, nc], ignore_index=True))
+    assert sorted((r.a_agent, r.a_setting, r.b_agent) for r in pairs.itertuples()) == [
+        ("imanet", "", "imanet"), ("imanet", "", "nc")]
+    assert pairs.loc[pairs["b_agent"] == "nc", "per_seed"].item() == "+0.200, +0.200"  # the run without
+    assert paired_differences(pd.concat([ramp, nc], ignore_index=True)).empty  # only IMANet had one
     other = ramp.assign(train='{"curriculum_end": 200, "epochs": 9, "lr": 0.01}')  # another lr: no pair
     assert paired_differences(pd.concat([plain, other], ignore_index=True)).empty
 
