@@ -66,16 +66,20 @@ class _Stop(KeyboardInterrupt):
     pass
 
 
+def _stop_after(last: int):
+    """An epoch hook that stops training (as Ctrl-C would) once epoch ``last`` is saved."""
+    def hook(epoch, row):
+        if epoch == last:
+            raise _Stop
+    return hook
+
+
 def test_resume_equals_uninterrupted(tmp_path):
     full = train("predator-prey-small", "imanet", seed=1, out=tmp_path / "full", config=SMALL, progress=False)
 
-    def stop_after_two(epoch, row):
-        if epoch == 2:
-            raise _Stop
-
     with pytest.raises(_Stop):
         train("predator-prey-small", "imanet", seed=1, out=tmp_path / "cut", config=SMALL, progress=False,
-              on_epoch=stop_after_two)
+              on_epoch=_stop_after(2))
     cut = tmp_path / "cut"
     assert len(runs.read_progress(cut)) == 2
     # A row appended after the last checkpoint (killed between the two writes) is redone.
@@ -610,13 +614,9 @@ def test_a_curriculum_run_resumes_exactly(tmp_path):
                        curriculum_start=1, curriculum_end=4)
     full = train("grid-junction-easy", "nc", seed=1, out=tmp_path / "full", config=ramp, progress=False)
 
-    def stop_after_two(epoch, row):
-        if epoch == 2:
-            raise _Stop
-
     with pytest.raises(_Stop):
         train("grid-junction-easy", "nc", seed=1, out=tmp_path / "cut", config=ramp, progress=False,
-              on_epoch=stop_after_two)
+              on_epoch=_stop_after(2))
     resume(tmp_path / "cut", progress=False)
     assert _progress(tmp_path / "cut") == _progress(full) != _progress(plain)
     assert _same_weights(_weights(tmp_path / "cut"), _weights(full))
@@ -648,12 +648,8 @@ def test_bad_arrival_curriculum_is_refused_before_anything_is_written(tmp_path):
 def test_a_curriculum_run_before_its_end_says_why_it_has_no_best_checkpoint(tmp_path):
     ramp = TrainConfig(epochs=4, updates_per_epoch=1, batch_size=20, curriculum_p_arrive=0.1, curriculum_end=4)
 
-    def stop_after_two(epoch, row):
-        if epoch == 2:
-            raise _Stop
-
     with pytest.raises(_Stop):
-        train("grid-junction-easy", "nc", out=tmp_path / "r", config=ramp, progress=False, on_epoch=stop_after_two)
+        train("grid-junction-easy", "nc", out=tmp_path / "r", config=ramp, progress=False, on_epoch=_stop_after(2))
     with pytest.raises(FileNotFoundError, match="best checkpoint is kept only from epoch 4 on.*--checkpoint last"):
         evaluate(tmp_path / "r", episodes=2)
     assert evaluate(tmp_path / "r", episodes=2, checkpoint="last")
