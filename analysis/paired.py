@@ -9,8 +9,8 @@ than two means ± std side by side.
 Who is paired: runs of one training env, one set of env overrides, one set of
 trainer settings (the run's ``train`` column of :mod:`analysis.runs`: every
 ``config["train"]`` key that makes an experiment, epochs included, apart from
-the reward and the arrival curriculum of :data:`RECIPE_KEYS`), one basis of their final value (evaluation
-or progress, :func:`analysis.tables.final_metrics`; an evaluation on the run's
+the reward and the arrival curriculum of :data:`RECIPE_KEYS`), one basis of
+their final value (evaluation or progress, :func:`analysis.tables.final_metrics`; an evaluation on the run's
 own training env; the report adds ``eval-last``, the last checkpoint's evaluation) and one number of epochs trained. So a pair differs in its
 agent, its model options (an ablation such as ``attention=uniform``), its
 reward or (two settings of one agent) its arrival curriculum, and in nothing
@@ -116,7 +116,6 @@ def paired_differences(final: pd.DataFrame, metric: str = "success", min_seeds: 
         for a, b in itertools.combinations(sorted(per_seed, key=_rank), 2):
             if a[0] != b[0] and a[2] != b[2]:
                 continue  # two agents, one with a curriculum: two differences at once
-
             shared = per_seed[a].index.intersection(per_seed[b].index).sort_values()
             if len(shared) < min_seeds:
                 continue
