@@ -30,7 +30,7 @@ import json
 import numpy as np
 import pandas as pd
 
-from analysis.tables import int_at_least
+from analysis.tables import curriculum_of, int_at_least
 from imanet_sumo.runs import TRAIN_OPTIONAL
 
 #: who is A in a pair: the earlier agent here (agents not listed come after, by name).
@@ -60,16 +60,6 @@ def _trainer_settings(train) -> str:
     if not isinstance(settings, dict):
         return str(train)
     return json.dumps({k: v for k, v in settings.items() if k not in RECIPE_KEYS}, sort_keys=True)
-
-
-def _curriculum(train) -> str:
-    """A run's arrival curriculum from its ``train`` column (canonical JSON; absent keys are off)."""
-    try:
-        settings = json.loads(train)
-    except (TypeError, ValueError):
-        settings = {}
-    settings = settings if isinstance(settings, dict) else {}
-    return json.dumps({k: settings.get(k, off) for k, off in TRAIN_OPTIONAL.items()}, sort_keys=True)
 
 
 def paired_differences(final: pd.DataFrame, metric: str = "success", min_seeds: int = 2,
@@ -107,7 +97,7 @@ def paired_differences(final: pd.DataFrame, metric: str = "success", min_seeds: 
                           setting=final["setting"].fillna("").astype(str),
                           overrides=final["overrides"].fillna("").astype(str),
                           train=final["train"].map(_trainer_settings),
-                          curriculum=final["train"].map(_curriculum))
+                          curriculum=final["train"].map(lambda t: json.dumps(curriculum_of(t), sort_keys=True)))
     values = values.dropna(subset=["value"])
     rows = []
     for keys, frame in values.groupby(list(PAIR_KEYS), sort=True, dropna=False):

@@ -26,6 +26,7 @@ import pandas as pd
 
 from analysis._io import write_table, write_text
 from imanet_sumo.agent_info import AGENT_INFO
+from imanet_sumo.runs import TRAIN_OPTIONAL
 
 MISSING = "—"
 BASES = ("auto", "progress", "eval")
@@ -194,11 +195,22 @@ def final_metrics(
     return pd.DataFrame(rows, columns=columns)
 
 
+def curriculum_of(train) -> dict:
+    """A run's arrival curriculum from its ``train`` column (JSON text): the keys of
+    ``imanet_sumo.runs.TRAIN_OPTIONAL``, an absent one (or unreadable text) at its off value."""
+    try:
+        settings = json.loads(train)
+    except (TypeError, ValueError):
+        settings = {}
+    settings = settings if isinstance(settings, dict) else {}
+    return {k: settings.get(k, off) for k, off in TRAIN_OPTIONAL.items()}
+
+
 def _curriculum_end(train) -> int:
     """The first epoch at the env's own arrival rate, from a run's ``train`` column (0: no curriculum)."""
     try:
-        return int(json.loads(train).get("curriculum_end", 0) or 0)
-    except (TypeError, ValueError, AttributeError, OverflowError):
+        return int(curriculum_of(train)["curriculum_end"] or 0)
+    except (TypeError, ValueError, OverflowError):
         return 0
 
 

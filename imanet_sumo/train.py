@@ -608,12 +608,13 @@ def train_runs(
     overrides = spec.resolved(overrides)
     task = spec.config(**overrides)
     max_steps = task.max_steps
-    if config.curriculum and not hasattr(task, "p_arrive"):
-        raise ValueError(f"curriculum_p_arrive={config.curriculum_p_arrive}: {env_id} has no arrival probability "
-                         "(p_arrive) to ramp; the arrival curriculum is for the Traffic Junction envs")
-    if config.curriculum and config.curriculum_p_arrive >= task.p_arrive:
-        raise ValueError(f"curriculum_p_arrive={config.curriculum_p_arrive}: must be below {env_id}'s own "
-                         f"p_arrive ({task.p_arrive}), which the curriculum ramps up to")
+    if config.curriculum:
+        if not hasattr(task, "p_arrive"):
+            raise ValueError(f"curriculum_p_arrive={config.curriculum_p_arrive}: {env_id} has no arrival "
+                             "probability (p_arrive) to ramp; the arrival curriculum is for the Traffic Junction envs")
+        if config.curriculum_p_arrive >= task.p_arrive:
+            raise ValueError(f"curriculum_p_arrive={config.curriculum_p_arrive}: must be below {env_id}'s own "
+                             f"p_arrive ({task.p_arrive}), which the curriculum ramps up to")
     if len({d.resolve() for d in run_dirs}) != len(run_dirs):
         raise ValueError("two seeds would train into one run folder")
     check_device(config.device)  # before anything is written
@@ -914,6 +915,7 @@ def _run_group(
                 bar.set_description(f"{first['agent']} {first['env_id']} seeds {','.join(str(m.seed) for m in members)}")
                 continue
             rows: list[dict] = []
+            at_full_rate = epoch + 1 >= config.curriculum_end  # an easier epoch's success is no best
             for k, member in enumerate(members):
                 run_dir, total = member.run_dir, totals[member.run_dir]
                 total["env_steps"] += steps[k]
@@ -923,7 +925,6 @@ def _run_group(
                 member.model_state = member_state(model, k)
                 member.optimizer_state = member_optimizer_state(optimizer, model, k)
                 score = (row["success"], row["reward"])
-                at_full_rate = epoch + 1 >= config.curriculum_end  # an easier epoch's success is no best
                 if at_full_rate and (member.best is None or score > tuple(member.best)):
                     member.best = score
                     runs.save_checkpoint(run_dir, "best", {"epoch": epoch + 1, "model": member.model_state,
