@@ -94,13 +94,17 @@ def split_env_id(env_id: str) -> tuple[str | None, str | None, str | None]:
 
     ``scenario`` is the part after the family (``small``, ``sparse``, ``easy``...);
     ``level`` is the same for the junction families and None for Predator-Prey.
-    An id of no known family gives ``(None, None, None)``.
+    An id of no known family gives ``(None, None, None)``. An evaluation folder's
+    ``+key=value`` tags (an evaluation of another task) are not part of either.
 
     >>> split_env_id("sumo-junction-hard")
     ('sumo-junction', 'hard', 'hard')
     >>> split_env_id("sumo-intersection@star5")
     ('sumo-intersection', None, 'star5')
+    >>> split_env_id("grid-junction-easy+p_arrive=0.3")
+    ('grid-junction', 'easy', 'easy')
     """
+    env_id = env_id.partition("+")[0]
     if env_id == NETWORK_FAMILY or env_id.startswith(NETWORK_FAMILY + "@"):
         return NETWORK_FAMILY, None, env_id.partition("@")[2] or None
     for family in FAMILIES:

@@ -263,10 +263,11 @@ def compare(
             if overrides is None:
                 row.update({(env_id, name): float("nan") for name in METRICS.values()})
                 continue
-            evaluate(run_dir, env_id=env_id, episodes=episodes, seed=seed, greedy=greedy, checkpoint=checkpoint,
-                     overrides=overrides, num_envs=min(num_envs, episodes), save_attention=save_attention,
-                     greedy_replay=False)  # compare reads the evaluation's own episodes only
-            folder = runs.evaluation_dir(run_dir, env_id, checkpoint)  # eval/ or eval-last/
+            summary = evaluate(run_dir, env_id=env_id, episodes=episodes, seed=seed, greedy=greedy,
+                               checkpoint=checkpoint, overrides=overrides, num_envs=min(num_envs, episodes),
+                               save_attention=save_attention,
+                               greedy_replay=False)  # compare reads the evaluation's own episodes only
+            folder = runs.evaluation_dir(run_dir, summary.get("folder", env_id), checkpoint)  # eval/ or eval-last/
             frame = pd.read_csv(folder / runs.EPISODES_FILE)
             for column, name in METRICS.items():
                 row[(env_id, name)] = float(frame[column].mean()) if column in frame else float("nan")

@@ -22,6 +22,12 @@ holds at its end, a collapse after the best epoch included):
 
 A policy may be evaluated on another env id with the same observation size and
 action count (grid policy on a SUMO junction); any other size is refused.
+
+The standard evaluation plays the run's own task (:func:`standard_overrides`); env
+overrides given to :func:`evaluate` change it, and an evaluation that differs from
+the standard one in any env parameter gets a folder of its own,
+``eval/<env_id>+<key>=<value>...`` (:func:`eval_folder_name`), so it never replaces
+the standard evaluation and tables keep it apart.
 """
 
 from __future__ import annotations
@@ -185,23 +191,59 @@ def _write_npz(path: Path, files: dict[str, Path], arrays: dict[str, np.ndarray]
     runs.atomic_write(path, write)
 
 
+#: Env parameters that change how an evaluation runs, not what it plays: they never name its folder
+#: (``ssm``, on by default for every SUMO evaluation, only adds the conflicts table).
+UNTAGGED = ("backend", "gui", "batching", "net_dir", "ssm")
+
+
+def standard_overrides(run_config: dict, env_id: str) -> dict[str, Any]:
+    """The env overrides of a run's standard evaluation on ``env_id``: the run's own on
+    its env; on another env the ones that env has, so the run's task (its ``p_arrive``,
+    ``vision``, ``obs_speed``...) is played there too."""
+    own = dict(run_config.get("overrides") or {})
+    if env_id == run_config["env_id"]:
+        return own
+    params = env_spec(env_id).parameters()
+    return {k: v for k, v in own.items() if k in params}
+
+
+def _same_value(key: str, a: Any, b: Any) -> bool:
+    if key.endswith("_file") and isinstance(a, str) and isinstance(b, str) and a and b:
+        return os.path.abspath(a) == os.path.abspath(b)
+    return a == b
+
+
+def _standard_for(run_config: dict, env_id: str, overrides: dict) -> dict[str, Any]:
+    """:func:`standard_overrides`, less the run's routes where ``overrides`` name another
+    network (routes belong to the network they were written for)."""
+    standard = standard_overrides(run_config, env_id)
+    if "net_file" in overrides and not _same_value("net_file", overrides["net_file"], standard.get("net_file", "")):
+        standard.pop("route_file", None)
+    return standard
+
+
 def eval_folder_name(run_config: dict, env_id: str, overrides: dict) -> str:
-    """The folder under ``RUN/eval/`` of an evaluation: the env id, and on a user's
-    network other than the run's own ``<env id>@<network file stem>`` (a transfer)."""
-    if env_spec(env_id).family != "sumo-intersection":
-        return env_id
-    net = overrides.get("net_file", "")
-    own = run_config["overrides"].get("net_file", "") if run_config["env_id"] == env_id else None
-    if own is not None and os.path.abspath(net) == os.path.abspath(own):
-        return env_id
-    return f"{env_id}@{runs.network_name(net)}"
+    """The folder under ``RUN/eval/`` of an evaluation with these (resolved) env overrides:
+    the env id; on a user's network other than the run's own ``<env id>@<network file stem>``
+    (a transfer); then ``+key=value`` for each env parameter whose value differs from the
+    standard evaluation's (:func:`standard_overrides`, else the env's default), so an
+    evaluation of another task never replaces the standard one."""
+    standard = _standard_for(run_config, env_id, overrides)
+    defaults = env_spec(env_id).parameters()
+    name = env_id
+    if env_spec(env_id).family == "sumo-intersection":
+        net = overrides.get("net_file", "")
+        if not _same_value("net_file", net, standard.get("net_file", "")):
+            name = f"{env_id}@{runs.network_name(net)}"
+    changed = {k: v for k, v in overrides.items()
+               if k not in UNTAGGED and k != "net_file" and not _same_value(k, v, standard.get(k, defaults.get(k)))}
+    return name + runs.override_tag(changed)
 
 
 def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_envs: int):
     env_id = env_id or run_config["env_id"]
-    if overrides is None:
-        # The run's own env overrides apply only to the env it was trained on.
-        overrides = run_config["overrides"] if env_id == run_config["env_id"] else {}
+    given = dict(overrides or {})
+    overrides = {**_standard_for(run_config, env_id, given), **given}  # given values change the standard task
     if env_spec(env_id).family in SUMO_FAMILIES and "ssm" not in overrides:
         overrides = {**overrides, "ssm": True}  # near misses are part of every SUMO evaluation
     overrides = env_spec(env_id).resolved(overrides)
@@ -327,7 +369,8 @@ def evaluate(
         seed: env seed of episode 0 (episode i gets ``seed + i``).
         greedy: take the most likely action instead of sampling.
         checkpoint: ``best`` or ``last``; each has its own evaluation folder.
-        overrides: env overrides (default: the run's, when ``env_id`` is the run's env).
+        overrides: env overrides that change the standard evaluation's
+            (:func:`standard_overrides`); the evaluation then goes to a folder of its own.
         num_envs: envs stepped together.
         save_attention: also write ``attention.npz`` when the model has attention.
         greedy_replay: with sampled actions, also replay the same episodes
@@ -382,7 +425,7 @@ def _write_evaluation(fresh: Path, folder: str, run_dir, run_config, env_id, ove
         summary["greedy_metrics"] = _stats(greedy_rows)
         runs.atomic_write_csv(fresh / runs.GREEDY_EPISODES_FILE, greedy_rows, _columns(greedy_rows))
     if folder != env_id:
-        summary["folder"] = folder  # a transfer to another network
+        summary["folder"] = folder  # a transfer to another network, or another task
     write_episode_tables(fresh, rows, played["extras"])
     if overrides.get("ssm") and not (fresh / "conflicts.csv").exists():
         # The device was on and saw no near miss: an empty table, not a missing one.

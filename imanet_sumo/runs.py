@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
 import io
 import json
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -99,6 +101,31 @@ def network_name(net_file: str | os.PathLike) -> str:
     """A user's network by its file name (``/x/star5.net.xml`` -> ``star5``): eval folders
     (``eval/sumo-intersection@star5``), sweep folder tags and analysis tables name it so."""
     return Path(net_file).name.split(".")[0]
+
+
+def override_tag(overrides: dict[str, Any]) -> str:
+    """A short, filesystem-safe tag of an override set, e.g. ``+p_arrive=0.3+n_max=5``.
+
+    Values that don't survive sanitising, and long tags, get a hash of the exact
+    settings so two different sets never share a folder.
+    """
+    if not overrides:
+        return ""
+
+    def shown(key: str, value: Any) -> str:
+        if not isinstance(value, str):
+            return json.dumps(value)
+        if key.endswith("_file"):  # a network by its file name; the hash below tells paths apart
+            return network_name(value)
+        return value
+
+    raw = "".join(f"+{k}={shown(k, v)}" for k, v in sorted(overrides.items()))
+    safe = re.sub(r"[^A-Za-z0-9._=+-]", "-", raw)
+    # A file is always hashed: two files of one name in different folders.
+    if safe != raw or len(safe) > 48 or any(k.endswith("_file") for k in overrides):
+        digest = hashlib.sha1(json.dumps(overrides, sort_keys=True).encode()).hexdigest()[:8]
+        safe = safe[:40] + "+" + digest
+    return safe
 
 
 def remove_partial_writes(run_dir: str | os.PathLike) -> list[Path]:

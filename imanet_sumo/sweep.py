@@ -87,7 +87,6 @@ import itertools
 import json
 import os
 import pickle
-import re
 import signal
 import subprocess
 import sys
@@ -102,6 +101,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 from imanet_sumo import runs
+
 
 BACKENDS = ("local", "ray")
 RAY_INSTALL_HINT = "pip install 'imanet-sumo[ray]'"
@@ -196,34 +196,9 @@ class Sweep:
         return self.eval_envs or (run.env_id,)
 
 
-def override_tag(overrides: dict[str, Any]) -> str:
-    """A short, filesystem-safe tag of an override set, e.g. ``+p_arrive=0.3+n_max=5``.
-
-    Values that don't survive sanitising, and long tags, get a hash of the exact
-    settings so two different sets never share a folder.
-    """
-    if not overrides:
-        return ""
-
-    def shown(key: str, value: Any) -> str:
-        if not isinstance(value, str):
-            return json.dumps(value)
-        if key.endswith("_file"):  # a network by its file name; the hash below tells paths apart
-            return runs.network_name(value)
-        return value
-
-    raw = "".join(f"+{k}={shown(k, v)}" for k, v in sorted(overrides.items()))
-    safe = re.sub(r"[^A-Za-z0-9._=+-]", "-", raw)
-    # A file is always hashed: two files of one name in different folders.
-    if safe != raw or len(safe) > 48 or any(k.endswith("_file") for k in overrides):
-        digest = hashlib.sha1(json.dumps(overrides, sort_keys=True).encode()).hexdigest()[:8]
-        safe = safe[:40] + "+" + digest
-    return safe
-
-
 def run_name(env_id: str, agent: str, seed: int, overrides: dict[str, Any]) -> str:
     """The folder of a run relative to the sweep's output: ``env[+tag]/agent/seed-S``."""
-    return f"{env_id}{override_tag(overrides)}/{agent}/seed-{seed}"
+    return f"{env_id}{runs.override_tag(overrides)}/{agent}/seed-{seed}"
 
 
 def known_agents() -> tuple[str, ...] | None:

@@ -344,8 +344,11 @@ def test_train_evaluate_transfer_export_report(nets, tmp_path):
     conflicts = load_conflicts([run])
     by_eval = conflicts.groupby("eval_env")["eval_net_file"].first().to_dict()
     assert by_eval[f"{ENV}@rand"] == str(nets["rand"]) and by_eval[ENV] == str(nets["cross"].resolve())
+    # The run's own task goes with it to the other network: only the network needs naming.
+    alone = evaluate(run, episodes=6, num_envs=3, overrides={"net_file": str(nets["rand"])})
+    assert alone["folder"] == f"{ENV}@rand" and alone["metrics"] == other["metrics"]
     with pytest.raises(ValueError, match=r"n_max \+ 3 \+ 6 k \+ 2, so give the run's --set n_max=6 --set k=4"):
-        evaluate(run, env_id=ENV, episodes=2, overrides={"net_file": str(nets["rand"])})
+        evaluate(run, env_id=ENV, episodes=2, overrides={"net_file": str(nets["rand"]), "n_max": 5})
     index = build_report([run], tmp_path / "report")
     text = index.read_text()
     assert f"on {ENV}@rand" in text and f"on {ENV}" in text
@@ -374,7 +377,7 @@ def test_cli_inspect(nets, capsys):
 
 
 def test_sweep_tags_a_network_by_its_file_name():
-    from imanet_sumo.sweep import override_tag
+    from imanet_sumo.runs import override_tag
 
     a = override_tag({"net_file": "a/star5.net.xml"})
     b = override_tag({"net_file": "b/star5.net.xml"})

@@ -333,9 +333,9 @@ def test_order_seeds_starts_every_agent_of_a_seed_before_the_next_seed(tmp_path)
 
 
 def test_override_tag_is_safe_and_unique():
-    assert sw.override_tag({}) == ""
+    assert runs.override_tag({}) == ""
     assert sw.run_name("grid-junction-easy", "nc", 0, {"p_arrive": 0.3}) == "grid-junction-easy+p_arrive=0.3/nc/seed-0"
-    a, b = sw.override_tag({"name": "a/b"}), sw.override_tag({"name": "a b"})
+    a, b = runs.override_tag({"name": "a/b"}), runs.override_tag({"name": "a b"})
     assert "/" not in a and " " not in b and a != b
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -204,6 +205,31 @@ def test_evaluate_on_other_env_with_same_observation_size(trained_imanet):
     summary = evaluate(trained_imanet, env_id="predator-prey-large", episodes=2, num_envs=2)
     assert summary["env_id"] == "predator-prey-large" and summary["trained_on"] == "predator-prey-normal"
     assert (trained_imanet / "eval" / "predator-prey-large" / "episodes.csv").is_file()
+
+
+def test_an_evaluation_of_another_task_gets_its_own_folder(trained_imanet):
+    from analysis.runs import load_episodes, load_runs
+    from analysis.tables import final_metrics
+
+    standard = evaluate(trained_imanet, episodes=3, seed=5, num_envs=3, save_attention=False)
+    other = evaluate(trained_imanet, episodes=3, seed=5, num_envs=3, save_attention=False,
+                     overrides={"grid_size": 10, "max_steps": 10})  # the first is normal's own
+    assert other["folder"] == "predator-prey-normal+max_steps=10"
+    assert other["overrides"] == {"grid_size": 10, "max_steps": 10}
+    folder = trained_imanet / "eval"
+    assert json.loads((folder / "predator-prey-normal" / "summary.json").read_text())["metrics"] == standard["metrics"]
+    assert json.loads((folder / other["folder"] / "summary.json").read_text())["folder"] == other["folder"]
+    # The env's own default is the standard task: no tag, the standard folder.
+    again = evaluate(trained_imanet, episodes=3, seed=5, num_envs=3, save_attention=False, overrides={"vision": 1})
+    assert "folder" not in again and again["metrics"] == standard["metrics"]
+    # Tables read the tagged folder as another env, never as the run's own evaluation.
+    episodes = load_episodes(trained_imanet)
+    assert set(episodes["eval_env"]) >= {"predator-prey-normal", other["folder"]}
+    assert set(episodes.loc[episodes["eval_env"] == other["folder"], "eval_scenario"]) == {"normal"}
+    final = final_metrics(load_runs(trained_imanet), episodes)
+    own = episodes[episodes["eval_env"] == "predator-prey-normal"]
+    assert final["success"].iloc[0] == pytest.approx(own["success"].mean())
+    shutil.rmtree(folder / other["folder"])
 
 
 def test_evaluate_refuses_other_observation_size(trained_imanet):

@@ -25,7 +25,7 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
     return out
 
 
-def add_override_argument(parser: argparse.ArgumentParser) -> None:
+def add_override_argument(parser: argparse.ArgumentParser, note: str = "") -> None:
     """The ``--set KEY=VALUE`` option that passes env overrides (see ``imanet-sumo envs``)."""
     parser.add_argument(
         "--set",
@@ -33,7 +33,7 @@ def add_override_argument(parser: argparse.ArgumentParser) -> None:
         action="append",
         metavar="KEY=VALUE",
         help="override an env parameter (repeatable), e.g. --set p_arrive=0.3; "
-        "'imanet-sumo envs' lists the parameters of each env",
+        "'imanet-sumo envs' lists the parameters of each env" + note,
     )
 
 

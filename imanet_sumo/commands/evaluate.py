@@ -32,7 +32,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--no-attention", action="store_true", help="do not write attention.npz")
     p.add_argument("--collisions", metavar="FILE", help="also write this evaluation's collision events to FILE "
                    "(.parquet or .csv, by extension; SUMO junctions report them)")
-    add_override_argument(p)
+    add_override_argument(p, note=". The evaluation plays the run's own task (its training overrides, on another "
+                          "env those that env has) with these values changed; one that changes any goes to "
+                          "RUN_DIR/eval/ENV_ID+KEY=VALUE/, never replacing the standard evaluation")
     p.set_defaults(func=run)
 
 
