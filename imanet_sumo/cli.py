@@ -36,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="imanet-sumo",
         description=(
-            "Train and evaluate communicating agents (NC, CommNet, IMANet) on grid "
+            "Train and evaluate communicating agents (NC, CommNet, IMANet, IC3Net, TarMAC) on grid "
             "Predator-Prey / Traffic Junction tasks and on real SUMO junctions."
         ),
     )

@@ -33,7 +33,8 @@ def make_policy(name: str, core: BatchCore, seed: int) -> Policy:
     if name == "forward":
         if "forward" not in core.action_names:
             raise ValueError(
-                f"policy='forward' needs a Traffic Junction env (actions {', '.join(core.action_names)})"
+                f"policy='forward' needs a Traffic Junction env, whose actions are brake and forward; "
+                f"this env's are {', '.join(core.action_names)}"
             )
         return lambda obs, alive: np.zeros(alive.shape, dtype=np.int64)
     rng = np.random.default_rng(seed)

@@ -3,7 +3,7 @@
 A sweep file names what to cross and how to train::
 
     name = "paper-predator-prey"          # optional, default: the file's stem
-    out = "runs/paper-predator-prey"      # relative to the current directory
+    out = "runs/paper-predator-prey"      # relative to the current directory (or give --out)
     agents = ["nc", "commnet", "imanet"]
     envs = ["predator-prey-small", "predator-prey-medium"]
     seeds = [0, 1, 2, 3, 4]
@@ -19,7 +19,8 @@ A sweep file names what to cross and how to train::
 
     [evaluate]         # optional: evaluate each run after training
     episodes = 100     # keywords of imanet_sumo.evaluate.evaluate, plus
-    envs = ["grid-junction-easy"]   # the env ids to evaluate on (default: the run's)
+    envs = ["grid-junction-easy"]   # the env ids to evaluate on (default: the run's), each
+                                    # playing the run's task (its overrides that env has)
     checkpoints = ["best", "last"]  # evaluate both, each in its own folder (default: the one
                                     # `checkpoint` names, best)
 
@@ -35,6 +36,9 @@ seeds of its first agents.
 Every value of ``[train]`` and ``[evaluate]`` is checked when the file loads, by
 the types and checks of the trainer's own configs (``TrainConfig``, each agent's
 model, :func:`imanet_sumo.evaluate.check_options`): a bad one never waits for its run.
+So are the ``[quick]`` table (without ``--quick`` too), repeated values, and each
+``[evaluate] envs`` entry against the trained envs: one that cannot play the
+policy (another action count, or on grid envs another observation size) is refused.
 
 Each run has its own folder ``OUT/<env>[+<overrides>]/<agent>/seed-<s>``. The seeds
 of one cell (env, override set, agent) train in one process, stacked into one model
@@ -258,8 +262,42 @@ def _override_sets(source: str, table: Any) -> tuple[dict[str, Any], ...]:
         values = table[key] if isinstance(table[key], list) else [table[key]]
         if not values:
             _fail(source, f"overrides.{key} = []: give at least one value")
+        if any(v == w for i, v in enumerate(values) for w in values[i + 1:]):
+            _fail(source, f"overrides.{key} = {values!r}: has duplicates")
         choices.append(values)
     return tuple(dict(zip(keys, combo)) for combo in itertools.product(*choices))
+
+
+def _check_eval_shapes(source: str, envs: Sequence[str], sets: Sequence[dict], eval_envs: Sequence[str]) -> None:
+    """Each ``[evaluate] envs`` entry against each trained env: the policy needs the same
+    action count and observation size there, else its evaluation would fail after the
+    whole training. The observation size is compared where both envs are grid envs (cheap
+    to build); SUMO envs are compared by action count only."""
+    from imanet_sumo.evaluate import standard_overrides
+    from imanet_sumo.registry import SUMO_FAMILIES, env_spec
+
+    def shape(env_id: str, overrides: dict) -> tuple[int, int | None]:
+        spec = env_spec(env_id)
+        if spec.family in SUMO_FAMILIES:
+            return 2, None  # brake/forward; its observation is only known once SUMO has loaded the network
+        core = spec.make_core(1, **overrides)
+        return core.n_actions, core.obs_dim
+
+    for env_id in envs:
+        for ov in sets:
+            own = None
+            for other in eval_envs:
+                if other == env_id:
+                    continue
+                try:
+                    own = own or shape(env_id, ov)
+                    there = shape(other, standard_overrides({"env_id": env_id, "overrides": ov}, other))
+                except (ImportError, ValueError, TypeError):
+                    continue  # the run itself reports what is wrong with these
+                if own[0] != there[0] or None not in (own[1], there[1]) and own[1] != there[1]:
+                    _fail(source, f"evaluate.envs: {other!r} cannot play a policy trained on {env_id!r}"
+                          f"{' with ' + str(ov) if ov else ''}: {there[0]} actions and observation size "
+                          f"{there[1] or '?'} there, {own[0]} and {own[1] or '?'} in training")
 
 
 def _check_overrides(source: str, envs: Sequence[str], sets: Sequence[dict]) -> None:
@@ -297,15 +335,19 @@ def load_sweep(
     """
     path = Path(path)
     source = str(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"sweep file {source} " + ("is a folder" if path.is_dir() else "does not exist"))
     with open(path, "rb") as fh:
         try:
             data = tomllib.load(fh)
         except tomllib.TOMLDecodeError as err:
             _fail(source, f"not valid TOML: {err}")
     _check_keys(source, data, _TOP_KEYS, "the sweep file")
-    for key in ("out", "agents", "envs", "seeds", "train"):
+    for key in ("agents", "envs", "seeds", "train"):
         if key not in data:
             _fail(source, f"missing key {key!r}")
+    if "out" not in data and out is None:
+        _fail(source, "missing key 'out' (the output folder; or give --out)")
     if quick:
         extra = data.get("quick")
         if not isinstance(extra, dict):
@@ -323,7 +365,8 @@ def load_sweep(
                 if one in extra["evaluate"]:  # [quick]'s choice of checkpoints replaces the file's
                     base.pop(other, None)
             merged["evaluate"] = {**base, **extra["evaluate"]}
-        merged["out"] = extra.get("out", f"{data['out']}-quick" if isinstance(data["out"], str) else data["out"])
+        own_out = data.get("out")
+        merged["out"] = extra.get("out", f"{own_out}-quick" if isinstance(own_out, str) else own_out)
         data = merged
 
     from imanet_sumo.registry import ENV_IDS
@@ -331,7 +374,7 @@ def load_sweep(
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not name:
         _fail(source, f"name = {name!r}: must be a non-empty string")
-    out_dir = data["out"] if out is None else os.fspath(out)
+    out_dir = data.get("out") if out is None else os.fspath(out)
     if not isinstance(out_dir, str) or not out_dir:
         _fail(source, f"out = {out_dir!r}: must be a folder path")
     agents = _str_list(source, data["agents"], "agents", known_agents())
@@ -372,6 +415,13 @@ def load_sweep(
     _check_train(source, train, agents)
     if evaluate is not None:
         _check_evaluate(source, evaluate)
+    _check_eval_shapes(source, envs, sets, eval_envs)
+    if not quick and "quick" in data:
+        # A typo in [quick] must fail now, not at the first smoke run.
+        try:
+            load_sweep(path, quick=True, out=out)
+        except ValueError as err:
+            raise ValueError(f"{err} (in the [quick] table, which --quick applies)") from None
     return Sweep(
         name=name, out=Path(out_dir), agents=agents, envs=envs, seeds=seeds, overrides=sets,
         train=train, evaluate=evaluate, eval_envs=eval_envs, eval_checkpoints=eval_checkpoints, source=path,

@@ -155,7 +155,7 @@ def _fail(path, msg: str):
 
 def _check_readable(path: Path, what: str) -> None:
     if not path.is_file():
-        raise NetworkError(f"{what} file {path} does not exist")
+        raise NetworkError(f"{what} file {path} " + ("is a folder, not a file" if path.is_dir() else "does not exist"))
     try:
         for _ in ET.iterparse(path, events=("end",)):
             pass

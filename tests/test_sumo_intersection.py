@@ -159,11 +159,14 @@ def _bad_route_files(tmp_path) -> dict[str, tuple[Path, str]]:
     ("unregulated", "unregulated"),
     ("no_internal", "no internal lanes"),
     ("absent", "does not exist"),
+    ("folder", "is a folder, not a file"),
 ])
 def test_broken_networks_are_clear_errors_and_nothing_is_written(nets, tmp_path, case, pattern):
     from imanet_sumo.train import TrainConfig, train
 
-    net_file = nets.get(case, tmp_path / "absent.net.xml")
+    net_file = nets.get(case, tmp_path / f"{case}.net.xml")
+    if case == "folder":
+        net_file.mkdir()
     with pytest.raises(NetworkError, match=pattern):
         read_network(net_file)
     out = tmp_path / "run"

@@ -410,7 +410,14 @@ BAD = [  # (text replaced in TINY, replacement, what the error must say)
      "evaluate.checkpoints: unknown evaluate.checkpoint 'worst'; allowed: best, last"),
     ("episodes = 6", "episodes = 6\ncheckpoints = ['last']\ncheckpoint = 'last'",
      "[evaluate] has checkpoint and checkpoints: give one"),
-    ('out = "OUT"', "", "missing key 'out'"),
+    ('out = "OUT"', "", "missing key 'out' (the output folder; or give --out)"),
+    ("episodes = 6", "episodes = 6\nenvs = ['grid-junction-easy']",
+     "evaluate.envs: 'grid-junction-easy' cannot play a policy trained on 'predator-prey-small': 2 actions"),
+    ("episodes = 6", "episodes = 6\nenvs = ['predator-prey-normal']",
+     "'predator-prey-normal' cannot play a policy trained on 'predator-prey-small': 5 actions and observation size 37"),
+    ("seeds = [0, 1]", "seeds = [0, 1]\n[overrides]\nvision = [1, 1]", "overrides.vision = [1, 1]: has duplicates"),
+    ("episodes = 6", "episodes = 6\n[quick]\ntrain = { epoch = 1 }",
+     "[train] unknown option 'epoch'; training takes: epochs"),
     ("seeds = [0, 1]", 'seeds = [0, 1]\norder = "agents"', "order = 'agents': must be one of 'envs', 'seeds'"),
 ]
 
@@ -429,6 +436,17 @@ def test_a_model_option_at_its_default_is_left_out_for_agents_without_it(tmp_pat
     spec = sw.load_sweep(write_sweep(tmp_path, TINY.replace("batch_size = 40", "batch_size = 40\nscale_scores = false")))
     assert sw.train_options(spec.train, "nc")[1] == {"hidden_size": 16}
     assert sw.train_options(spec.train, "imanet")[1] == {"hidden_size": 16, "scale_scores": False}
+
+
+def test_out_may_come_from_the_command_line_and_quick_is_checked_with_it(tmp_path):
+    text = TINY.replace('out = "OUT"', "", 1) + "\n[quick]\ntrain = { epochs = 1 }\n"
+    spec = sw.load_sweep(write_sweep(tmp_path, text), out=tmp_path / "given")
+    assert spec.out == tmp_path / "given"
+    assert sw.load_sweep(write_sweep(tmp_path, text), quick=True, out=tmp_path / "q").train["epochs"] == 1
+    with pytest.raises(ValueError, match=r"\(in the \[quick\] table, which --quick applies\)"):
+        sw.load_sweep(write_sweep(tmp_path, TINY + "\n[quick]\nagents = ['bigbrain']\n"))
+    with pytest.raises(FileNotFoundError, match="sweep file .*nope.toml does not exist"):
+        sw.load_sweep(tmp_path / "nope.toml")
 
 
 def test_bad_overrides_quick_and_toml(tmp_path):

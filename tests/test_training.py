@@ -283,6 +283,15 @@ def test_cli_train_evaluate_and_refusals(tmp_path, capsys):
     assert "success" in printed and "steps_per_agent" in printed
     assert main(["evaluate", str(tmp_path), "--episodes", "4"]) == 2
     assert "not a run folder" in capsys.readouterr().err
+    # A finished run resumed without --epochs says so (and trains nothing).
+    assert main(["train", "--resume", str(out), "--no-progress"]) == 0
+    assert "already trained its 1 epochs, nothing to do; --epochs N" in capsys.readouterr().out
+    assert (out / "progress.csv").read_text() == before
+    assert main(["evaluate", str(out), "--episodes", "2", "--collisions", str(tmp_path / "c.csv")]) == 0
+    assert "records no collision events (only the SUMO envs do)" in capsys.readouterr().out
+    assert not (tmp_path / "c.csv").exists()
+    assert main(["report", str(out), "--out", str(tmp_path / "rep"), "--last-k", "0"]) == 2
+    assert "--last-k 0: must be an integer >= 1" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------ learnability

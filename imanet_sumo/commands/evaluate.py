@@ -67,8 +67,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"written to {folder}/")
     if args.collisions:
         from analysis.collisions import COLLISIONS_FILE, export_collisions
+        from imanet_sumo.registry import SUMO_FAMILIES, env_spec
 
-        if not (folder / COLLISIONS_FILE).is_file():
+        if env_spec(summary["env_id"]).family not in SUMO_FAMILIES:
+            print(f"{summary['env_id']} records no collision events (only the SUMO envs do): "
+                  f"{args.collisions} not written")
+        elif not (folder / COLLISIONS_FILE).is_file():
             print(f"no collision event in this evaluation: {args.collisions} not written")
         else:
             written = export_collisions(args.run_dir, args.collisions, folder.name, checkpoint=args.checkpoint)

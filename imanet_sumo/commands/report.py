@@ -33,8 +33,12 @@ def run(args: argparse.Namespace) -> int:
 
     from analysis import build_report
     from analysis.report import REPORT_MARKER, is_report_folder
+    from imanet_sumo.cli import UsageError
     from imanet_sumo.runs import replaced_folder
 
+    for flag, value in (("--last-k", args.last_k), ("--smooth", args.smooth)):
+        if value < 1:
+            raise UsageError(f"{flag} {value}: must be an integer >= 1")
     out = Path(args.out)
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not is_report_folder(out))):
         raise FileExistsError(f"--out {str(out)!r} exists and is not a report folder of this tool (no "

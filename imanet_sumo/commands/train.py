@@ -34,7 +34,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", metavar="DIR", help="run folder (default: runs/ENV_ID/AGENT-seedSEED); with --seeds, the "
                    "folder that holds AGENT-seedSEED for each seed, or a path with {seed} in it, e.g. runs/x/seed-{seed}")
     p.add_argument("--resume", metavar="RUN_DIR", nargs="+", help="continue these stopped runs with their saved "
-                   "configs (only --epochs may change them); runs that differ only in the seed are stacked")
+                   "configs (of the training options only --epochs may change them); runs that differ only in the seed are stacked")
     p.add_argument("--hidden-size", type=int, default=128, help="encoder and LSTM width H (default: 128)")
     p.add_argument("--scale-scores", action="store_true", help="IMANet only: divide attention scores by sqrt(H)")
     p.add_argument("--attention", choices=ATTENTIONS, default=None, help="IMANet only: dot (the paper's inner "
@@ -69,12 +69,18 @@ def run(args: argparse.Namespace) -> int:
     if args.resume:
         extra = sorted(k for k in given if k != "epochs")
         if args.env_id or args.agent or args.out or args.overrides or extra or args.seed is not None or args.seeds:
-            raise UsageError("--resume continues a run with its saved config; only --epochs (and --logger, "
-                             "--no-progress) may be given with it")
+            raise UsageError("--resume continues a run with its saved config: of the training options only "
+                             "--epochs may change it (--logger and --no-progress may be given too)")
+        finished = [] if "epochs" in given else [f for f in map(_finished, args.resume) if f]
         if len(args.resume) == 1:
-            return _done([resume(args.resume[0], epochs=given.get("epochs"), **common)])
-        result = resume_seeds(args.resume, epochs=given.get("epochs"), **common)
-        return _done(result.run_dirs, result.failed)
+            code = _done([resume(args.resume[0], epochs=given.get("epochs"), **common)])
+        else:
+            result = resume_seeds(args.resume, epochs=given.get("epochs"), **common)
+            code = _done(result.run_dirs, result.failed)
+        for run_dir, epochs in finished:
+            print(f"{run_dir}: already trained its {epochs} epochs, nothing to do; "
+                  f"--epochs N (more than {epochs}) trains it on")
+        return code
     if not args.env_id or not args.agent:
         raise UsageError("--env and --agent are required (or --resume RUN_DIR)")
     model = {"hidden_size": args.hidden_size}
@@ -108,6 +114,17 @@ def parse_seeds(text: str) -> list[int]:
     if len(set(seeds)) != len(seeds):
         raise argparse.ArgumentTypeError(f"{text!r}: a seed is given more than once")
     return seeds
+
+
+def _finished(run_dir: str) -> tuple[str, int] | None:
+    """``(run_dir, epochs)`` where a run has trained all the epochs its config asks for, else None."""
+    from imanet_sumo import runs
+
+    try:
+        epochs = int(runs.load_config(run_dir)["train"]["epochs"])
+        return (run_dir, epochs) if len(runs.read_progress(run_dir)) >= epochs else None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None  # resume says what is wrong with the folder
 
 
 def _done(run_dirs, failed=None) -> int:

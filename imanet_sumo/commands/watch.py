@@ -92,7 +92,7 @@ def _watch(args: argparse.Namespace) -> int:
     try:
         if model is not None and (core.obs_dim, core.n_agents) != (run_config["obs_dim"], run_config["n_agents"]):
             raise ValueError(
-                f"{env_id}: observations of {core.obs_dim} values for {core.n_agents} cars, but the run "
+                f"{env_id}: observations of {core.obs_dim} values for {core.n_agents} agents, but the run "
                 f"{args.run_dir} was trained on {run_config['obs_dim']} for {run_config['n_agents']}"
             )
         from imanet_sumo.rollout import run_episodes
