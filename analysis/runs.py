@@ -238,15 +238,6 @@ def misfiled_evaluation(folder: Path, checkpoint: str) -> str | None:
     return None
 
 
-def greedy_evaluation(folder: Path) -> bool:
-    """Whether an evaluation folder's ``episodes.csv`` holds greedy actions (``evaluate
-    --greedy``: its ``summary.json`` says ``greedy``), not sampled ones."""
-    try:
-        return json.loads((Path(folder) / "summary.json").read_text()).get("greedy") is True
-    except (OSError, ValueError, AttributeError):
-        return False
-
-
 def evaluation_folders(run: Path, checkpoint: str = "best", holding: str | None = None,
                        warn: bool = True) -> list[Path]:
     """The evaluation folders of one checkpoint of a run (``RUN/eval/*`` or ``RUN/eval-last/*``),
@@ -424,8 +415,7 @@ def load_episodes(paths, actions: str = "sampled", checkpoint: str = "best") -> 
     (what :func:`load_runs` takes).
 
     ``actions="greedy"`` reads the greedy replays of the same episodes instead
-    (``episodes_greedy.csv``, where an evaluation has one). An evaluation of greedy
-    actions alone (``evaluate --greedy``) counts as greedy, never as sampled. ``checkpoint="last"``
+    (``episodes_greedy.csv``, where an evaluation has one); ``checkpoint="last"``
     the evaluations of the last checkpoint (``eval-last/<env_id>/``).
 
     Returns:
@@ -441,13 +431,9 @@ def load_episodes(paths, actions: str = "sampled", checkpoint: str = "best") -> 
     eval_dir = eval_dir_name(checkpoint)
     frames = []
     for info in runs_at(paths):
-        for folder in evaluation_folders(info.path, checkpoint):
+        name = EPISODES_FILE if actions == "sampled" else GREEDY_EPISODES_FILE
+        for folder in evaluation_folders(info.path, checkpoint, name):
             eval_env = folder.name
-            # An evaluation of greedy actions (evaluate --greedy) has them in episodes.csv and no replay.
-            greedy = greedy_evaluation(folder)
-            name = EPISODES_FILE if greedy or actions == "sampled" else GREEDY_EPISODES_FILE
-            if (greedy and actions == "sampled") or not (folder / name).is_file():
-                continue
             try:
                 episodes = read_csv_checked(folder / name, REQUIRED_EPISODES)
             except ValueError as err:

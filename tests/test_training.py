@@ -529,15 +529,11 @@ def test_evaluation_replays_the_same_episodes_greedily(tmp_path):
     greedy = evaluate(run, episodes=6, seed=40, num_envs=4, greedy=True)  # the greedy replay, as the main run
     assert greedy["metrics"] == both["greedy_metrics"] and "greedy_metrics" not in greedy
     assert not (run / "eval" / "predator-prey-small" / runs.GREEDY_EPISODES_FILE).exists()
-    from analysis.runs import load_episodes
-
-    # The greedy evaluation's episodes are greedy actions: analysis never reads them as sampled.
-    assert load_episodes(run).empty
-    assert load_episodes(run, actions="greedy")["success"].mean() == pytest.approx(greedy["metrics"]["success"]["mean"])
     evaluate(run, episodes=6, seed=40, num_envs=4, greedy_replay=False)
     assert not (run / "eval" / "predator-prey-small" / runs.GREEDY_EPISODES_FILE).exists()
     evaluate(run, episodes=6, seed=40, num_envs=4)
     from analysis.report import evaluation_over_seeds
+    from analysis.runs import load_episodes
 
     over = evaluation_over_seeds(load_episodes(run), load_episodes(run, actions="greedy"))
     assert over["success_greedy"].iloc[0] == pytest.approx(both["greedy_metrics"]["success"]["mean"])
