@@ -191,62 +191,66 @@ def _write_npz(path: Path, files: dict[str, Path], arrays: dict[str, np.ndarray]
     runs.atomic_write(path, write)
 
 
-#: Env parameters that change how an evaluation runs, not what it plays: they never name its folder
-#: (``ssm``, on by default for every SUMO evaluation, only adds the conflicts table).
-UNTAGGED = ("backend", "gui", "batching", "net_dir", "ssm")
+#: Env parameters that change how an evaluation runs, not what it plays: they never name its folder.
+UNTAGGED = ("backend", "gui", "batching", "net_dir")
 
 
-def standard_overrides(run_config: dict, env_id: str) -> dict[str, Any]:
-    """The env overrides of a run's standard evaluation on ``env_id``: the run's own on
-    its env; on another env the ones that env has, so the run's task (its ``p_arrive``,
-    ``vision``, ``obs_speed``...) is played there too."""
-    own = dict(run_config.get("overrides") or {})
-    if env_id == run_config["env_id"]:
-        return own
-    params = env_spec(env_id).parameters()
-    return {k: v for k, v in own.items() if k in params}
-
-
-def _same_value(key: str, a: Any, b: Any) -> bool:
+def same_value(key: str, a: Any, b: Any) -> bool:
+    """Whether two values of an env parameter are the same (file parameters as paths)."""
     if key.endswith("_file") and isinstance(a, str) and isinstance(b, str) and a and b:
         return os.path.abspath(a) == os.path.abspath(b)
     return a == b
 
 
-def _standard_for(run_config: dict, env_id: str, overrides: dict) -> dict[str, Any]:
-    """:func:`standard_overrides`, less the run's routes where ``overrides`` name another
-    network (routes belong to the network they were written for)."""
-    standard = standard_overrides(run_config, env_id)
-    if "net_file" in overrides and not _same_value("net_file", overrides["net_file"], standard.get("net_file", "")):
-        standard.pop("route_file", None)
-    return standard
+def standard_overrides(run_config: dict, env_id: str, given: dict | None = None) -> dict[str, Any]:
+    """The env overrides of a run's standard evaluation on ``env_id``: the run's own on
+    its env; on another env the ones that env has, so the run's task (its ``p_arrive``,
+    ``vision``, ``obs_speed``...) is played there too. Where ``given`` (overrides about
+    to be applied on top) names another network, the run's routes are left out: routes
+    belong to the network they were written for."""
+    own = dict(run_config.get("overrides") or {})
+    if env_id != run_config.get("env_id"):
+        params = env_spec(env_id).parameters()
+        own = {k: v for k, v in own.items() if k in params}
+    if given and "net_file" in given and not same_value("net_file", given["net_file"], own.get("net_file", "")):
+        own.pop("route_file", None)
+    return own
+
+
+def evaluation_overrides(run_config: dict, env_id: str, given: dict | None = None) -> dict[str, Any]:
+    """What an evaluation with ``given`` env overrides plays: the standard task with
+    ``given`` applied on top, and on SUMO the SSM device on unless either says otherwise."""
+    given = dict(given or {})
+    overrides = {**standard_overrides(run_config, env_id, given), **given}
+    if env_spec(env_id).family in SUMO_FAMILIES and "ssm" not in overrides:
+        overrides["ssm"] = True  # near misses are part of every SUMO evaluation
+    return overrides
 
 
 def eval_folder_name(run_config: dict, env_id: str, overrides: dict) -> str:
     """The folder under ``RUN/eval/`` of an evaluation with these (resolved) env overrides:
     the env id; on a user's network other than the run's own ``<env id>@<network file stem>``
-    (a transfer); then ``+key=value`` for each env parameter whose value differs from the
-    standard evaluation's (:func:`standard_overrides`, else the env's default), so an
+    (a transfer, whose ``summary.json`` says what it played there); otherwise ``+key=value``
+    for each env parameter whose value differs from the standard evaluation's
+    (:func:`evaluation_overrides` with none given, else the env's default), so an
     evaluation of another task never replaces the standard one."""
-    standard = _standard_for(run_config, env_id, overrides)
-    defaults = env_spec(env_id).parameters()
-    name = env_id
-    if env_spec(env_id).family == "sumo-intersection":
+    spec = env_spec(env_id)
+    standard = evaluation_overrides(run_config, env_id)
+    defaults = spec.parameters()
+    if spec.family == "sumo-intersection":
         net = overrides.get("net_file", "")
-        if not _same_value("net_file", net, standard.get("net_file", "")):
-            name = f"{env_id}@{runs.network_name(net)}"
+        if not same_value("net_file", net, standard.get("net_file", "")):
+            # A transfer: the network names it, and its summary.json the task played there.
+            # ('+' starts a tag in a folder name: a network's own may not.)
+            return f"{env_id}@{runs.network_name(net).replace('+', '-')}"
     changed = {k: v for k, v in overrides.items()
-               if k not in UNTAGGED and k != "net_file" and not _same_value(k, v, standard.get(k, defaults.get(k)))}
-    return name + runs.override_tag(changed)
+               if k not in UNTAGGED and k != "net_file" and not same_value(k, v, standard.get(k, defaults.get(k)))}
+    return env_id + runs.override_tag(changed)
 
 
 def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_envs: int):
     env_id = env_id or run_config["env_id"]
-    given = dict(overrides or {})
-    overrides = {**_standard_for(run_config, env_id, given), **given}  # given values change the standard task
-    if env_spec(env_id).family in SUMO_FAMILIES and "ssm" not in overrides:
-        overrides = {**overrides, "ssm": True}  # near misses are part of every SUMO evaluation
-    overrides = env_spec(env_id).resolved(overrides)
+    overrides = env_spec(env_id).resolved(evaluation_overrides(run_config, env_id, overrides))
     env = make_batch_env(env_id, num_envs=num_envs, **overrides)
     try:
         _check_compatible(env, run_config, env_id)

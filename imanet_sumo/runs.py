@@ -113,6 +113,8 @@ def override_tag(overrides: dict[str, Any]) -> str:
         return ""
 
     def shown(key: str, value: Any) -> str:
+        if isinstance(value, float) and value.is_integer():
+            return str(int(value))  # 1.0 and 1 are one value: one folder
         if not isinstance(value, str):
             return json.dumps(value)
         if key.endswith("_file"):  # a network by its file name; the hash below tells paths apart
@@ -122,8 +124,11 @@ def override_tag(overrides: dict[str, Any]) -> str:
     raw = "".join(f"+{k}={shown(k, v)}" for k, v in sorted(overrides.items()))
     safe = re.sub(r"[^A-Za-z0-9._=+-]", "-", raw)
     # A file is always hashed: two files of one name in different folders.
-    if safe != raw or len(safe) > 48 or any(k.endswith("_file") for k in overrides):
-        digest = hashlib.sha1(json.dumps(overrides, sort_keys=True).encode()).hexdigest()[:8]
+    # So is a string with the tag's own separators in it: {"a": "x+b=y"} is not {"a": "x", "b": "y"}.
+    if safe != raw or len(safe) > 48 or any(k.endswith("_file") or isinstance(v, str) and ("+" in v or "=" in v)
+                                            for k, v in overrides.items()):
+        plain = {k: int(v) if isinstance(v, float) and v.is_integer() else v for k, v in overrides.items()}
+        digest = hashlib.sha1(json.dumps(plain, sort_keys=True).encode()).hexdigest()[:8]
         safe = safe[:40] + "+" + digest
     return safe
 

@@ -346,8 +346,6 @@ def load_sweep(
     for key in ("agents", "envs", "seeds", "train"):
         if key not in data:
             _fail(source, f"missing key {key!r}")
-    if "out" not in data and out is None:
-        _fail(source, "missing key 'out' (the output folder; or give --out)")
     if quick:
         extra = data.get("quick")
         if not isinstance(extra, dict):
@@ -368,6 +366,9 @@ def load_sweep(
         own_out = data.get("out")
         merged["out"] = extra.get("out", f"{own_out}-quick" if isinstance(own_out, str) else own_out)
         data = merged
+
+    if data.get("out") is None and out is None:
+        _fail(source, "missing key 'out' (the output folder; or give --out)")
 
     from imanet_sumo.registry import ENV_IDS
 
@@ -615,7 +616,25 @@ def evaluation_is_current(run_dir: Path, env_id: str, evaluate: dict[str, Any] |
     # so a summary that passes this names one of the run's checkpoints
     if any(summary.get(key, value) != value for key, value in wanted.items()):
         return False
+    if isinstance(summary.get("overrides"), dict) and not _plays_the_standard_task(run_dir, env_id, summary["overrides"]):
+        return False  # e.g. evaluated on another env before the run's own task went with it there
     return checkpoint_epoch(run_dir, summary["checkpoint"]) == summary["checkpoint_epoch"]
+
+
+def _plays_the_standard_task(run_dir: Path, env_id: str, played: dict[str, Any]) -> bool:
+    """Whether an evaluation's recorded env overrides are those of the run's standard
+    evaluation on ``env_id``, the keys that never name an evaluation folder aside, and
+    ``ssm``: an evaluation from before the SSM device is not played again for it."""
+    from imanet_sumo import evaluate as ev
+    from imanet_sumo.registry import env_spec
+
+    try:
+        standard = env_spec(env_id).resolved(ev.evaluation_overrides(runs.load_config(run_dir), env_id))
+    except (OSError, ValueError, TypeError, KeyError):
+        return True  # a task that cannot be worked out here (a network moved away) is taken as it is
+    defaults = env_spec(env_id).parameters()
+    keys = (set(standard) | set(played)) - set(ev.UNTAGGED) - {"ssm"}
+    return all(ev.same_value(k, played.get(k, defaults.get(k)), standard.get(k, defaults.get(k))) for k in keys)
 
 
 def _evaluation_settings(evaluate: dict[str, Any] | None) -> dict[str, Any]:

@@ -232,6 +232,47 @@ def test_an_evaluation_of_another_task_gets_its_own_folder(trained_imanet):
     shutil.rmtree(folder / other["folder"])
 
 
+def test_an_evaluation_on_another_env_plays_the_runs_task_there(tmp_path):
+    from imanet_sumo.sweep import evaluation_is_current
+
+    run = train("predator-prey-normal", "nc", out=tmp_path / "r", config=TrainConfig(
+        epochs=1, updates_per_epoch=1, batch_size=40), overrides={"max_steps": 6}, progress=False)
+    there = evaluate(run, env_id="predator-prey-large", episodes=4, num_envs=2)
+    assert there["overrides"] == {"max_steps": 6} and "folder" not in there
+    assert there["metrics"]["steps"]["mean"] <= 6
+    assert evaluation_is_current(run, "predator-prey-large", {"episodes": 4})
+    # One evaluated at large's own episode length (as before the run's task went along) is not current.
+    evaluate(run, env_id="predator-prey-large", episodes=4, num_envs=2, overrides={"max_steps": 75})
+    summary = run / "eval" / "predator-prey-large+max_steps=75" / "summary.json"
+    (run / "eval" / "predator-prey-large" / "summary.json").write_text(summary.read_text())
+    assert not evaluation_is_current(run, "predator-prey-large", {"episodes": 4})
+
+
+def test_eval_folder_names():
+    from imanet_sumo.evaluate import eval_folder_name, standard_overrides
+
+    grid = {"env_id": "grid-junction-easy", "overrides": {"p_arrive": 0.3}}
+    assert eval_folder_name(grid, "grid-junction-easy", {"p_arrive": 0.3}) == "grid-junction-easy"
+    assert eval_folder_name(grid, "grid-junction-easy", {"p_arrive": 1}) == "grid-junction-easy+p_arrive=1"
+    assert eval_folder_name(grid, "grid-junction-easy", {"p_arrive": 1.0}) == "grid-junction-easy+p_arrive=1"
+    # SUMO evaluations count near misses: switching that off is another evaluation, not the standard one.
+    assert eval_folder_name(grid, "sumo-junction-easy", {"p_arrive": 0.3, "ssm": True}) == "sumo-junction-easy"
+    assert eval_folder_name(grid, "sumo-junction-easy", {"p_arrive": 0.3, "ssm": False}) == \
+        "sumo-junction-easy+ssm=false"
+    assert eval_folder_name(grid, "sumo-junction-easy", {"p_arrive": 0.3, "ssm": True, "backend": "traci"}) == \
+        "sumo-junction-easy"
+    net = {"env_id": "sumo-intersection",
+           "overrides": {"net_file": "/a/x.net.xml", "route_file": "/a/x.rou.xml", "p_arrive": 0.1}}
+    assert standard_overrides(net, "sumo-intersection", {"net_file": "/b/y+z.net.xml"}) == \
+        {"net_file": "/a/x.net.xml", "p_arrive": 0.1}  # routes belong to their network
+    assert standard_overrides(net, "sumo-intersection", {"net_file": "/a/x.net.xml"}) == net["overrides"]
+    assert eval_folder_name(net, "sumo-intersection", {"net_file": "/b/y+z.net.xml", "p_arrive": 0.2}) == \
+        "sumo-intersection@y-z"
+    assert eval_folder_name(net, "sumo-intersection", {**net["overrides"], "n_max": 5}) == \
+        "sumo-intersection+n_max=5"
+    assert runs.override_tag({"a": "x+b=y"}) != runs.override_tag({"a": "x", "b": "y"})
+
+
 def test_evaluate_refuses_other_observation_size(trained_imanet):
     with pytest.raises(ValueError, match=r"observation size 34.*observation size 37"):
         evaluate(trained_imanet, env_id="predator-prey-medium", episodes=2)

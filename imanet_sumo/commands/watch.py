@@ -85,10 +85,13 @@ def _watch(args: argparse.Namespace) -> int:
     env_id = args.env_id or run_config.get("env_id")
     if not env_id:
         raise UsageError("--env is needed when no RUN_DIR is given")
-    # A policy trained on one version of a task runs on the other: keep the run's
-    # task parameters, drop the ones only its own env family knows.
-    run_overrides = dict(run_config.get("overrides", {}))
-    core = make_batch_env(env_id, 1, **_env_overrides(args, env_id, _known(env_id, run_overrides)))
+    # A policy trained on one version of a task runs on the other: the run's task, as an
+    # evaluation plays it (its parameters that env has; its routes only on its own network).
+    from imanet_sumo.evaluate import standard_overrides
+
+    given = parse_overrides(args.overrides)
+    standard = standard_overrides(run_config, env_id, given) if run_config else {}
+    core = make_batch_env(env_id, 1, **_env_overrides(args, env_id, standard))
     try:
         if model is not None and (core.obs_dim, core.n_agents) != (run_config["obs_dim"], run_config["n_agents"]):
             raise ValueError(
@@ -112,13 +115,6 @@ def _watch(args: argparse.Namespace) -> int:
     finally:
         core.close()
     return 0
-
-
-def _known(env_id: str, overrides: dict) -> dict:
-    from imanet_sumo.registry import env_spec
-
-    known = env_spec(env_id).parameters()
-    return {k: v for k, v in overrides.items() if k in known}
 
 
 def _policy(args, core, model, seed: int):
