@@ -429,7 +429,7 @@ def test_summary_is_strict_json_when_a_metric_is_undefined_in_every_episode(tmp_
     every episode, and summary.json says null (not NaN, which JSON readers reject)."""
     run = train("grid-junction-hard", "nc", out=tmp_path / "run", config=TINY, progress=False)
     evaluate(run, episodes=3, overrides={"max_steps": 2})
-    text = (run / "eval" / "grid-junction-hard" / "summary.json").read_text()
+    text = (run / "eval" / "grid-junction-hard+max_steps=2" / "summary.json").read_text()  # another task
     summary = json.loads(text, parse_constant=lambda c: pytest.fail(f"summary.json holds {c}"))
     assert summary["metrics"]["travel_steps"] == {"mean": None, "std": None}
     assert summary["metrics"]["success"]["mean"] is not None
