@@ -245,7 +245,7 @@ def eval_folder_name(run_config: dict, env_id: str, overrides: dict) -> str:
             return f"{env_id}@{runs.network_name(net).replace('+', '-')}"
     changed = {k: v for k, v in overrides.items()
                if k not in UNTAGGED and k != "net_file" and not same_value(k, v, standard.get(k, defaults.get(k)))}
-    return env_id + runs.override_tag(changed)
+    return env_id + runs.override_tag(changed, canonical=True)
 
 
 def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_envs: int):
@@ -264,7 +264,8 @@ def collect_attention(
     run_dir: str | Path, env_id: str | None = None, episodes: int = 10, seed: int = 0, greedy: bool = True,
     checkpoint: str = "best", overrides: dict[str, Any] | None = None, num_envs: int = 16,
 ) -> dict[str, np.ndarray]:
-    """Per-step attention weights of a run's model over ``episodes`` episodes.
+    """Per-step attention weights of a run's model over ``episodes`` episodes, played
+    as :func:`evaluate` plays them (``overrides`` change the run's own task).
 
     Returns:
         ``attention`` [E, T, N(listener), N(speaker)] float32 (all 0 for models

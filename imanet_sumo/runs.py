@@ -103,18 +103,21 @@ def network_name(net_file: str | os.PathLike) -> str:
     return Path(net_file).name.split(".")[0]
 
 
-def override_tag(overrides: dict[str, Any]) -> str:
+def override_tag(overrides: dict[str, Any], canonical: bool = False) -> str:
     """A short, filesystem-safe tag of an override set, e.g. ``+p_arrive=0.3+n_max=5``.
 
     Values that don't survive sanitising, and long tags, get a hash of the exact
-    settings so two different sets never share a folder.
+    settings so two different sets never share a folder. ``canonical`` (evaluation
+    folders) also writes a whole float as an int (1.0 and 1 are one value) and hashes a
+    string holding the tag's own separators ({"a": "x+b=y"} is not {"a": "x", "b": "y"});
+    sweep run folders keep the plain form, so an existing sweep finds its runs again.
     """
     if not overrides:
         return ""
+    if canonical:
+        overrides = {k: int(v) if isinstance(v, float) and v.is_integer() else v for k, v in overrides.items()}
 
     def shown(key: str, value: Any) -> str:
-        if isinstance(value, float) and value.is_integer():
-            return str(int(value))  # 1.0 and 1 are one value: one folder
         if not isinstance(value, str):
             return json.dumps(value)
         if key.endswith("_file"):  # a network by its file name; the hash below tells paths apart
@@ -124,11 +127,9 @@ def override_tag(overrides: dict[str, Any]) -> str:
     raw = "".join(f"+{k}={shown(k, v)}" for k, v in sorted(overrides.items()))
     safe = re.sub(r"[^A-Za-z0-9._=+-]", "-", raw)
     # A file is always hashed: two files of one name in different folders.
-    # So is a string with the tag's own separators in it: {"a": "x+b=y"} is not {"a": "x", "b": "y"}.
-    if safe != raw or len(safe) > 48 or any(k.endswith("_file") or isinstance(v, str) and ("+" in v or "=" in v)
-                                            for k, v in overrides.items()):
-        plain = {k: int(v) if isinstance(v, float) and v.is_integer() else v for k, v in overrides.items()}
-        digest = hashlib.sha1(json.dumps(plain, sort_keys=True).encode()).hexdigest()[:8]
+    separators = canonical and any(isinstance(v, str) and ("+" in v or "=" in v) for v in overrides.values())
+    if safe != raw or len(safe) > 48 or separators or any(k.endswith("_file") for k in overrides):
+        digest = hashlib.sha1(json.dumps(overrides, sort_keys=True).encode()).hexdigest()[:8]
         safe = safe[:40] + "+" + digest
     return safe
 

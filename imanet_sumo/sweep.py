@@ -54,8 +54,9 @@ each folder, skips finished runs, resumes interrupted ones and skips runs that l
 a ``failed.json`` unless asked to retry them. Raising ``epochs`` in the file and
 running it again trains its runs on from their checkpoints; an evaluation counts as
 done only while it is of the checkpoint the run has now (``summary.json`` names it
-and its epoch) with the file's evaluation settings, so a run whose evaluated
-checkpoint has moved on is evaluated again.
+and its epoch) with the file's evaluation settings and the run's own task (its
+overrides, on another env those that env has), so a run whose evaluated checkpoint
+has moved on is evaluated again.
 
 Two backends run the same :func:`execute_group`: a local pool (``concurrent.futures``
 threads, each waiting on its group's processes) and Ray (one task per group), so
@@ -600,7 +601,8 @@ def evaluation_is_current(run_dir: Path, env_id: str, evaluate: dict[str, Any] |
     trained on since (a sweep whose ``epochs`` was raised, stopped between training and
     evaluation, or a ``train --resume --epochs``) may have a new best or last checkpoint,
     and its old summary must not pass for the new one's; nor may a summary of other
-    settings (``checkpoint``, ``episodes``, ``seed``, ``greedy``) than the file's now.
+    settings (``checkpoint``, ``episodes``, ``seed``, ``greedy``) than the file's now, nor
+    one of another task than the run's standard evaluation (:func:`_plays_the_standard_task`).
     """
     wanted = _evaluation_settings(evaluate)
     path = runs.evaluation_dir(run_dir, env_id, wanted["checkpoint"]) / runs.SUMMARY_FILE
@@ -1329,7 +1331,7 @@ def sumo_workers(sweep: Sweep, run: RunSpec) -> tuple[int, int]:
     """The SUMO worker processes of a run's training and of its largest evaluation: B where
     a SUMO env runs its B envs as workers (``batching = "workers"``), else 0 (a grid env, or
     SUMO's copies in the run's own process)."""
-    from imanet_sumo.evaluate import evaluate
+    from imanet_sumo.evaluate import evaluate, standard_overrides
     from imanet_sumo.registry import env_spec
     from imanet_sumo.train import num_envs_for
 
@@ -1346,7 +1348,8 @@ def sumo_workers(sweep: Sweep, run: RunSpec) -> tuple[int, int]:
     defaults = {k: v.default for k, v in inspect.signature(evaluate).parameters.items()}
     options = {**defaults, **(sweep.evaluate or {})}
     batch = min(options["num_envs"], options["episodes"])  # what evaluate() steps together
-    evaluation = max([workers(e, run.overrides if e == run.env_id else {}, lambda c: batch)
+    run_config = {"env_id": run.env_id, "overrides": run.overrides}
+    evaluation = max([workers(e, standard_overrides(run_config, e), lambda c: batch)  # the task evaluate plays
                       for e in sweep.eval_envs_of(run)] or [0])
     return training, evaluation
 

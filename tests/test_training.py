@@ -270,7 +270,8 @@ def test_eval_folder_names():
         "sumo-intersection@y-z"
     assert eval_folder_name(net, "sumo-intersection", {**net["overrides"], "n_max": 5}) == \
         "sumo-intersection+n_max=5"
-    assert runs.override_tag({"a": "x+b=y"}) != runs.override_tag({"a": "x", "b": "y"})
+    assert runs.override_tag({"a": "x+b=y"}, canonical=True) != runs.override_tag({"a": "x", "b": "y"}, canonical=True)
+    assert runs.override_tag({"p_arrive": 1.0}) == "+p_arrive=1.0"  # a sweep's run folders keep their names
 
 
 def test_evaluate_refuses_other_observation_size(trained_imanet):
