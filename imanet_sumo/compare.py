@@ -247,7 +247,7 @@ def compare(
     env_ids = eval_envs(level)
     if not run_dirs:
         raise ValueError("no run folder given")
-    side, agree = [], []
+    side, agree, written = [], [], set()
     for run_dir in map(Path, run_dirs):
         config = runs.load_config(run_dir)
         if env_spec(config["env_id"]).family == "sumo-intersection":
@@ -267,6 +267,7 @@ def compare(
                                checkpoint=checkpoint, overrides=overrides, num_envs=min(num_envs, episodes),
                                save_attention=save_attention,
                                greedy_replay=False)  # compare reads the evaluation's own episodes only
+            written.add(summary.get("folder", env_id))  # env_id+greedy for greedy actions
             folder = runs.evaluation_dir(run_dir, summary.get("folder", env_id), checkpoint)  # eval/ or eval-last/
             frame = pd.read_csv(folder / runs.EPISODES_FILE)
             for column, name in METRICS.items():
@@ -279,7 +280,7 @@ def compare(
     from analysis.report import evaluation_matrix
 
     episodes_frame = load_episodes([str(p) for p in run_dirs], checkpoint=checkpoint)  # the checkpoint compared
-    episodes_frame = episodes_frame[episodes_frame["eval_env"].isin(env_ids)]
+    episodes_frame = episodes_frame[episodes_frame["eval_env"].isin(written)]  # this comparison's folders only
     return {
         "side_by_side": side_by_side,
         "agreement": pd.DataFrame(agree).set_index(["run", "env"]),

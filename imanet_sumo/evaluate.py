@@ -27,7 +27,10 @@ The standard evaluation plays the run's own task (:func:`standard_overrides`); e
 overrides given to :func:`evaluate` change it, and an evaluation that differs from
 the standard one in any env parameter gets a folder of its own,
 ``eval/<env_id>+<key>=<value>...`` (:func:`eval_folder_name`), so it never replaces
-the standard evaluation and tables keep it apart.
+the standard evaluation and tables keep it apart. So does an evaluation with greedy
+actions only (``greedy=True``, ``eval/<env_id>+greedy/``): its ``episodes.csv`` holds
+greedy episodes, which tables must not read as the sampled ones of the standard folder
+(the standard evaluation has its greedy replay beside it anyway).
 """
 
 from __future__ import annotations
@@ -227,13 +230,22 @@ def evaluation_overrides(run_config: dict, env_id: str, given: dict | None = Non
     return overrides
 
 
-def eval_folder_name(run_config: dict, env_id: str, overrides: dict) -> str:
+#: The tag of an evaluation with greedy actions only (see the module docstring).
+GREEDY_TAG = "+greedy"
+
+
+def eval_folder_name(run_config: dict, env_id: str, overrides: dict, greedy: bool = False) -> str:
     """The folder under ``RUN/eval/`` of an evaluation with these (resolved) env overrides:
     the env id; on a user's network other than the run's own ``<env id>@<network file stem>``
     (a transfer, whose ``summary.json`` says what it played there); otherwise ``+key=value``
     for each env parameter whose value differs from the standard evaluation's
     (:func:`evaluation_overrides` with none given, else the env's default), so an
-    evaluation of another task never replaces the standard one."""
+    evaluation of another task never replaces the standard one. ``greedy`` (greedy
+    actions only) adds :data:`GREEDY_TAG`."""
+    return _task_folder_name(run_config, env_id, overrides) + (GREEDY_TAG if greedy else "")
+
+
+def _task_folder_name(run_config: dict, env_id: str, overrides: dict) -> str:
     spec = env_spec(env_id)
     standard = evaluation_overrides(run_config, env_id)
     defaults = spec.parameters()
@@ -372,7 +384,8 @@ def evaluate(
         env_id: env to play (default: the run's); same observation size needed.
         episodes: number of episodes.
         seed: env seed of episode 0 (episode i gets ``seed + i``).
-        greedy: take the most likely action instead of sampling.
+        greedy: take the most likely action instead of sampling; the evaluation
+            goes to ``eval/<env_id>+greedy/``, beside the standard (sampled) one.
         checkpoint: ``best`` or ``last``; each has its own evaluation folder.
         overrides: env overrides that change the standard evaluation's
             (:func:`standard_overrides`); the evaluation then goes to a folder of its own.
@@ -395,7 +408,7 @@ def evaluate(
     model, run_config, checkpoint_epoch = load_model_and_epoch(run_dir, checkpoint)
     env, env_id, overrides = _open_env(run_config, env_id, overrides, min(num_envs, episodes))
     save_attention = save_attention and model.has_attention  # only models that attend have weights to keep
-    out_dir = runs.evaluation_dir(run_dir, eval_folder_name(run_config, env_id, overrides), checkpoint)
+    out_dir = runs.evaluation_dir(run_dir, eval_folder_name(run_config, env_id, overrides, greedy), checkpoint)
     with runs.replaced_folder(out_dir) as fresh:
         # Every file goes into a fresh folder that replaces the old one in one rename:
         # an interrupted evaluation leaves the previous one whole, never a mix of both.

@@ -593,7 +593,7 @@ def evaluation_options(evaluate: dict[str, Any] | None, checkpoints: Sequence[st
 
 def evaluation_is_current(run_dir: Path, env_id: str, evaluate: dict[str, Any] | None = None) -> bool:
     """Whether ``eval/ENV_ID/`` (``eval-last/ENV_ID/`` when ``evaluate`` says
-    ``checkpoint = "last"``) is a whole evaluation, with the sweep's ``evaluate`` options,
+    ``checkpoint = "last"``, ``ENV_ID+greedy`` when it says ``greedy = true``) is a whole evaluation, with the sweep's ``evaluate`` options,
     of the checkpoint the run has now.
 
     summary.json is an evaluation's last file: without it the folder is not a whole
@@ -604,8 +604,11 @@ def evaluation_is_current(run_dir: Path, env_id: str, evaluate: dict[str, Any] |
     settings (``checkpoint``, ``episodes``, ``seed``, ``greedy``) than the file's now, nor
     one of another task than the run's standard evaluation (:func:`_plays_the_standard_task`).
     """
+    from imanet_sumo.evaluate import GREEDY_TAG
+
     wanted = _evaluation_settings(evaluate)
-    path = runs.evaluation_dir(run_dir, env_id, wanted["checkpoint"]) / runs.SUMMARY_FILE
+    folder = env_id + (GREEDY_TAG if wanted["greedy"] else "")  # the standard task's folder (eval_folder_name)
+    path = runs.evaluation_dir(run_dir, folder, wanted["checkpoint"]) / runs.SUMMARY_FILE
     try:
         summary = json.loads(path.read_text())
     except (OSError, ValueError):

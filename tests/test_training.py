@@ -241,6 +241,11 @@ def test_an_evaluation_on_another_env_plays_the_runs_task_there(tmp_path):
     assert there["overrides"] == {"max_steps": 6} and "folder" not in there
     assert there["metrics"]["steps"]["mean"] <= 6
     assert evaluation_is_current(run, "predator-prey-large", {"episodes": 4})
+    # A greedy-only evaluation has its folder: it is current for a sweep that asks for one, only.
+    assert not evaluation_is_current(run, "predator-prey-large", {"episodes": 4, "greedy": True})
+    evaluate(run, env_id="predator-prey-large", episodes=4, num_envs=2, greedy=True)
+    assert evaluation_is_current(run, "predator-prey-large", {"episodes": 4, "greedy": True})
+    assert evaluation_is_current(run, "predator-prey-large", {"episodes": 4})
     # One evaluated at large's own episode length (as before the run's task went along) is not current.
     evaluate(run, env_id="predator-prey-large", episodes=4, num_envs=2, overrides={"max_steps": 75})
     summary = run / "eval" / "predator-prey-large+max_steps=75" / "summary.json"
@@ -562,6 +567,9 @@ def test_device_option_is_checked_and_recorded(tmp_path):
 
 
 def test_evaluation_replays_the_same_episodes_greedily(tmp_path):
+    from analysis.report import evaluation_over_seeds
+    from analysis.runs import load_episodes
+
     run = train("predator-prey-small", "tarmac", out=tmp_path / "r", config=SMALL, progress=False)
     both = evaluate(run, episodes=6, seed=40, num_envs=4)
     with open(run / "eval" / "predator-prey-small" / runs.GREEDY_EPISODES_FILE) as fh:
@@ -570,13 +578,17 @@ def test_evaluation_replays_the_same_episodes_greedily(tmp_path):
     assert both["greedy"] is False and set(both["greedy_metrics"]) == set(both["metrics"])
     greedy = evaluate(run, episodes=6, seed=40, num_envs=4, greedy=True)  # the greedy replay, as the main run
     assert greedy["metrics"] == both["greedy_metrics"] and "greedy_metrics" not in greedy
-    assert not (run / "eval" / "predator-prey-small" / runs.GREEDY_EPISODES_FILE).exists()
+    # ... in a folder of its own: the standard (sampled) evaluation stays, and tables
+    # do not read greedy episodes as sampled ones
+    assert greedy["folder"] == "predator-prey-small+greedy"
+    assert (run / "eval" / "predator-prey-small" / runs.GREEDY_EPISODES_FILE).exists()
+    sampled = load_episodes(run)
+    assert set(sampled["eval_env"]) == {"predator-prey-small", "predator-prey-small+greedy"}
+    standard = sampled[sampled["eval_env"] == "predator-prey-small"]
+    assert standard["success"].mean() == pytest.approx(both["metrics"]["success"]["mean"])
     evaluate(run, episodes=6, seed=40, num_envs=4, greedy_replay=False)
     assert not (run / "eval" / "predator-prey-small" / runs.GREEDY_EPISODES_FILE).exists()
     evaluate(run, episodes=6, seed=40, num_envs=4)
-    from analysis.report import evaluation_over_seeds
-    from analysis.runs import load_episodes
-
     over = evaluation_over_seeds(load_episodes(run), load_episodes(run, actions="greedy"))
     assert over["success_greedy"].iloc[0] == pytest.approx(both["greedy_metrics"]["success"]["mean"])
     with pytest.raises(ValueError, match="actions='best'"):

@@ -23,7 +23,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--env", dest="env_id", metavar="ENV_ID", help="env to evaluate on (default: the run's env)")
     p.add_argument("--episodes", type=int, default=100, help="number of episodes (default: 100)")
     p.add_argument("--seed", type=int, default=0, help="env seed of episode 0; episode i gets SEED+i (default: 0)")
-    p.add_argument("--greedy", action="store_true", help="take the most likely action instead of sampling")
+    p.add_argument("--greedy", action="store_true", help="take the most likely action instead of sampling; "
+                   "written to RUN_DIR/eval/ENV_ID+greedy/, beside the standard evaluation (which replays its "
+                   "episodes greedily anyway, see --no-greedy-replay)")
     p.add_argument("--no-greedy-replay", action="store_true", help="with sampled actions, do not also replay the "
                    "same episodes greedily (episodes_greedy.csv, summary.json's greedy_metrics)")
     p.add_argument("--checkpoint", choices=CHECKPOINTS, default="best", help="which weights: best (the epoch with the highest training "
