@@ -103,6 +103,12 @@ def network_name(net_file: str | os.PathLike) -> str:
     return Path(net_file).name.split(".")[0]
 
 
+def agent_seed_folder(agent: str, seed: int) -> str:
+    """``<agent>/seed-<seed>``: where a run sits under its env's folder, for ``train``
+    (``runs/<env_id>/``, or ``--out``) and sweeps (``OUT/<env>[+tag]/``) alike."""
+    return f"{agent}/seed-{seed}"
+
+
 def override_tag(overrides: dict[str, Any], canonical: bool = False) -> str:
     """A short, filesystem-safe tag of an override set, e.g. ``+p_arrive=0.3+n_max=5``.
 

@@ -203,7 +203,7 @@ class Sweep:
 
 def run_name(env_id: str, agent: str, seed: int, overrides: dict[str, Any]) -> str:
     """The folder of a run relative to the sweep's output: ``env[+tag]/agent/seed-S``."""
-    return f"{env_id}{runs.override_tag(overrides)}/{agent}/seed-{seed}"
+    return f"{env_id}{runs.override_tag(overrides)}/{runs.agent_seed_folder(agent, seed)}"
 
 
 def known_agents() -> tuple[str, ...] | None:

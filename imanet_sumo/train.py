@@ -453,8 +453,8 @@ def epoch_row(epoch: int, episodes: list[dict], update_stats: list[dict], totals
 
 
 def default_run_dir(env_id: str, agent: str, seed: int) -> Path:
-    """``runs/<env_id>/<agent>-seed<seed>`` (relative to the working directory)."""
-    return Path("runs") / env_id / f"{agent}-seed{seed}"
+    """``runs/<env_id>/<agent>/seed-<seed>`` (relative to the working directory)."""
+    return Path("runs") / env_id / runs.agent_seed_folder(agent, seed)
 
 
 def _setup_torch(seed: int, threads: int, device: str = "cpu") -> None:
@@ -559,7 +559,7 @@ def train_seeds(
 
     Args:
         seeds: distinct run seeds.
-        out: the folder that holds ``AGENT-seedS`` for each seed S, or a path
+        out: the folder that holds ``AGENT/seed-S`` for each seed S, or a path
             with ``{seed}`` in it (e.g. ``runs/x/seed-{seed}``); default:
             :func:`default_run_dir` of each.
         on_epoch: called with (run folder, epoch, progress row) after each saved epoch.
@@ -575,7 +575,7 @@ def train_seeds(
     elif "{seed}" in str(out):
         run_dirs = [Path(str(out).replace("{seed}", str(s))) for s in seeds]
     else:
-        run_dirs = [Path(out) / f"{agent}-seed{s}" for s in seeds]
+        run_dirs = [Path(out) / runs.agent_seed_folder(agent, s) for s in seeds]
     return train_runs(env_id, agent, seeds, run_dirs, config=config, model_options=model_options,
                       overrides=overrides, progress=progress, on_epoch=on_epoch, logger=logger)
 

@@ -120,12 +120,13 @@ def test_each_seed_of_a_group_is_its_solo_run(tmp_path, agent, env_id, config):
     options = {"hidden_size": 16} if agent == "ic3net" else {}
     result = train_seeds(env_id, agent, [3, 1, 4], out=tmp_path / "group", config=config, progress=False,
                          model_options=options)
-    assert result.failed == {} and [p.name for p in result.run_dirs] == [f"{agent}-seed{s}" for s in (3, 1, 4)]
+    assert result.failed == {} and [p.relative_to(tmp_path / "group").as_posix() for p in result.run_dirs] == \
+        [f"{agent}/seed-{s}" for s in (3, 1, 4)]
     for seed in (1, 4):
         solo = train(env_id, agent, seed=seed, out=tmp_path / f"solo{seed}", config=config, progress=False,
                      model_options=options)
-        _assert_same_run(tmp_path / "group" / f"{agent}-seed{seed}", solo)
-        assert runs.load_config(solo) == {**runs.load_config(tmp_path / "group" / f"{agent}-seed{seed}")}
+        _assert_same_run(tmp_path / "group" / agent / f"seed-{seed}", solo)
+        assert runs.load_config(solo) == {**runs.load_config(tmp_path / "group" / agent / f"seed-{seed}")}
 
 
 def test_a_resumed_group_ends_as_the_solo_runs(tmp_path):
@@ -139,7 +140,7 @@ def test_a_resumed_group_ends_as_the_solo_runs(tmp_path):
     assert result.failed == {}
     for seed in (0, 2):
         solo = train("grid-junction-easy", "imanet", seed=seed, out=tmp_path / f"s{seed}", config=SMALL, progress=False)
-        _assert_same_run(tmp_path / "g" / f"imanet-seed{seed}", solo)
+        _assert_same_run(tmp_path / "g" / "imanet" / f"seed-{seed}", solo)
 
 
 def test_a_failing_seed_is_reported_and_the_others_go_on(tmp_path):
@@ -156,7 +157,7 @@ def test_a_failing_seed_is_reported_and_the_others_go_on(tmp_path):
     assert len(runs.read_progress(bad_numbers)) == 1 and runs.load_checkpoint(bad_numbers, "last")["epoch"] == 1
     for seed in (0, 2):
         solo = train("grid-junction-easy", "nc", seed=seed, out=tmp_path / f"s{seed}", config=SMALL, progress=False)
-        _assert_same_run(tmp_path / "g" / f"nc-seed{seed}", solo)
+        _assert_same_run(tmp_path / "g" / "nc" / f"seed-{seed}", solo)
     with pytest.raises(RuntimeError, match="probability"):  # alone, the error is raised as before
         resume_seeds([bad_numbers], epochs=3, progress=False)
 
@@ -165,11 +166,11 @@ def test_bad_seed_lists_are_refused_before_anything_is_written(tmp_path):
     for seeds, match in (([], "at least one"), ([1, 1], "more than once"), ([-1], "seed=-1"), ("0-4", "list")):
         with pytest.raises(ValueError, match=match):
             train_seeds("grid-junction-easy", "nc", seeds, out=tmp_path / "x", config=SMALL, progress=False)
-    (tmp_path / "x" / "nc-seed1").mkdir(parents=True)
-    (tmp_path / "x" / "nc-seed1" / "keep.txt").write_text("mine")
+    (tmp_path / "x" / "nc" / "seed-1").mkdir(parents=True)
+    (tmp_path / "x" / "nc" / "seed-1" / "keep.txt").write_text("mine")
     with pytest.raises(FileExistsError):
         train_seeds("grid-junction-easy", "nc", [0, 1], out=tmp_path / "x", config=SMALL, progress=False)
-    assert sorted(p.name for p in (tmp_path / "x").iterdir()) == ["nc-seed1"]
+    assert sorted(p.name for p in (tmp_path / "x" / "nc").iterdir()) == ["seed-1"]
 
 
 def test_cli_seeds_and_a_grouped_resume(tmp_path, capsys):
@@ -177,7 +178,7 @@ def test_cli_seeds_and_a_grouped_resume(tmp_path, capsys):
             "--batch-size", "40", "--no-progress", "--out", str(tmp_path / "g")]
     assert main([*base, "--seeds", "0-1,5"]) == 0
     printed = capsys.readouterr().out
-    assert all(f"nc-seed{s}" in printed for s in (0, 1, 5))
+    assert all(str(tmp_path / "g" / "nc" / f"seed-{s}") in printed for s in (0, 1, 5))
     for bad in ("1-0", "a", "0,0"):
         with pytest.raises(SystemExit):
             main([*base, "--seeds", bad])
@@ -185,7 +186,7 @@ def test_cli_seeds_and_a_grouped_resume(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main([*base, "--seed", "1", "--seeds", "2-3"])
     assert "not allowed with" in capsys.readouterr().err
-    folders = [str(tmp_path / "g" / f"nc-seed{s}") for s in (0, 1, 5)]
+    folders = [str(tmp_path / "g" / "nc" / f"seed-{s}") for s in (0, 1, 5)]
     runs.checkpoint_path(folders[1], "last").write_bytes(b"broken")
     assert main(["train", "--resume", *folders, "--epochs", "2", "--no-progress"]) == 1
     printed = capsys.readouterr().out

@@ -604,7 +604,7 @@ def test_tensorboard_logger_mirrors_progress(tmp_path):
     assert main([*base, "--seeds", "0-1", "--out", str(tmp_path / "group")]) == 0
     assert main(["train", "--resume", str(tmp_path / "solo"), "--epochs", "3", "--logger", "tensorboard",
                  "--no-progress"]) == 0
-    for run_dir in (tmp_path / "solo", tmp_path / "group" / "nc-seed1"):
+    for run_dir in (tmp_path / "solo", tmp_path / "group" / "nc" / "seed-1"):
         events = EventAccumulator(str(run_dir / "tensorboard"))
         events.Reload()
         rows = runs.read_progress(run_dir)

@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     episodes = check_int("--episodes", args.episodes, 1)
     seed = check_int("--seed", args.seed, 0)
     out = Path(args.out)
-    run_dir = out / "runs" / f"{args.agent}-sumo-junction-easy-seed{seed}"
+    run_dir = out / "runs" / "sumo-junction-easy" / runs.agent_seed_folder(args.agent, seed)
     eval_seed = 100_000  # evaluation seeds apart from every training seed
 
     print(f"[1/4] training {args.agent} on sumo-junction-easy for {epochs} epochs -> {run_dir}")

@@ -31,8 +31,8 @@ def add_parser(subparsers) -> None:
     seeds.add_argument("--seeds", metavar="LIST", type=parse_seeds, help="train one run per seed in this process, "
                        "stacked into one model (faster per core; each run is the one its seed gives alone): e.g. "
                        "0-4 or 0,2,7")
-    p.add_argument("--out", metavar="DIR", help="run folder (default: runs/ENV_ID/AGENT-seedSEED); with --seeds, the "
-                   "folder that holds AGENT-seedSEED for each seed, or a path with {seed} in it, e.g. runs/x/seed-{seed}")
+    p.add_argument("--out", metavar="DIR", help="run folder (default: runs/ENV_ID/AGENT/seed-SEED); with --seeds, the "
+                   "folder that holds AGENT/seed-SEED for each seed, or a path with {seed} in it, e.g. runs/x/seed-{seed}")
     p.add_argument("--resume", metavar="RUN_DIR", nargs="+", help="continue these stopped runs with their saved "
                    "configs (of the training options only --epochs may change them); runs that differ only in the seed are stacked")
     p.add_argument("--hidden-size", type=int, default=128, help="encoder and LSTM width H (default: 128)")
