@@ -27,13 +27,11 @@ where SUMO had both cars, and sorts them into the cases we found
 
 from __future__ import annotations
 
-from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-from gridworld.traffic_junction import TrafficJunctionConfig
 from gridworld.junction_layout import LEVELS
 from imanet_sumo import runs
 from imanet_sumo.evaluate import _open_env, evaluate, play_episodes
@@ -42,13 +40,6 @@ from imanet_sumo.registry import SUMO_FAMILIES, env_spec
 #: Columns of the side-by-side table, from episodes.csv (NaN where an env has no such metric).
 METRICS = {"success": "success", "collisions": "collisions/ep", "conflicts": "conflicts/ep",
            "hard_brakes": "hard brakes/ep", "cars_completed": "cars completed", "travel_steps": "travel steps"}
-_TASK_FIELDS = {f.name for f in fields(TrafficJunctionConfig)}
-
-
-def _task_overrides(config: dict[str, Any]) -> dict[str, Any]:
-    """The run's env overrides that change the task itself (``p_arrive``, ``n_max``, ...),
-    which apply on the grid and on SUMO alike."""
-    return {k: v for k, v in config.get("overrides", {}).items() if k in _TASK_FIELDS}
 
 
 def eval_envs(level: str) -> tuple[str, str, str]:
@@ -58,14 +49,10 @@ def eval_envs(level: str) -> tuple[str, str, str]:
     return f"grid-junction-{level}", f"sumo-junction-{level}", f"sumo-kinematic-{level}"
 
 
-def _env_overrides(config: dict[str, Any], env_id: str) -> dict[str, Any] | None:
-    """The overrides that play ``config``'s task on ``env_id``; None where its policy cannot run there."""
-    task = _task_overrides(config)
-    if config.get("overrides", {}).get("obs_speed"):
-        if env_spec(env_id).family not in SUMO_FAMILIES:
-            return None  # the grid has no speeds to observe
-        task["obs_speed"] = True
-    return task
+def _runs_on(config: dict[str, Any], env_id: str) -> bool:
+    """Whether ``config``'s policy can play ``env_id``: one that observes speeds
+    (``obs_speed``) cannot play the grid, which has none."""
+    return not (config.get("overrides", {}).get("obs_speed") and env_spec(env_id).family not in SUMO_FAMILIES)
 
 
 def _label(config: dict[str, Any]) -> str:
@@ -209,7 +196,7 @@ def disagreements(
     sumo_id = eval_envs(level)[1]
     episodes, seed = check_int("episodes", episodes, 1), check_int("seed", seed, 0)
     model, config = load_model(run_dir, checkpoint)
-    core, _, _ = _open_env(config, sumo_id, _env_overrides(config, sumo_id), num_envs=1)
+    core, _, _ = _open_env(config, sumo_id, None, num_envs=1)  # the run's task, as evaluate plays it
     env = _TracedEnv(core)
     try:
         play_episodes(model, env, episodes, seed, greedy)  # evaluate's episodes, batch of one
@@ -259,12 +246,12 @@ def compare(
                                "obs_speed": bool(config.get("overrides", {}).get("obs_speed", False)),
                                "seed": config["seed"]}
         for env_id in env_ids:
-            overrides = _env_overrides(config, env_id)
-            if overrides is None:
+            if not _runs_on(config, env_id):
                 row.update({(env_id, name): float("nan") for name in METRICS.values()})
                 continue
+            # evaluate plays the run's own task there (p_arrive, n_max, obs_speed...: standard_overrides)
             summary = evaluate(run_dir, env_id=env_id, episodes=episodes, seed=seed, greedy=greedy,
-                               checkpoint=checkpoint, overrides=overrides, num_envs=min(num_envs, episodes),
+                               checkpoint=checkpoint, num_envs=min(num_envs, episodes),
                                save_attention=save_attention,
                                greedy_replay=False)  # compare reads the evaluation's own episodes only
             written.add(summary.get("folder", env_id))  # env_id+greedy for greedy actions

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import struct
 from pathlib import Path
 
@@ -163,6 +164,25 @@ def test_report_replaces_a_previous_report_whole_and_refuses_other_folders(tmp_p
     assert (other / "notes.txt").read_text() == "keep me" and (other / "index.md").read_text() == "# my docs"
     assert (out / ".imanet-sumo-report").is_file()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp folder left
+
+
+@pytest.mark.sumo
+def test_compare_plays_the_runs_own_task_on_every_version(tmp_path, capsys):
+    from imanet_sumo.compare import _runs_on
+
+    run = tmp_path / "run"
+    assert main(["train", "--env", "grid-junction-easy", "--agent", "nc", "--epochs", "1", "--updates-per-epoch", "1",
+                 "--batch-size", "10", "--set", "p_arrive=0.05", "--no-progress", "--out", str(run)]) == 0
+    assert main(["compare", str(run), "--level", "easy", "--episodes", "2", "--out", str(tmp_path / "cmp")]) == 0
+    # each version played the run's arrival rate, into its standard folder (not eval/ENV+p_arrive=...)
+    for env_id in ("grid-junction-easy", "sumo-junction-easy", "sumo-kinematic-easy"):
+        summary = json.loads((run / "eval" / env_id / "summary.json").read_text())
+        assert summary["overrides"]["p_arrive"] == 0.05 and "folder" not in summary
+    assert sorted(p.name for p in (run / "eval").iterdir()) == \
+        ["grid-junction-easy", "sumo-junction-easy", "sumo-kinematic-easy"]
+    # a policy that observes speeds has no grid version to play
+    speeds = {"agent": "nc", "env_id": "sumo-kinematic-easy", "overrides": {"obs_speed": True}}
+    assert not _runs_on(speeds, "grid-junction-easy") and _runs_on(speeds, "sumo-junction-easy")
 
 
 def test_compare_over_seeds_keeps_agents_and_obs_speed_apart():
