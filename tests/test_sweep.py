@@ -634,7 +634,7 @@ def test_cli_dry_run_and_errors(tmp_path, capsys):
     path = write_sweep(tmp_path)
     assert main(["sweep", str(path), "--dry-run", "--workers", "2"]) == 0
     printed = capsys.readouterr().out
-    assert "tiny: 4 runs into" in printed and "2 workers, 1 threads each, 4 epochs" in printed
+    assert "tiny: 4 runs into" in printed and "2 workers, 1 thread each, 4 epochs" in printed
     assert all(f"new      {n}" in printed for n in NAMES)
     assert not (tmp_path / "out").exists()  # a dry run writes nothing
 

@@ -59,8 +59,9 @@ def _dry_run(spec, args) -> int:
 
     workers = args.workers or sw.default_workers()
     runs = spec.runs()
-    print(f"{spec.name}: {len(runs)} runs into {spec.out} ({args.backend}, {workers} workers, "
-          f"{sw.run_threads(spec, workers)} threads each, {spec.epochs} epochs)")
+    threads = sw.run_threads(spec, workers)
+    print(f"{spec.name}: {len(runs)} runs into {spec.out} ({args.backend}, {workers} worker{'s' * (workers != 1)}, "
+          f"{threads} thread{'s' * (threads != 1)} each, {spec.epochs} epochs)")
     if spec.stack_seeds:
         print("  the seeds of each env x overrides x agent cell train in one process, stacked")
     for run in runs:
