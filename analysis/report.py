@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import re
 import warnings
 from pathlib import Path
 
@@ -85,9 +86,10 @@ def markdown_table(frame: pd.DataFrame, digits: int = 3) -> str:
 
 
 def _run_labels(runs: list[str]) -> dict[str, str]:
-    """Short unique file-name-safe labels: the folder name, or more of the path when names clash."""
+    """Short unique file-name-safe labels: the folder name, or more of the path when names clash;
+    a ``seed-S`` folder (``ENV/AGENT/seed-S``, as train and sweeps lay runs out) with its env and agent."""
     paths = [Path(r) for r in runs]
-    depth = 1
+    depth = 3 if any(re.fullmatch(r"seed-\d+", p.name) for p in paths) else 1
     while depth < 64:
         labels = ["-".join(p.parts[-depth:]) for p in paths]
         if len(set(labels)) == len(labels):
@@ -276,7 +278,8 @@ def build_report(
         write_table(over, out / "evaluation_over_seeds.csv")
         md += ["Over seeds: mean ± sample std of the runs' means, per agent, training env and overrides, "
                "and evaluation env; sampled actions, and `success_greedy` for the same episodes replayed "
-               "with each agent's most likely action (runs evaluated with a replay).", "",
+               "with each agent's most likely action (runs evaluated with a replay); an evaluation env "
+               "ending in `+greedy` (`evaluate --greedy`) was played with greedy actions only.", "",
                markdown_table(_over_seeds_markdown(over)),
                "File: [evaluation_over_seeds.csv](evaluation_over_seeds.csv).", ""]
         if episodes["eval_env"].nunique() > 1:

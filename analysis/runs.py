@@ -41,7 +41,8 @@ import pandas as pd
 
 from imanet_sumo.registry import SUMO_FAMILIES  # noqa: F401 - re-exported: the families that run SUMO
 from imanet_sumo.runs import (CONFIG_FILE, EPISODES_FILE, EVAL_DIR, EVAL_DIRS, FAILED_FILE,  # noqa: F401 - re-exported
-                              GREEDY_EPISODES_FILE, PROGRESS_FILE, TRAIN_OPTIONAL, eval_dir_name, network_name)
+                              GREEDY_EPISODES_FILE, GREEDY_TAG, PROGRESS_FILE, TRAIN_OPTIONAL, eval_dir_name,
+                              network_name)
 
 #: progress.csv columns a run must have to be usable (the rest are optional).
 REQUIRED_PROGRESS = ("epoch", "success", "steps", "reward")
@@ -224,13 +225,21 @@ def evaluated_net_file(folder: Path) -> str | None:
 
 
 def misfiled_evaluation(folder: Path, checkpoint: str) -> str | None:
-    """Why an evaluation folder under ``eval_dir_name(checkpoint)`` is not of that checkpoint
+    """Why an evaluation folder under ``eval_dir_name(checkpoint)`` is not what its place
+    says, or None where it is, or where the summary does not say: one of another checkpoint
     (its ``summary.json`` names another: before ``eval-last/`` existed, ``--checkpoint last``
-    wrote to ``eval/``), or None where it is, or where the summary does not say."""
+    wrote to ``eval/``), or one of greedy actions only outside a ``+greedy`` folder (before
+    those had folders of their own, ``--greedy`` wrote to ``eval/<env>/``, where its
+    episodes would pass for sampled ones)."""
     try:
-        named = json.loads((Path(folder) / "summary.json").read_text()).get("checkpoint")
+        summary = json.loads((Path(folder) / "summary.json").read_text())
+        named, greedy = summary.get("checkpoint"), summary.get("greedy")
     except (OSError, ValueError, AttributeError):
         return None
+    if greedy is True and not Path(folder).name.endswith(GREEDY_TAG):
+        return (f"{eval_dir_name(checkpoint)}/{Path(folder).name}/ holds episodes of greedy actions only "
+                f"(summary.json), which are not sampled ones; evaluate again (without --greedy: the standard "
+                f"evaluation replays its episodes greedily beside them)")
     if named in EVAL_DIRS and named != checkpoint:
         return (f"{eval_dir_name(checkpoint)}/{Path(folder).name}/ holds an evaluation of the {named} checkpoint "
                 f"(summary.json), not of the {checkpoint}; evaluate again to file it under "

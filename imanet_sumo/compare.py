@@ -223,8 +223,8 @@ def compare(
 ) -> dict[str, pd.DataFrame]:
     """Evaluate each run on the grid and SUMO version of ``level``; see the module docstring.
 
-    The run's own task overrides (``p_arrive``, ``n_max``, ...) are applied on both
-    envs, so both play the task the policy was trained on. ``save_attention``
+    The run's own task overrides (``p_arrive``, ``n_max``, ...) are applied on all
+    three envs, so each plays the task the policy was trained on. ``save_attention``
     keeps IMANet's attention of both evaluations (``attention.npz``).
 
     Raises:

@@ -230,10 +230,6 @@ def evaluation_overrides(run_config: dict, env_id: str, given: dict | None = Non
     return overrides
 
 
-#: The tag of an evaluation with greedy actions only (see the module docstring).
-GREEDY_TAG = "+greedy"
-
-
 def eval_folder_name(run_config: dict, env_id: str, overrides: dict, greedy: bool = False) -> str:
     """The folder under ``RUN/eval/`` of an evaluation with these (resolved) env overrides:
     the env id; on a user's network other than the run's own ``<env id>@<network file stem>``
@@ -241,8 +237,8 @@ def eval_folder_name(run_config: dict, env_id: str, overrides: dict, greedy: boo
     for each env parameter whose value differs from the standard evaluation's
     (:func:`evaluation_overrides` with none given, else the env's default), so an
     evaluation of another task never replaces the standard one. ``greedy`` (greedy
-    actions only) adds :data:`GREEDY_TAG`."""
-    return _task_folder_name(run_config, env_id, overrides) + (GREEDY_TAG if greedy else "")
+    actions only) adds :data:`imanet_sumo.runs.GREEDY_TAG`."""
+    return _task_folder_name(run_config, env_id, overrides) + (runs.GREEDY_TAG if greedy else "")
 
 
 def _task_folder_name(run_config: dict, env_id: str, overrides: dict) -> str:

@@ -70,6 +70,9 @@ EVAL_DIRS = {"best": EVAL_DIR, "last": "eval-last"}
 EPISODES_FILE = "episodes.csv"
 #: The same episodes replayed with greedy actions (beside sampled ones, the default).
 GREEDY_EPISODES_FILE = "episodes_greedy.csv"
+#: The tag of an evaluation folder of greedy actions only (``eval/<env_id>+greedy/``): its
+#: episodes.csv holds greedy episodes, which must not pass for the sampled ones of ``eval/<env_id>/``.
+GREEDY_TAG = "+greedy"
 SUMMARY_FILE = "summary.json"  # an evaluation's last file: with it the evaluation is whole
 FAILED_FILE = "failed.json"  # left by imanet_sumo.sweep when a run's process failed
 CHECKPOINT_DIR = "checkpoints"

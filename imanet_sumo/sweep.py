@@ -542,6 +542,11 @@ def _check_evaluate(source: str, evaluate: dict[str, Any]) -> None:
         if key not in ev.OPTIONS:
             _fail(source, f"[evaluate] unknown option {key!r}; evaluation takes: envs, checkpoints, "
                   f"{', '.join(ev.OPTIONS)}")
+    if evaluate.get("greedy") is True:
+        # greedy-only episodes go to eval/<env>+greedy/, which tables never read as the run's result
+        _fail(source, "[evaluate] greedy = true: a sweep's evaluation is the standard one, with sampled actions; "
+              "it replays every episode greedily beside them (episodes_greedy.csv, the tables' success_greedy), "
+              "so leave greedy out")
     hints = typing.get_type_hints(ev.evaluate)
     for key, value in evaluate.items():
         _check_type(source, "evaluate", key, value, hints[key])
@@ -593,7 +598,7 @@ def evaluation_options(evaluate: dict[str, Any] | None, checkpoints: Sequence[st
 
 def evaluation_is_current(run_dir: Path, env_id: str, evaluate: dict[str, Any] | None = None) -> bool:
     """Whether ``eval/ENV_ID/`` (``eval-last/ENV_ID/`` when ``evaluate`` says
-    ``checkpoint = "last"``, ``ENV_ID+greedy`` when it says ``greedy = true``) is a whole evaluation, with the sweep's ``evaluate`` options,
+    ``checkpoint = "last"``) is a whole evaluation, with the sweep's ``evaluate`` options,
     of the checkpoint the run has now.
 
     summary.json is an evaluation's last file: without it the folder is not a whole
@@ -604,11 +609,8 @@ def evaluation_is_current(run_dir: Path, env_id: str, evaluate: dict[str, Any] |
     settings (``checkpoint``, ``episodes``, ``seed``, ``greedy``) than the file's now, nor
     one of another task than the run's standard evaluation (:func:`_plays_the_standard_task`).
     """
-    from imanet_sumo.evaluate import GREEDY_TAG
-
     wanted = _evaluation_settings(evaluate)
-    folder = env_id + (GREEDY_TAG if wanted["greedy"] else "")  # the standard task's folder (eval_folder_name)
-    path = runs.evaluation_dir(run_dir, folder, wanted["checkpoint"]) / runs.SUMMARY_FILE
+    path = runs.evaluation_dir(run_dir, env_id, wanted["checkpoint"]) / runs.SUMMARY_FILE
     try:
         summary = json.loads(path.read_text())
     except (OSError, ValueError):

@@ -402,6 +402,7 @@ BAD = [  # (text replaced in TINY, replacement, what the error must say)
     ("batch_size = 40", "batch_size = 40\nlogger = 'wandb'", "[train] logger = 'wandb': must be one of csv, "),
     ("episodes = 6", "episodes = 6\ncheckpoint = 'first'", "[evaluate] checkpoint='first': must be one of best, "),
     ("episodes = 6", "episodes = 6\nno_attention = true", "[evaluate] no_attention: write save_attention = false"),
+    ("episodes = 6", "episodes = 6\ngreedy = true", "[evaluate] greedy = true: a sweep's evaluation is the standard"),
     ("batch_size = 40", "batch_size = 40\nno_normalize_advantages = true",
      "[train] no_normalize_advantages: write normalize_advantages = false"),
     ("batch_size = 40", "batch_size = 40\nscale_scores = true", "[train] scale_scores: agent 'nc' has no such"),

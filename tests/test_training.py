@@ -241,10 +241,8 @@ def test_an_evaluation_on_another_env_plays_the_runs_task_there(tmp_path):
     assert there["overrides"] == {"max_steps": 6} and "folder" not in there
     assert there["metrics"]["steps"]["mean"] <= 6
     assert evaluation_is_current(run, "predator-prey-large", {"episodes": 4})
-    # A greedy-only evaluation has its folder: it is current for a sweep that asks for one, only.
-    assert not evaluation_is_current(run, "predator-prey-large", {"episodes": 4, "greedy": True})
+    # A greedy-only evaluation goes to a folder of its own and leaves the standard one current.
     evaluate(run, env_id="predator-prey-large", episodes=4, num_envs=2, greedy=True)
-    assert evaluation_is_current(run, "predator-prey-large", {"episodes": 4, "greedy": True})
     assert evaluation_is_current(run, "predator-prey-large", {"episodes": 4})
     # One evaluated at large's own episode length (as before the run's task went along) is not current.
     evaluate(run, env_id="predator-prey-large", episodes=4, num_envs=2, overrides={"max_steps": 75})
@@ -568,7 +566,7 @@ def test_device_option_is_checked_and_recorded(tmp_path):
 
 def test_evaluation_replays_the_same_episodes_greedily(tmp_path):
     from analysis.report import evaluation_over_seeds
-    from analysis.runs import load_episodes
+    from analysis.runs import BrokenRunWarning, load_episodes
 
     run = train("predator-prey-small", "tarmac", out=tmp_path / "r", config=SMALL, progress=False)
     both = evaluate(run, episodes=6, seed=40, num_envs=4)
@@ -588,6 +586,11 @@ def test_evaluation_replays_the_same_episodes_greedily(tmp_path):
     assert standard["success"].mean() == pytest.approx(both["metrics"]["success"]["mean"])
     evaluate(run, episodes=6, seed=40, num_envs=4, greedy_replay=False)
     assert not (run / "eval" / "predator-prey-small" / runs.GREEDY_EPISODES_FILE).exists()
+    # an old --greedy evaluation in the standard folder (before +greedy folders) is not read as sampled
+    standard_dir = run / "eval" / "predator-prey-small"
+    (standard_dir / "summary.json").write_text((run / "eval" / "predator-prey-small+greedy" / "summary.json").read_text())
+    with pytest.warns(BrokenRunWarning, match="greedy actions only"):
+        assert set(load_episodes(run)["eval_env"]) == {"predator-prey-small+greedy"}
     evaluate(run, episodes=6, seed=40, num_envs=4)
     over = evaluation_over_seeds(load_episodes(run), load_episodes(run, actions="greedy"))
     assert over["success_greedy"].iloc[0] == pytest.approx(both["greedy_metrics"]["success"]["mean"])

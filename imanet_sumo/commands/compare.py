@@ -15,13 +15,15 @@ def add_parser(subparsers) -> None:
         "completed and mean travel steps side by side; how SUMO's collisions and the grid-rule "
         "(same cell) collisions on SUMO positions agree; and the train env x eval env success "
         "matrix. A run trained with obs_speed is not played on the grid (no speeds there). The "
-        "evaluations are also kept in each run's eval/ folder (eval-last/ with --checkpoint last).",
+        "evaluations are also kept in each run's eval/ folder (eval-last/ with --checkpoint last; "
+        "eval/ENV_ID+greedy/ with --greedy).",
     )
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders trained on a junction env")
     p.add_argument("--level", default="easy", choices=("easy", "medium", "hard"), help="junction level (default: easy)")
     p.add_argument("--episodes", type=int, default=100, help="episodes per env (default: 100)")
-    p.add_argument("--seed", type=int, default=0, help="env seed of episode 0 on both envs (default: 0)")
-    p.add_argument("--greedy", action="store_true", help="take the most likely action instead of sampling")
+    p.add_argument("--seed", type=int, default=0, help="env seed of episode 0 on every env (default: 0)")
+    p.add_argument("--greedy", action="store_true", help="take the most likely action instead of sampling "
+                   "(each evaluation goes to eval/ENV_ID+greedy/, beside the standard one)")
     p.add_argument("--checkpoint", choices=("best", "last"), default="best", help="which weights (default: best)")
     p.add_argument("--trace", type=int, default=0, metavar="EPISODES",
                    help="also replay EPISODES SUMO episodes per run, one at a time, and write "

@@ -54,14 +54,18 @@ def run(args: argparse.Namespace) -> int:
     return 1 if result.counts.get("failed") or result.counts.get("skipped-failed") else 0
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'s' * (n != 1)}"
+
+
 def _dry_run(spec, args) -> int:
     from imanet_sumo import sweep as sw
 
     workers = args.workers or sw.default_workers()
     runs = spec.runs()
     threads = sw.run_threads(spec, workers)
-    print(f"{spec.name}: {len(runs)} runs into {spec.out} ({args.backend}, {workers} worker{'s' * (workers != 1)}, "
-          f"{threads} thread{'s' * (threads != 1)} each, {spec.epochs} epochs)")
+    print(f"{spec.name}: {_count(len(runs), 'run')} into {spec.out} ({args.backend}, {_count(workers, 'worker')}, "
+          f"{_count(threads, 'thread')} each, {_count(spec.epochs, 'epoch')})")
     if spec.stack_seeds:
         print("  the seeds of each env x overrides x agent cell train in one process, stacked")
     for run in runs:
