@@ -30,7 +30,8 @@ def network_files(level: str, data_dir: str | os.PathLike | None = None) -> dict
     files = {k: root / level / f"{level}.{_EXT[k]}.xml" for k in FILE_KINDS}
     for kind in ("net", "routes", "cells"):
         if not files[kind].is_file():
-            raise FileNotFoundError(f"{kind} file of level {level} not found: {files[kind]} (run imanet-sumo networks build)")
+            raise FileNotFoundError(f"{kind} file of level {level} not found: {files[kind]} "
+                                    f"(run imanet-sumo networks build --out {root} --levels {level})")
     return files
 
 

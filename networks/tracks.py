@@ -230,16 +230,21 @@ def _floats(text: str) -> np.ndarray:
     return np.array([float(v) for v in text.split()], dtype=np.float64)
 
 
+def _rebuild(path: str | os.PathLike) -> str:
+    """The command that writes a level's files again where ``path`` (``DIR/<level>/<level>.cells.xml``) lies."""
+    return f"imanet-sumo networks build --out {Path(path).parent.parent} --levels {Path(path).parent.name}"
+
+
 def read_cells_root(path: str | os.PathLike) -> ET.Element:
     """The root of a ``.cells.xml`` file; a file that is not one is a ValueError naming it."""
     try:
         root = ET.parse(path).getroot()
     except ET.ParseError as err:
         raise ValueError(f"cells file {os.fspath(path)} is corrupt: not well-formed XML ({err}); "
-                         "rebuild it with imanet-sumo networks build") from None
+                         f"rebuild it with {_rebuild(path)}") from None
     if root.get("cellLength") is None:
         raise ValueError(f"cells file {os.fspath(path)} is not a cells file of this tool (no cellLength); "
-                         "rebuild it with imanet-sumo networks build")
+                         f"rebuild it with {_rebuild(path)}")
     return root
 
 
@@ -250,7 +255,7 @@ def _load(path: str, mtime_ns: int) -> tuple[RouteTrack, ...]:
         return _tracks(root)
     except (AttributeError, TypeError, ValueError) as err:
         raise ValueError(f"cells file {path} has a damaged <track> ({type(err).__name__}: {err}); "
-                         "rebuild it with imanet-sumo networks build") from None
+                         f"rebuild it with {_rebuild(path)}") from None
 
 
 def _tracks(root: ET.Element) -> tuple[RouteTrack, ...]:

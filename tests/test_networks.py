@@ -155,6 +155,13 @@ def test_cli_build(tmp_path, capsys):
     assert cli.main(["networks", "build", "--out", str(tmp_path / "x"), "--cell-length", "0"]) == 2
     assert "cell_length=0.0" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+    # never the package's own networks by default; a file as the folder is named
+    with pytest.raises(SystemExit):
+        cli.main(["networks", "build", "--levels", "easy"])
+    assert "--out" in capsys.readouterr().err
+    (tmp_path / "afile").write_text("mine")
+    assert cli.main(["networks", "build", "--out", str(tmp_path / "afile"), "--levels", "easy"]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err and (tmp_path / "afile").read_text() == "mine"
 
 
 def _crossing_pair(level):

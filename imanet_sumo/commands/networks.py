@@ -18,11 +18,13 @@ def add_parser(subparsers) -> None:
     b = actions.add_parser(
         "build",
         help="(re)generate the network files of some levels",
-        description="Write <level>.{nod,edg,con,net,rou,cells}.xml of each level into DIR/<level>/ "
-        "(default: the package data folder the SUMO envs read).",
+        description="Write <level>.{nod,edg,con,net,rou,cells}.xml of each level into DIR/<level>/. "
+        "The SUMO envs read networks built elsewhere with --set net_dir=DIR; --out networks/data (the "
+        "package's own folder) replaces the networks every sumo-junction-* and sumo-kinematic-* env "
+        "reads by default, so it is never the default.",
     )
-    b.add_argument("--out", metavar="DIR", default=None,
-                   help="output folder; each level goes into DIR/<level>/ (default: the package data folder)")
+    b.add_argument("--out", metavar="DIR", required=True,
+                   help="output folder; each level goes into DIR/<level>/ (an env reads it with --set net_dir=DIR)")
     b.add_argument("--cell-length", metavar="L", type=float, default=10.0,
                    help="metres of lane per grid cell (default 10; must exceed 6.2 m so that the 5 m car and a junction fit in a cell)")
     b.add_argument("--levels", metavar="LIST", default="easy,medium,hard",
@@ -55,7 +57,6 @@ def run_build(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     # Submodules, not the package: imported this way the package __init__ need not run.
-    from networks.files import DATA_DIR
     from networks.generate import LEVELS, build, check_cell_length, check_level
     from networks.tracks import load_tracks
 
@@ -65,7 +66,10 @@ def run_build(args: argparse.Namespace) -> int:
     for level in levels:  # validate everything before writing anything
         check_level(level)
     check_cell_length(args.cell_length)
-    root = DATA_DIR if args.out is None else Path(args.out)
+    root = Path(args.out)
+    for path in (root, *(root / level for level in levels)):
+        if path.exists() and not path.is_dir():
+            raise ValueError(f"--out {args.out!r}: {path} is a file, not a folder")
     for level in levels:
         files = build(level, root / level, cell_length=args.cell_length)
         tracks = load_tracks(files["cells"])
