@@ -30,12 +30,17 @@ the standard one in any env parameter gets a folder of its own,
 the standard evaluation and tables keep it apart. So does an evaluation with greedy
 actions only (``greedy=True``, ``eval/<env_id>+greedy/``): its ``episodes.csv`` holds
 greedy episodes, which tables must not read as the sampled ones of the standard folder
-(the standard evaluation has its greedy replay beside it anyway).
+(the standard evaluation has its greedy replay beside it anyway). A transfer to
+another network has no standard task there: :func:`_free_transfer_folder` keeps each
+task and each file apart in ``eval/<env_id>@<network>...``.
 """
 
 from __future__ import annotations
 
+import filecmp
+import hashlib
 import io
+import json
 import math
 import os
 import shutil
@@ -256,6 +261,55 @@ def _task_folder_name(run_config: dict, env_id: str, overrides: dict) -> str:
     return env_id + runs.override_tag(changed, canonical=True)
 
 
+def _free_transfer_folder(eval_root: Path, run_config: dict, name: str, overrides: dict) -> str:
+    """The folder of a transfer (``<env id>@<network>``) that holds no other evaluation.
+
+    A transfer has no standard task to tag against: the first evaluation on a network
+    gets ``@<network>``. One that plays another task there than the folder's
+    ``summary.json`` records gets ``+key=value`` for every value that differs from it;
+    one on another file of the same name (``other/star5.net.xml``), or of the name of the
+    run's own network, gets a hash of the file's path after the name. So no evaluation
+    replaces another of something else.
+    """
+    if "@" not in name:
+        return name
+    base, greedy = (name[: -len(runs.GREEDY_TAG)], runs.GREEDY_TAG) if name.endswith(runs.GREEDY_TAG) else (name, "")
+    net = os.path.abspath(overrides.get("net_file", ""))
+    own = (run_config.get("overrides") or {}).get("net_file", "")
+    stem = base.partition("@")[2]
+    if not _same_network(_recorded(eval_root / name, "net_file"), net) or (own and runs.network_name(own) == stem):
+        base = f"{base}-{hashlib.sha1(net.encode()).hexdigest()[:6]}"  # another file of that name
+    played = _recorded(eval_root / (base + greedy), None)
+    if not isinstance(played, dict):
+        return base + greedy  # the first evaluation on this network (or a folder without a summary)
+    defaults = env_spec(base.partition("@")[0]).parameters()
+    keys = (set(played) | set(overrides)) - set(UNTAGGED) - {"net_file", "route_file"}
+    changed = {k: overrides.get(k, defaults.get(k)) for k in keys
+               if not same_value(k, overrides.get(k, defaults.get(k)), played.get(k, defaults.get(k)))}
+    return base + runs.override_tag(changed, canonical=True) + greedy
+
+
+def _same_network(recorded: str | None, net: str) -> bool:
+    """Whether a folder's recorded network is ``net``: the same path, the same bytes, or
+    a path gone from this machine (a results folder moved here: the name is all there is)."""
+    if recorded is None or recorded == net or not os.path.isfile(recorded):
+        return True
+    return os.path.isfile(net) and filecmp.cmp(recorded, net, shallow=False)
+
+
+def _recorded(folder: Path, key: str | None):
+    """An evaluation folder's recorded env overrides (``key``: one of them, as an absolute
+    path), or None where it has no readable summary."""
+    try:
+        played = json.loads((folder / runs.SUMMARY_FILE).read_text()).get("overrides")
+    except (OSError, ValueError, AttributeError):
+        return None
+    if key is None or not isinstance(played, dict):
+        return played if key is None else None
+    value = played.get(key)
+    return os.path.abspath(value) if isinstance(value, str) and value else None
+
+
 def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_envs: int):
     env_id = env_id or run_config["env_id"]
     overrides = env_spec(env_id).resolved(evaluation_overrides(run_config, env_id, overrides))
@@ -404,7 +458,9 @@ def evaluate(
     model, run_config, checkpoint_epoch = load_model_and_epoch(run_dir, checkpoint)
     env, env_id, overrides = _open_env(run_config, env_id, overrides, min(num_envs, episodes))
     save_attention = save_attention and model.has_attention  # only models that attend have weights to keep
-    out_dir = runs.evaluation_dir(run_dir, eval_folder_name(run_config, env_id, overrides, greedy), checkpoint)
+    name = _free_transfer_folder(runs.evaluation_dir(run_dir, "", checkpoint), run_config,
+                                 eval_folder_name(run_config, env_id, overrides, greedy), overrides)
+    out_dir = runs.evaluation_dir(run_dir, name, checkpoint)
     with runs.replaced_folder(out_dir) as fresh:
         # Every file goes into a fresh folder that replaces the old one in one rename:
         # an interrupted evaluation leaves the previous one whole, never a mix of both.

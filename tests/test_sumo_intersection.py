@@ -350,6 +350,19 @@ def test_train_evaluate_transfer_export_report(nets, tmp_path):
     # The run's own task goes with it to the other network: only the network needs naming.
     alone = evaluate(run, episodes=6, num_envs=3, overrides={"net_file": str(nets["rand"])})
     assert alone["folder"] == f"{ENV}@rand" and alone["metrics"] == other["metrics"]
+    # Another task on that network, and another file of the same name, go beside it, never over it.
+    busier = evaluate(run, episodes=6, num_envs=3, overrides={"net_file": str(nets["rand"]), "p_arrive": 0.5})
+    assert busier["folder"] == f"{ENV}@rand+p_arrive=0.5"
+    assert json.loads((run / "eval" / f"{ENV}@rand" / "summary.json").read_text())["overrides"]["p_arrive"] == 0.3
+    namesake = tmp_path / "elsewhere" / "rand.net.xml"
+    namesake.parent.mkdir()
+    shutil.copy(nets["grid"], namesake)
+    apart = evaluate(run, episodes=6, num_envs=3, overrides={"net_file": str(namesake)})
+    assert apart["folder"].startswith(f"{ENV}@rand-") and apart["folder"] != f"{ENV}@rand"
+    copy = tmp_path / "copy" / "rand.net.xml"  # the same network's bytes elsewhere: the same folder
+    copy.parent.mkdir()
+    shutil.copy(nets["rand"], copy)
+    assert evaluate(run, episodes=6, num_envs=3, overrides={"net_file": str(copy)})["folder"] == f"{ENV}@rand"
     with pytest.raises(ValueError, match=r"n_max \+ 3 \+ 6 k \+ 2, so give the run's --set n_max=6 --set k=4"):
         evaluate(run, env_id=ENV, episodes=2, overrides={"net_file": str(nets["rand"]), "n_max": 5})
     index = build_report([run], tmp_path / "report")
