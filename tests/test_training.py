@@ -337,6 +337,13 @@ def test_cli_train_evaluate_and_refusals(tmp_path, capsys):
     assert not (tmp_path / "c.csv").exists()
     assert main(["report", str(out), "--out", str(tmp_path / "rep"), "--last-k", "0"]) == 2
     assert "--last-k 0: must be an integer >= 1" in capsys.readouterr().err
+    # Training on says which evaluations are now of an older checkpoint.
+    assert main(["evaluate", str(out), "--episodes", "2", "--checkpoint", "last"]) == 0
+    capsys.readouterr()
+    assert main(["train", "--resume", str(out), "--epochs", "2", "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert f"note: {out / 'eval-last' / 'predator-prey-small'} evaluated the last checkpoint of epoch 1; " \
+           "that checkpoint is of epoch 2 now" in printed
 
 
 # ------------------------------------------------------------------ learnability

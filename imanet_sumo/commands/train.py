@@ -80,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
         for run_dir, epochs in finished:
             print(f"{run_dir}: already trained its {epochs} epochs, nothing to do; "
                   f"--epochs N (more than {epochs}) trains it on")
+        for run_dir in args.resume:
+            _note_stale_evaluations(run_dir)
         return code
     if not args.env_id or not args.agent:
         raise UsageError("--env and --agent are required (or --resume RUN_DIR)")
@@ -125,6 +127,32 @@ def _finished(run_dir: str) -> tuple[str, int] | None:
         return (run_dir, epochs) if len(runs.read_progress(run_dir)) >= epochs else None
     except (OSError, ValueError, KeyError, TypeError):
         return None  # resume says what is wrong with the folder
+
+
+def _note_stale_evaluations(run_dir: str) -> None:
+    """Say which evaluations are of a checkpoint that training has since replaced: tables
+    would read them as the run's result (a sweep evaluates such a run again by itself)."""
+    import json
+    from pathlib import Path
+
+    from imanet_sumo import runs
+    from imanet_sumo.sweep import checkpoint_epoch
+
+    for which, folder in runs.EVAL_DIRS.items():
+        now = None
+        for summary_file in sorted((Path(run_dir) / folder).glob(f"*/{runs.SUMMARY_FILE}")):
+            try:
+                summary = json.loads(summary_file.read_text())
+                then = int(summary["checkpoint_epoch"])
+            except (OSError, ValueError, KeyError, TypeError):
+                continue  # a summary that does not say what it evaluated is taken as it is
+            now = checkpoint_epoch(Path(run_dir), which) if now is None else now
+            if now and then != now:
+                env = f" --env {summary['env_id']}" if isinstance(summary.get("env_id"), str) else ""
+                last = " --checkpoint last" if which == "last" else ""
+                print(f"note: {summary_file.parent} evaluated the {which} checkpoint of epoch {then}; that "
+                      f"checkpoint is of epoch {now} now: imanet-sumo evaluate {run_dir}{env}{last} "
+                      "(with that evaluation's --episodes, --seed and --set) evaluates it again")
 
 
 def _done(run_dirs, failed=None) -> int:
