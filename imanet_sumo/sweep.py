@@ -314,6 +314,11 @@ def _check_overrides(source: str, envs: Sequence[str], sets: Sequence[dict]) -> 
                 return
             except (ValueError, TypeError) as err:
                 _fail(source, f"overrides {ov} on {env_id}: {err}")
+            for key, path in env_spec(env_id).resolved(ov).items():
+                # a missing network would pass every check here and fail each run after its start
+                if key.endswith("_file") and isinstance(path, str) and path and not os.path.isfile(path):
+                    _fail(source, f"overrides on {env_id}: {key}={ov[key]!r}: no such file ({path}; a "
+                          "relative path is read from the folder the sweep runs in)")
 
 
 def load_sweep(

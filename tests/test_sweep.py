@@ -423,6 +423,12 @@ BAD = [  # (text replaced in TINY, replacement, what the error must say)
 ]
 
 
+def test_a_missing_network_is_named_when_the_file_loads(tmp_path):
+    text = TINY.replace('"predator-prey-small"]', '"sumo-intersection"]') + '[overrides]\nnet_file = "nets/nosuch.net.xml"\n'
+    with pytest.raises(ValueError, match=r"net_file='nets/nosuch.net.xml': no such file \(/"):
+        sw.load_sweep(write_sweep(tmp_path, text))
+
+
 @pytest.mark.parametrize("old,new,message", BAD, ids=[m[:28] for _, _, m in BAD])
 def test_bad_sweep_files_name_the_problem(tmp_path, old, new, message):
     text = TINY.replace(old, new, 1)
