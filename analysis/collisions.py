@@ -51,7 +51,7 @@ import numpy as np
 import pandas as pd
 
 from analysis._io import new_figure, save_figure, write_table
-from analysis.runs import (NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, _prepend, _run_columns,
+from analysis.runs import (EVAL_DIRS, NETWORK_FAMILY, SUMO_FAMILIES, BrokenRunWarning, _prepend, _run_columns,
                            eval_dir_name, evaluated_net_file, evaluation_folders, read_runs, runs_at, split_env_id)
 
 COLLISIONS_FILE = "collisions.csv"
@@ -353,9 +353,17 @@ def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, e
     sumo_evals = [p.name for info in infos for p in evaluation_folders(info.path, checkpoint, warn=False)
                   if split_env_id(p.name)[0] in SUMO_FAMILIES]  # load_collisions warns of a misfiled one
     if not sumo_evals:
+        own = infos[0].env_id if infos and split_env_id(infos[0].env_id)[0] in SUMO_FAMILIES else None
+        env = "" if own else " --env sumo-junction-<level>"  # a SUMO run evaluates on its own env by default
         raise ValueError(f"{str(run_dir)!r} has no SUMO evaluation of its {checkpoint} checkpoint "
-                         f"({eval_dir}/sumo-*): nothing to export; run 'imanet-sumo evaluate RUN "
-                         f"--env sumo-junction-<level> --checkpoint {checkpoint}' first")
+                         f"({eval_dir}/sumo-*): nothing to export; run 'imanet-sumo evaluate {run_dir}{env} "
+                         f"--checkpoint {checkpoint}' first")
+    for info in infos:  # the export never replaces the evaluation files it reads
+        for kept in (info.path / name for name in EVAL_DIRS.values()):
+            for given in filter(None, (out_file, stats_dir)):
+                if Path(os.path.abspath(given)).is_relative_to(os.path.abspath(kept)):
+                    raise ValueError(f"{str(given)!r} lies in {kept}, the run's own evaluations: "
+                                     "export-collisions writes elsewhere")
     if eval_env is not None and eval_env not in sumo_evals:
         raise ValueError(f"eval_env {eval_env!r}: not a SUMO evaluation of {str(run_dir)!r}; "
                          f"it has {', '.join(sumo_evals)}")

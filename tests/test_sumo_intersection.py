@@ -329,6 +329,10 @@ def test_train_evaluate_transfer_export_report(nets, tmp_path):
     assert (run / "eval" / ENV / "conflicts.csv").is_file() and (run / "eval" / ENV / "attention.npz").is_file()
     other = evaluate(run, env_id=ENV, episodes=6, num_envs=3, overrides={"net_file": str(nets["rand"]), **kw})
     assert other["folder"] == f"{ENV}@rand" and (run / "eval" / f"{ENV}@rand" / "episodes.csv").is_file()
+    raw = (run / "eval" / ENV / "collisions.csv").read_text()
+    with pytest.raises(ValueError, match="the run's own evaluations: export-collisions writes elsewhere"):
+        export_collisions(run, run / "eval" / ENV / "collisions.csv")
+    assert (run / "eval" / ENV / "collisions.csv").read_text() == raw
     written = export_collisions(run, tmp_path / "events.csv")
     assert written and all(p.is_file() for p in written)
     # Its config.json names the run too, stats and all; a folder of several runs is refused.
