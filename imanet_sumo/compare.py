@@ -241,7 +241,7 @@ def compare(
             raise ValueError(f"{str(run_dir)!r} was trained on sumo-intersection (a network of its own), not a "
                              f"grid layout: compare plays the grid, SUMO cell and kinematic versions of a level. "
                              "Evaluate it on another network with: imanet-sumo evaluate RUN --env sumo-intersection "
-                             "--set net_file=OTHER.net.xml (and its n_max, p_arrive)")
+                             "--set net_file=OTHER.net.xml (the run's n_max, p_arrive... go with it; --set changes them)")
         row: dict[str, Any] = {"run": _label(config), "agent": config["agent"], "train_env": config["env_id"],
                                "obs_speed": bool(config.get("overrides", {}).get("obs_speed", False)),
                                "seed": config["seed"]}

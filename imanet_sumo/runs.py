@@ -247,7 +247,9 @@ def _cell(value: Any) -> Any:
 def check_new_run_dir(run_dir: str | os.PathLike) -> Path:
     """FileExistsError if ``run_dir`` exists and is not an empty folder (a run is never overwritten)."""
     run_dir = Path(run_dir)
-    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+    if run_dir.exists() and not run_dir.is_dir():
+        raise FileExistsError(f"run folder {str(run_dir)!r} is a file, not a folder: choose another --out")
+    if run_dir.exists() and any(run_dir.iterdir()):
         raise FileExistsError(
             f"run folder {str(run_dir)!r} already exists and is not empty: pass --resume {run_dir} "
             "to continue it, or choose another --out"
@@ -273,6 +275,8 @@ def write_config(run_dir: str | os.PathLike, config: dict[str, Any]) -> None:
 def load_config(run_dir: str | os.PathLike) -> dict[str, Any]:
     """Read ``config.json`` of a run; FileNotFoundError if ``run_dir`` is not a run folder."""
     path = Path(run_dir) / CONFIG_FILE
+    if not Path(run_dir).exists():
+        raise FileNotFoundError(f"{str(run_dir)!r} does not exist (a run folder written by imanet-sumo train)")
     if not path.is_file():
         raise FileNotFoundError(f"{str(run_dir)!r} is not a run folder: it has no {CONFIG_FILE}")
     try:

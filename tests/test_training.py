@@ -322,7 +322,17 @@ def test_cli_train_evaluate_and_refusals(tmp_path, capsys):
     assert main(args) == 2
     assert "already exists" in capsys.readouterr().err
     assert (out / "progress.csv").read_text() == before
-    assert main(["train", "--resume", str(out), "--agent", "imanet"]) == 2
+    assert main(["train", "--resume", str(out), "--agent", "imanet", "--lr", "0.01"]) == 2
+    assert "so --agent, --lr cannot be given" in capsys.readouterr().err
+    assert main(["evaluate", str(tmp_path / "nosuch"), "--episodes", "4"]) == 2
+    assert "nosuch' does not exist" in capsys.readouterr().err
+    (tmp_path / "afile").write_text("mine")
+    assert main([*args[:-3], "--out", str(tmp_path / "afile"), "--no-progress"]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err and (tmp_path / "afile").read_text() == "mine"
+    assert main([*args[:-3], "--out", str(tmp_path / "s{seed}"), "--seed", "3", "--no-progress"]) == 0
+    assert (tmp_path / "s3" / "config.json").is_file()
+    assert main(["watch", str(out), "--policy", "random", "--quiet", "--episodes", "1"]) == 0  # the run's env
+    assert "episode 1/1" in capsys.readouterr().out
     assert main(["evaluate", str(out), "--episodes", "4", "--greedy"]) == 0
     printed = capsys.readouterr().out
     assert "success" in printed and "steps_per_agent" in printed

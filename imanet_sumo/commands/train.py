@@ -67,10 +67,14 @@ def run(args: argparse.Namespace) -> int:
     given = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if getattr(args, f.name) is not None}
     common = dict(progress=not args.no_progress, logger=args.logger)
     if args.resume:
-        extra = sorted(k for k in given if k != "epochs")
-        if args.env_id or args.agent or args.out or args.overrides or extra or args.seed is not None or args.seeds:
-            raise UsageError("--resume continues a run with its saved config: of the training options only "
-                             "--epochs may change it (--logger and --no-progress may be given too)")
+        extra = [f"--{k.replace('_', '-')}" for k in sorted(given) if k != "epochs"]
+        named = {"--env": args.env_id, "--agent": args.agent, "--out": args.out, "--set": args.overrides,
+                 "--seed": args.seed, "--seeds": args.seeds}
+        extra += [flag for flag, value in named.items() if value is not None and value != []]
+        if extra:
+            raise UsageError(f"--resume continues a run with its saved config, so {', '.join(sorted(extra))} "
+                             "cannot be given: of the training options only --epochs may change it (--logger "
+                             "and --no-progress may be given too)")
         finished = [] if "epochs" in given else [f for f in map(_finished, args.resume) if f]
         if len(args.resume) == 1:
             code = _done([resume(args.resume[0], epochs=given.get("epochs"), **common)])
@@ -95,7 +99,9 @@ def run(args: argparse.Namespace) -> int:
     options = dict(config=TrainConfig(**given), model_options=model, overrides=parse_overrides(args.overrides),
                    **common)
     if args.seeds is None:
-        return _done([train(args.env_id, args.agent, seed=args.seed or 0, out=args.out, **options)])
+        seed = args.seed or 0
+        out = args.out.replace("{seed}", str(seed)) if args.out else None  # as with --seeds
+        return _done([train(args.env_id, args.agent, seed=seed, out=out, **options)])
     result = train_seeds(args.env_id, args.agent, args.seeds, out=args.out, **options)
     return _done(result.run_dirs, result.failed)
 

@@ -49,7 +49,7 @@ def _env_overrides(args: argparse.Namespace, env_id: str, run_overrides: dict) -
     overrides = {**run_overrides, **parse_overrides(args.overrides)}
     if args.gui:
         if env_spec(env_id).family not in SUMO_FAMILIES:
-            raise UsageError(f"--gui: {env_id} is not a SUMO env (sumo-junction-*, sumo-kinematic-*)")
+            raise UsageError(f"--gui: {env_id} is not a SUMO env (sumo-junction-*, sumo-kinematic-*, sumo-intersection)")
         overrides["backend"] = "traci"
         overrides["gui"] = True
         extra = overrides.get("sumo_options", "")
@@ -82,6 +82,10 @@ def _watch(args: argparse.Namespace) -> int:
         from imanet_sumo.train import load_model
 
         model, run_config = load_model(args.run_dir, args.checkpoint)
+    if args.run_dir and not run_config:  # --policy random/forward on a run's own task
+        from imanet_sumo.runs import load_config
+
+        run_config = load_config(args.run_dir)
     env_id = args.env_id or run_config.get("env_id")
     if not env_id:
         raise UsageError("--env is needed when no RUN_DIR is given")
