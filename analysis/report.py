@@ -86,15 +86,17 @@ def markdown_table(frame: pd.DataFrame, digits: int = 3) -> str:
 
 
 def _run_labels(runs: list[str]) -> dict[str, str]:
-    """Short unique file-name-safe labels: the folder name, or more of the path when names clash;
-    a ``seed-S`` folder (``ENV/AGENT/seed-S``, as train and sweeps lay runs out) with its env and agent."""
+    """Short unique file-name-safe labels: the folder name (a ``seed-S`` folder with the two
+    above it, ``ENV-AGENT-seed-S`` as train and sweeps lay runs out), and more of the path
+    for the names that clash."""
     paths = [Path(r) for r in runs]
-    depth = 3 if any(re.fullmatch(r"seed-\d+", p.name) for p in paths) else 1
-    while depth < 64:
-        labels = ["-".join(p.parts[-depth:]) for p in paths]
-        if len(set(labels)) == len(labels):
+    depth = [3 if re.fullmatch(r"seed-\d+", p.name) else 1 for p in paths]
+    for _ in range(64):
+        labels = ["-".join(p.parts[-d:]) for p, d in zip(paths, depth)]
+        clashing = {lab for lab in labels if labels.count(lab) > 1}
+        if not clashing:
             break
-        depth += 1
+        depth = [d + 1 if lab in clashing else d for d, lab in zip(depth, labels)]
     safe = ["".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in lab) for lab in labels]
     return dict(zip(runs, safe))
 
