@@ -797,6 +797,14 @@ def test_attention_from_grid_cells_and_bad_shapes(tmp_path):
 # ---------------------------------------------------------------------- report
 
 
+def test_run_labels_are_short_unique_and_name_a_seed_folders_cell():
+    from analysis.report import _run_labels
+
+    labels = _run_labels(["out/a/nc/seed-0", "out/b/nc/seed-0", "x/tj", "y/tj", "s2/runs/my", "demo/e/imanet/seed-1"])
+    assert labels == {"out/a/nc/seed-0": "a-nc-seed-0", "out/b/nc/seed-0": "b-nc-seed-0", "x/tj": "x-tj",
+                      "y/tj": "y-tj", "s2/runs/my": "my", "demo/e/imanet/seed-1": "e-imanet-seed-1"}
+
+
 def test_build_report_index_links_existing_files(pp_runs, tmp_path):
     write_eval(pp_runs / "s0", "sumo-junction-easy", [(0, 20, -3.0, 2), (1, 20, -1.0, 0), (0, 20, -2.0, 1)],
                EVENTS[:3])
