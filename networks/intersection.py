@@ -196,6 +196,9 @@ def _read(net_path: Path, route_path: Path | None) -> IntersectionNetwork:
     root = ET.parse(net_path).getroot()
     if root.tag != "net":
         _fail(net_path, f"the root element is <{root.tag}>, not <net>: not a SUMO network (.net.xml)")
+    if root.get("version") is None or root.find("edge") is None:  # what netconvert always writes
+        _fail(net_path, "a <net> without a version or any <edge>: not a network netconvert wrote "
+              "(build one with netconvert or netgenerate)")
     try:
         net = sumolib.net.readNet(str(net_path), withInternal=True)
     except Exception as err:  # noqa: BLE001 - sumolib raises several kinds on bad content

@@ -83,6 +83,8 @@ def nets(tmp_path_factory) -> dict[str, Path]:
     not_a_net = d / "routes_only.net.xml"
     not_a_net.write_text('<routes><route id="r" edges="a b"/></routes>')
     out["not_a_net"] = not_a_net
+    out["empty_net"] = d / "empty.net.xml"
+    out["empty_net"].write_text("<net></net>")
     return out
 
 
@@ -155,6 +157,7 @@ def _bad_route_files(tmp_path) -> dict[str, tuple[Path, str]]:
 @pytest.mark.parametrize("case, pattern", [
     ("truncated", "not well-formed XML"),
     ("not_a_net", "not a SUMO network"),
+    ("empty_net", "a <net> without a version or any <edge>"),
     ("one_road", "no junction"),
     ("unregulated", "unregulated"),
     ("no_internal", "no internal lanes"),
