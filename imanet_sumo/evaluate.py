@@ -31,8 +31,9 @@ the standard evaluation and tables keep it apart. So does an evaluation with gre
 actions only (``greedy=True``, ``eval/<env_id>+greedy/``): its ``episodes.csv`` holds
 greedy episodes, which tables must not read as the sampled ones of the standard folder
 (the standard evaluation has its greedy replay beside it anyway). A transfer to
-another network has no standard task there: :func:`_free_transfer_folder` keeps each
-task and each file apart in ``eval/<env_id>@<network>...``.
+another network goes to ``eval/<env_id>@<network>``, tagged where its task differs from
+the run's own task carried there (``@star5+p_arrive=0.12``); a second network file of
+one name gets a hash of its bytes after the name (:func:`_apart_from_namesakes`).
 """
 
 from __future__ import annotations
@@ -237,11 +238,11 @@ def evaluation_overrides(run_config: dict, env_id: str, given: dict | None = Non
 
 def eval_folder_name(run_config: dict, env_id: str, overrides: dict, greedy: bool = False) -> str:
     """The folder under ``RUN/eval/`` of an evaluation with these (resolved) env overrides:
-    the env id; on a user's network other than the run's own ``<env id>@<network file stem>``
-    (a transfer, whose ``summary.json`` says what it played there); otherwise ``+key=value``
-    for each env parameter whose value differs from the standard evaluation's
-    (:func:`evaluation_overrides` with none given, else the env's default), so an
-    evaluation of another task never replaces the standard one. ``greedy`` (greedy
+    the env id (on a user's network other than the run's own ``<env id>@<network file stem>``,
+    a transfer), then ``+key=value`` for each env parameter whose value differs from the
+    standard evaluation's (:func:`evaluation_overrides` with none given, or for a transfer
+    with that network given, else the env's default), so an evaluation of another task
+    never replaces the standard one. ``greedy`` (greedy
     actions only) adds :data:`imanet_sumo.runs.GREEDY_TAG`."""
     return _task_folder_name(run_config, env_id, overrides) + (runs.GREEDY_TAG if greedy else "")
 
@@ -250,64 +251,55 @@ def _task_folder_name(run_config: dict, env_id: str, overrides: dict) -> str:
     spec = env_spec(env_id)
     standard = evaluation_overrides(run_config, env_id)
     defaults = spec.parameters()
+    prefix = env_id
     if spec.family == "sumo-intersection":
         net = overrides.get("net_file", "")
         if not same_value("net_file", net, standard.get("net_file", "")):
-            # A transfer: the network names it, and its summary.json the task played there.
+            # A transfer: the network names it, and the tags say how its task differs from
+            # the run's own task carried there (routes stay home: they belong to the run's network).
             # ('+' starts a tag in a folder name: a network's own may not.)
-            return f"{env_id}@{runs.network_name(net).replace('+', '-')}"
+            prefix = f"{env_id}@{runs.network_name(net).replace('+', '-')}"
+            standard = evaluation_overrides(run_config, env_id, {"net_file": net})
     changed = {k: v for k, v in overrides.items()
                if k not in UNTAGGED and k != "net_file" and not same_value(k, v, standard.get(k, defaults.get(k)))}
-    return env_id + runs.override_tag(changed, canonical=True)
+    return prefix + runs.override_tag(changed, canonical=True)
 
 
-def _free_transfer_folder(eval_root: Path, run_config: dict, name: str, overrides: dict) -> str:
-    """The folder of a transfer (``<env id>@<network>``) that holds no other evaluation.
-
-    A transfer has no standard task to tag against: the first evaluation on a network
-    gets ``@<network>``. One that plays another task there than the folder's
-    ``summary.json`` records gets ``+key=value`` for every value that differs from it;
-    one on another file of the same name (``other/star5.net.xml``), or of the name of the
-    run's own network, gets a hash of the file's path after the name. So no evaluation
-    replaces another of something else.
-    """
+def _apart_from_namesakes(eval_root: Path, run_config: dict, name: str, net_file: str) -> str:
+    """``name`` (``<env id>@<network>[+tags]``, a transfer) with a hash of the network file's
+    bytes after the network's name where another network of that name has a folder here
+    already, or where the name is that of the run's own network: two files of one name
+    never share a folder, nor pass for the run's own network. Other folders are unchanged."""
     if "@" not in name:
         return name
-    base, greedy = (name[: -len(runs.GREEDY_TAG)], runs.GREEDY_TAG) if name.endswith(runs.GREEDY_TAG) else (name, "")
-    net = os.path.abspath(overrides.get("net_file", ""))
+    env_id, _, rest = name.partition("@")
+    stem, plus, tags = rest.partition("+")
     own = (run_config.get("overrides") or {}).get("net_file", "")
-    stem = base.partition("@")[2]
-    if not _same_network(_recorded(eval_root / name, "net_file"), net) or (own and runs.network_name(own) == stem):
-        base = f"{base}-{hashlib.sha1(net.encode()).hexdigest()[:6]}"  # another file of that name
-    played = _recorded(eval_root / (base + greedy), None)
-    if not isinstance(played, dict):
-        return base + greedy  # the first evaluation on this network (or a folder without a summary)
-    defaults = env_spec(base.partition("@")[0]).parameters()
-    keys = (set(played) | set(overrides)) - set(UNTAGGED) - {"net_file", "route_file"}
-    changed = {k: overrides.get(k, defaults.get(k)) for k in keys
-               if not same_value(k, overrides.get(k, defaults.get(k)), played.get(k, defaults.get(k)))}
-    return base + runs.override_tag(changed, canonical=True) + greedy
+    others = [_recorded(folder, "net_file") for folder in eval_root.glob(f"{env_id}@{stem}*")
+              if folder.name == f"{env_id}@{stem}" or folder.name.startswith(f"{env_id}@{stem}+")]
+    clash = any(not _same_network(o, net_file) for o in others)
+    if clash or (own and runs.network_name(own).replace("+", "-") == stem and not _same_network(own, net_file)):
+        with open(net_file, "rb") as fh:
+            stem = f"{stem}-{hashlib.sha1(fh.read()).hexdigest()[:6]}"
+    return f"{env_id}@{stem}{plus}{tags}"
 
 
 def _same_network(recorded: str | None, net: str) -> bool:
-    """Whether a folder's recorded network is ``net``: the same path, the same bytes, or
-    a path gone from this machine (a results folder moved here: the name is all there is)."""
-    if recorded is None or recorded == net or not os.path.isfile(recorded):
+    """Whether a recorded network is ``net``: the same path, the same bytes, or a path
+    gone from this machine (a results folder moved here: the name is all there is)."""
+    if recorded is None or os.path.abspath(recorded) == os.path.abspath(net) or not os.path.isfile(recorded):
         return True
     return os.path.isfile(net) and filecmp.cmp(recorded, net, shallow=False)
 
 
-def _recorded(folder: Path, key: str | None):
-    """An evaluation folder's recorded env overrides (``key``: one of them, as an absolute
-    path), or None where it has no readable summary."""
+def _recorded(folder: Path, key: str):
+    """One of an evaluation folder's recorded env overrides, or None where its summary
+    is missing or does not record it."""
     try:
         played = json.loads((folder / runs.SUMMARY_FILE).read_text()).get("overrides")
     except (OSError, ValueError, AttributeError):
         return None
-    if key is None or not isinstance(played, dict):
-        return played if key is None else None
-    value = played.get(key)
-    return os.path.abspath(value) if isinstance(value, str) and value else None
+    return played.get(key) if isinstance(played, dict) else None
 
 
 def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_envs: int):
@@ -458,8 +450,8 @@ def evaluate(
     model, run_config, checkpoint_epoch = load_model_and_epoch(run_dir, checkpoint)
     env, env_id, overrides = _open_env(run_config, env_id, overrides, min(num_envs, episodes))
     save_attention = save_attention and model.has_attention  # only models that attend have weights to keep
-    name = _free_transfer_folder(runs.evaluation_dir(run_dir, "", checkpoint), run_config,
-                                 eval_folder_name(run_config, env_id, overrides, greedy), overrides)
+    name = _apart_from_namesakes(runs.evaluation_dir(run_dir, "", checkpoint), run_config,
+                                 eval_folder_name(run_config, env_id, overrides, greedy), overrides.get("net_file", ""))
     out_dir = runs.evaluation_dir(run_dir, name, checkpoint)
     with runs.replaced_folder(out_dir) as fresh:
         # Every file goes into a fresh folder that replaces the old one in one rename:

@@ -269,8 +269,10 @@ def test_eval_folder_names():
     assert standard_overrides(net, "sumo-intersection", {"net_file": "/b/y+z.net.xml"}) == \
         {"net_file": "/a/x.net.xml", "p_arrive": 0.1}  # routes belong to their network
     assert standard_overrides(net, "sumo-intersection", {"net_file": "/a/x.net.xml"}) == net["overrides"]
+    assert eval_folder_name(net, "sumo-intersection", {"net_file": "/b/y+z.net.xml", "p_arrive": 0.1}) == \
+        "sumo-intersection@y-z"  # the run's own task carried to the other network
     assert eval_folder_name(net, "sumo-intersection", {"net_file": "/b/y+z.net.xml", "p_arrive": 0.2}) == \
-        "sumo-intersection@y-z"
+        "sumo-intersection@y-z+p_arrive=0.2"
     assert eval_folder_name(net, "sumo-intersection", {**net["overrides"], "n_max": 5}) == \
         "sumo-intersection+n_max=5"
     assert runs.override_tag({"a": "x+b=y"}, canonical=True) != runs.override_tag({"a": "x", "b": "y"}, canonical=True)

@@ -37,8 +37,8 @@ def add_parser(subparsers) -> None:
     add_override_argument(p, note=". The evaluation plays the run's own task (its training overrides, on another "
                           "env those that env has) with these values changed; one that changes any goes to "
                           "RUN_DIR/eval/ENV_ID+KEY=VALUE/, never replacing the standard evaluation (one on "
-                          "another network, net_file=..., to RUN_DIR/eval/sumo-intersection@NETWORK/, and another task "
-                          "there beside it to @NETWORK+KEY=VALUE/)")
+                          "another network, net_file=..., to RUN_DIR/eval/sumo-intersection@NETWORK/, tagged +KEY=VALUE "
+                          "where its task differs from the run's own task carried there)")
     p.set_defaults(func=run)
 
 
