@@ -361,7 +361,7 @@ def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, e
     for info in infos:  # the export never replaces the evaluation files it reads
         for kept in (info.path / name for name in EVAL_DIRS.values()):
             for given in filter(None, (out_file, stats_dir)):
-                if Path(os.path.abspath(given)).is_relative_to(os.path.abspath(kept)):
+                if Path(given).resolve().is_relative_to(kept.resolve()):
                     raise ValueError(f"{str(given)!r} lies in {kept}, the run's own evaluations: "
                                      "export-collisions writes elsewhere")
     if eval_env is not None and eval_env not in sumo_evals:

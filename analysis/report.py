@@ -92,13 +92,13 @@ def _run_labels(runs: list[str]) -> dict[str, str]:
     paths = [Path(r) for r in runs]
     depth = [3 if re.fullmatch(r"seed-\d+", p.name) else 1 for p in paths]
     for _ in range(64):
-        labels = ["-".join(p.parts[-d:]) for p, d in zip(paths, depth)]
+        labels = ["".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in "-".join(p.parts[-d:]))
+                  for p, d in zip(paths, depth)]
         clashing = {lab for lab in labels if labels.count(lab) > 1}
         if not clashing:
             break
         depth = [d + 1 if lab in clashing else d for d, lab in zip(depth, labels)]
-    safe = ["".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in lab) for lab in labels]
-    return dict(zip(runs, safe))
+    return dict(zip(runs, labels))
 
 
 def _net_file(level: str | None, net_files: dict[str, str | os.PathLike] | None) -> Path | None:

@@ -277,6 +277,8 @@ def load_config(run_dir: str | os.PathLike) -> dict[str, Any]:
     path = Path(run_dir) / CONFIG_FILE
     if not Path(run_dir).exists():
         raise FileNotFoundError(f"{str(run_dir)!r} does not exist (a run folder written by imanet-sumo train)")
+    if not Path(run_dir).is_dir():
+        raise FileNotFoundError(f"{str(run_dir)!r} is a file, not a run folder (one written by imanet-sumo train)")
     if not path.is_file():
         raise FileNotFoundError(f"{str(run_dir)!r} is not a run folder: it has no {CONFIG_FILE}")
     try:

@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"--out {str(out)!r} is a file: a report is a folder; choose a new or empty one")
-    if out.exists() and ( (any(out.iterdir()) and not is_report_folder(out))):
+    if out.exists() and any(out.iterdir()) and not is_report_folder(out):
         raise FileExistsError(f"--out {str(out)!r} exists and is not a report folder of this tool (no "
                               f"{REPORT_MARKER}, and it holds files a report does not write): choose a new or "
                               "empty folder, or a previous report")

@@ -156,9 +156,11 @@ def _note_stale_evaluations(run_dir: str) -> None:
             if now and then != now:
                 env = f" --env {summary['env_id']}" if isinstance(summary.get("env_id"), str) else ""
                 last = " --checkpoint last" if which == "last" else ""
+                greedy = " --greedy" if summary.get("greedy") is True else ""
                 print(f"note: {summary_file.parent} evaluated the {which} checkpoint of epoch {then}; that "
-                      f"checkpoint is of epoch {now} now: imanet-sumo evaluate {run_dir}{env}{last} "
-                      "(with that evaluation's --episodes, --seed and --set) evaluates it again")
+                      f"checkpoint is of epoch {now} now: imanet-sumo evaluate {run_dir}{env}{last}{greedy} "
+                      "with that evaluation's --episodes, --seed and --set (its summary.json records them) "
+                      "evaluates it again")
 
 
 def _done(run_dirs, failed=None) -> int:

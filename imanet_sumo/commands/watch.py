@@ -82,7 +82,7 @@ def _watch(args: argparse.Namespace) -> int:
         from imanet_sumo.train import load_model
 
         model, run_config = load_model(args.run_dir, args.checkpoint)
-    if args.run_dir and not run_config:  # --policy random/forward on a run's own task
+    if args.run_dir and not run_config and not args.env_id:  # --policy random/forward on the run's own task
         from imanet_sumo.runs import load_config
 
         run_config = load_config(args.run_dir)
