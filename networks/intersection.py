@@ -223,10 +223,14 @@ def _read(net_path: Path, route_path: Path | None) -> IntersectionNetwork:
         _fail(net_path, "it has no junction (no node that roads both enter and leave): nothing to cross")
     if unchecked:
         shown = ", ".join(unchecked[:8]) + (f" and {len(unchecked) - 8} more" if len(unchecked) > 8 else "")
-        _fail(net_path, f"SUMO cannot detect collisions at junction(s) {shown}: rebuild it with those junctions "
-                        "of a type SUMO checks (priority, right_before_left, allway_stop, traffic_light; set "
-                        "type=\"priority\" on the node in its plain .nod.xml or in netedit) and with internal "
-                        "links (netconvert --no-internal-links false)")
+        fixes = []  # only the fixes that the junctions named need
+        if any("(type " in u for u in unchecked):
+            fixes.append("those junctions of a type SUMO checks (priority, right_before_left, allway_stop, "
+                         "traffic_light; set type=\"priority\" on the node in its plain .nod.xml or in netedit)")
+        if any("(no internal lanes)" in u for u in unchecked):
+            fixes.append("internal links (netconvert --no-internal-links false)")
+        _fail(net_path, f"SUMO cannot detect collisions at junction(s) {shown}: rebuild it with "
+                        + " and with ".join(fixes))
 
     lane_speed, lane_length, lane_shapes = {}, {}, {}
     edges = {}
