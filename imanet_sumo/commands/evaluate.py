@@ -66,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
         table.columns = ["sampled mean", "sampled std"]
         greedy = pd.DataFrame(summary["greedy_metrics"]).T[["mean", "std"]]
         table[["greedy mean", "greedy std"]] = greedy[["mean", "std"]]
+    table = table.apply(pd.to_numeric, errors="coerce")  # a metric no episode had (None) prints as NaN
     print(table.to_string(float_format=lambda v: f"{v:.4f}"))
     folder = evaluation_dir(args.run_dir, summary.get("folder", summary["env_id"]), args.checkpoint)
     print(f"written to {folder}/")
