@@ -87,17 +87,15 @@ def markdown_table(frame: pd.DataFrame, digits: int = 3) -> str:
 
 def _run_labels(runs: list[str]) -> dict[str, str]:
     """Short unique file-name-safe labels: the folder name (a ``seed-S`` folder with the two
-    above it, ``ENV-AGENT-seed-S`` as train and sweeps lay runs out), and more of the path
-    for the names that clash."""
+    above it, ``ENV-AGENT-seed-S`` as train and sweeps lay runs out), and one more part of
+    every path until no two labels clash."""
     paths = [Path(r) for r in runs]
-    depth = [3 if re.fullmatch(r"seed-\d+", p.name) else 1 for p in paths]
-    for _ in range(64):
-        labels = ["".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in "-".join(p.parts[-d:]))
-                  for p, d in zip(paths, depth)]
-        clashing = {lab for lab in labels if labels.count(lab) > 1}
-        if not clashing:
+    extra = [2 if re.fullmatch(r"seed-\d+", p.name) else 0 for p in paths]
+    for depth in range(1, 64):
+        labels = ["".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in "-".join(p.parts[-(depth + e):]))
+                  for p, e in zip(paths, extra)]
+        if len(set(labels)) == len(labels):
             break
-        depth = [d + 1 if lab in clashing else d for d, lab in zip(depth, labels)]
     return dict(zip(runs, labels))
 
 

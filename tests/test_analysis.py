@@ -800,9 +800,12 @@ def test_attention_from_grid_cells_and_bad_shapes(tmp_path):
 def test_run_labels_are_short_unique_and_name_a_seed_folders_cell():
     from analysis.report import _run_labels
 
-    labels = _run_labels(["out/a/nc/seed-0", "out/b/nc/seed-0", "x/tj", "y/tj", "s2/runs/my", "demo/e/imanet/seed-1"])
-    assert labels == {"out/a/nc/seed-0": "a-nc-seed-0", "out/b/nc/seed-0": "b-nc-seed-0", "x/tj": "x-tj",
-                      "y/tj": "y-tj", "s2/runs/my": "my", "demo/e/imanet/seed-1": "e-imanet-seed-1"}
+    assert _run_labels(["s2/runs/my", "demo/e/imanet/seed-1"]) == {"s2/runs/my": "my",
+                                                                  "demo/e/imanet/seed-1": "e-imanet-seed-1"}
+    labels = _run_labels(["out/a/nc/seed-0", "out/b/nc/seed-0", "x/tj", "y/tj"])
+    assert labels == {"out/a/nc/seed-0": "out-a-nc-seed-0", "out/b/nc/seed-0": "out-b-nc-seed-0", "x/tj": "x-tj",
+                      "y/tj": "y-tj"}  # one more part of every path until none clash
+    assert len(set(_run_labels(["p/a b", "p/a_b"]).values())) == 2  # unique after sanitising
 
 
 def test_build_report_index_links_existing_files(pp_runs, tmp_path):
