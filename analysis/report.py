@@ -28,6 +28,7 @@ in the index. Every file is written atomically; index.md last.
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import os
 import re
@@ -96,6 +97,9 @@ def _run_labels(runs: list[str]) -> dict[str, str]:
                   for p, e in zip(paths, extra)]
         if len(set(labels)) == len(labels):
             break
+    else:  # paths that differ only in characters a file name cannot hold: a hash tells them apart
+        labels = [lab if labels.count(lab) == 1 else f"{lab}-{hashlib.sha1(r.encode()).hexdigest()[:6]}"
+                  for lab, r in zip(labels, runs)]
     return dict(zip(runs, labels))
 
 
