@@ -242,8 +242,8 @@ def eval_folder_name(run_config: dict, env_id: str, overrides: dict, greedy: boo
     a transfer), then ``+key=value`` for each env parameter whose value differs from the
     standard evaluation's (:func:`evaluation_overrides` with none given, or for a transfer
     with that network given, else the env's default), so an evaluation of another task
-    never replaces the standard one. ``greedy`` (greedy
-    actions only) adds :data:`imanet_sumo.runs.GREEDY_TAG`."""
+    never replaces the standard one. ``greedy`` (greedy actions only) adds
+    :data:`imanet_sumo.runs.GREEDY_TAG`."""
     return _task_folder_name(run_config, env_id, overrides) + (runs.GREEDY_TAG if greedy else "")
 
 
@@ -275,7 +275,8 @@ def _apart_from_namesakes(eval_root: Path, run_config: dict, name: str, net_file
     env_id, _, rest = name.partition("@")
     stem, plus, tags = rest.partition("+")
     own = (run_config.get("overrides") or {}).get("net_file", "")
-    others = [_recorded(folder, "net_file") for folder in eval_root.glob(f"{env_id}@{stem}*")
+    folders = eval_root.iterdir() if eval_root.is_dir() else ()
+    others = [_recorded(folder, "net_file") for folder in folders
               if folder.name == f"{env_id}@{stem}" or folder.name.startswith(f"{env_id}@{stem}+")]
     clash = any(not _same_network(o, net_file) for o in others)
     if clash or (own and runs.network_name(own).replace("+", "-") == stem and not _same_network(own, net_file)):
