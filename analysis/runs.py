@@ -42,7 +42,7 @@ import pandas as pd
 from imanet_sumo.registry import SUMO_FAMILIES  # noqa: F401 - re-exported: the families that run SUMO
 from imanet_sumo.runs import (CONFIG_FILE, EPISODES_FILE, EVAL_DIR, EVAL_DIRS, FAILED_FILE,  # noqa: F401 - re-exported
                               GREEDY_EPISODES_FILE, GREEDY_TAG, PROGRESS_FILE, TRAIN_OPTIONAL, eval_dir_name,
-                              network_name)
+                              evaluated_net_file, network_name)
 
 #: progress.csv columns a run must have to be usable (the rest are optional).
 REQUIRED_PROGRESS = ("epoch", "success", "steps", "reward")
@@ -212,16 +212,6 @@ def read_csv_checked(path: Path, required: Iterable[str]) -> pd.DataFrame:
         except (ValueError, TypeError):
             raise ValueError(f"{path.name} column {col!r} holds non-numeric values") from None
     return frame
-
-
-def evaluated_net_file(folder: Path) -> str | None:
-    """The user's network an evaluation folder ran on (its ``summary.json``'s ``net_file``;
-    a transfer's differs from the run's), None where the summary names none."""
-    try:
-        net = json.loads((Path(folder) / "summary.json").read_text()).get("overrides", {}).get("net_file")
-    except (OSError, ValueError, AttributeError):
-        return None
-    return net if isinstance(net, str) and net else None
 
 
 def misfiled_evaluation(folder: Path, checkpoint: str) -> str | None:

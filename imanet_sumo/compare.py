@@ -254,8 +254,9 @@ def compare(
                                checkpoint=checkpoint, num_envs=min(num_envs, episodes),
                                save_attention=save_attention,
                                greedy_replay=False)  # compare reads the evaluation's own episodes only
-            written.add(summary.get("folder", env_id))  # env_id+greedy for greedy actions
-            folder = runs.evaluation_dir(run_dir, summary.get("folder", env_id), checkpoint)  # eval/ or eval-last/
+            name = summary.get("folder", env_id)  # env_id+greedy for greedy actions
+            written.add(name)
+            folder = runs.evaluation_dir(run_dir, name, checkpoint)  # eval/ or eval-last/
             frame = pd.read_csv(folder / runs.EPISODES_FILE)
             for column, name in METRICS.items():
                 row[(env_id, name)] = float(frame[column].mean()) if column in frame else float("nan")

@@ -41,7 +41,6 @@ from __future__ import annotations
 import filecmp
 import hashlib
 import io
-import json
 import math
 import os
 import shutil
@@ -276,7 +275,7 @@ def _apart_from_namesakes(eval_root: Path, run_config: dict, name: str, net_file
     stem, plus, tags = rest.partition("+")
     own = (run_config.get("overrides") or {}).get("net_file", "")
     folders = eval_root.iterdir() if eval_root.is_dir() else ()
-    others = [_recorded(folder, "net_file") for folder in folders
+    others = [runs.evaluated_net_file(folder) for folder in folders
               if folder.name == f"{env_id}@{stem}" or folder.name.startswith(f"{env_id}@{stem}+")]
     clash = any(not _same_network(o, net_file) for o in others)
     if clash or (own and runs.network_name(own).replace("+", "-") == stem and not _same_network(own, net_file)):
@@ -291,16 +290,6 @@ def _same_network(recorded: str | None, net: str) -> bool:
     if recorded is None or os.path.abspath(recorded) == os.path.abspath(net) or not os.path.isfile(recorded):
         return True
     return os.path.isfile(net) and filecmp.cmp(recorded, net, shallow=False)
-
-
-def _recorded(folder: Path, key: str):
-    """One of an evaluation folder's recorded env overrides, or None where its summary
-    is missing or does not record it."""
-    try:
-        played = json.loads((folder / runs.SUMMARY_FILE).read_text()).get("overrides")
-    except (OSError, ValueError, AttributeError):
-        return None
-    return played.get(key) if isinstance(played, dict) else None
 
 
 def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_envs: int):

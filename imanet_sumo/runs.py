@@ -106,6 +106,16 @@ def network_name(net_file: str | os.PathLike) -> str:
     return Path(net_file).name.split(".")[0]
 
 
+def evaluated_net_file(folder: Path) -> str | None:
+    """The user's network an evaluation folder ran on (its ``summary.json``'s ``net_file``;
+    a transfer's differs from the run's), None where the summary names none."""
+    try:
+        net = json.loads((Path(folder) / SUMMARY_FILE).read_text()).get("overrides", {}).get("net_file")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return net if isinstance(net, str) and net else None
+
+
 def agent_seed_folder(agent: str, seed: int) -> str:
     """``<agent>/seed-<seed>``: where a run sits under its env's folder, for ``train``
     (``runs/<env_id>/``, or ``--out``) and sweeps (``OUT/<env>[+tag]/``) alike."""
@@ -275,9 +285,9 @@ def write_config(run_dir: str | os.PathLike, config: dict[str, Any]) -> None:
 def load_config(run_dir: str | os.PathLike) -> dict[str, Any]:
     """Read ``config.json`` of a run; FileNotFoundError if ``run_dir`` is not a run folder."""
     path = Path(run_dir) / CONFIG_FILE
-    if not Path(run_dir).exists():
+    if not path.parent.exists():
         raise FileNotFoundError(f"{str(run_dir)!r} does not exist (a run folder written by imanet-sumo train)")
-    if not Path(run_dir).is_dir():
+    if not path.parent.is_dir():
         raise FileNotFoundError(f"{str(run_dir)!r} is a file, not a run folder (one written by imanet-sumo train)")
     if not path.is_file():
         raise FileNotFoundError(f"{str(run_dir)!r} is not a run folder: it has no {CONFIG_FILE}")

@@ -307,14 +307,14 @@ def _check_overrides(source: str, envs: Sequence[str], sets: Sequence[dict]) -> 
     for env_id in envs:
         for ov in sets:
             try:
-                env_spec(env_id).config(**ov)
+                resolved = env_spec(env_id).resolved(ov)  # the config, checked, with its paths made absolute
             except ImportError:
                 # the env's module needs an extra that is missing here; the run will
                 # fail with the trainer's own message and be recorded in failed.json
                 return
             except (ValueError, TypeError) as err:
                 _fail(source, f"overrides {ov} on {env_id}: {err}")
-            for key, path in env_spec(env_id).resolved(ov).items():
+            for key, path in resolved.items():
                 # a missing network would pass every check here and fail each run after its start
                 if key.endswith("_file") and isinstance(path, str) and path and not os.path.isfile(path):
                     _fail(source, f"overrides on {env_id}: {key}={ov[key]!r}: no such file ({path}; a "
