@@ -319,6 +319,21 @@ def _check_overrides(source: str, envs: Sequence[str], sets: Sequence[dict]) -> 
                 if key.endswith("_file") and isinstance(path, str) and path and not os.path.isfile(path):
                     _fail(source, f"overrides on {env_id}: {key}={ov[key]!r}: no such file ({path}; a "
                           "relative path is read from the folder the sweep runs in)")
+            if resolved.get("net_dir"):
+                _check_net_dir(source, env_id, ov)
+
+
+def _check_net_dir(source: str, env_id: str, overrides: dict) -> None:
+    """A ``net_dir`` missing the level's files fails every run after its start; say so now."""
+    from imanet_sumo.registry import env_spec
+    from networks.cache import level_files
+
+    config = env_spec(env_id).config(**overrides)
+    try:
+        level_files(config.level, config.cell_length, config.net_dir)
+    except (FileNotFoundError, ValueError) as err:
+        _fail(source, f"overrides on {env_id}: net_dir={config.net_dir!r}: {err} (a relative path is read "
+              "from the folder the sweep runs in)")
 
 
 def load_sweep(

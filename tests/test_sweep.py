@@ -429,6 +429,13 @@ def test_a_missing_network_is_named_when_the_file_loads(tmp_path):
         sw.load_sweep(write_sweep(tmp_path, text))
 
 
+def test_a_net_dir_without_the_level_is_named_when_the_file_loads(tmp_path):
+    (tmp_path / "built").mkdir()  # a folder, but no easy/ inside
+    text = TINY.replace('"predator-prey-small"]', '"sumo-junction-easy"]') + f'[overrides]\nnet_dir = "{tmp_path / "built"}"\n'
+    with pytest.raises(ValueError, match=r"net_dir='.*built': net file of level easy not found"):
+        sw.load_sweep(write_sweep(tmp_path, text))
+
+
 @pytest.mark.parametrize("old,new,message", BAD, ids=[m[:28] for _, _, m in BAD])
 def test_bad_sweep_files_name_the_problem(tmp_path, old, new, message):
     text = TINY.replace(old, new, 1)
