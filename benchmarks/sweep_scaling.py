@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 from imanet_sumo import sweep as sw
+from imanet_sumo import sweep_file as sf
 
 REPO = Path(__file__).resolve().parent.parent
 SMALL_SWEEP = """
@@ -51,7 +52,7 @@ def time_small_sweep(workers: int, tmp: Path) -> float:
     """Wall time of the small sweep with ``workers`` workers (fresh output folder)."""
     path = tmp / f"scaling-{workers}.toml"
     path.write_text(SMALL_SWEEP.format(out=tmp / f"scaling-{workers}"))
-    spec = sw.load_sweep(path)
+    spec = sf.load_sweep(path)
     start = time.perf_counter()
     result = sw.run_sweep(spec, workers=workers, progress=False)
     wall = time.perf_counter() - start
@@ -111,7 +112,7 @@ def main() -> None:
         print(f"  {'env':24s} {'agent':8s} {'steps/s':>9s} {'steps/upd':>9s} {'one run':>11s}")
         measured: dict[tuple[str, str], float] = {}
         for name in PAPER_SWEEPS:
-            spec = sw.load_sweep(REPO / "sweeps" / f"{name}.toml")
+            spec = sf.load_sweep(REPO / "sweeps" / f"{name}.toml")
             per_run = spec.epochs * int(spec.train.get("updates_per_epoch", 10))
             total = 0.0
             for env_id in spec.envs:

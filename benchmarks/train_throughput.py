@@ -118,7 +118,7 @@ def matmul_gflops(env_id: str, agent: str, config: TrainConfig) -> tuple[float, 
 
 def estimate(files: list[str], updates: int, cores: int) -> None:
     """Time each cell of the sweep files (solo and stacked) and print the cost of the files at full length."""
-    from imanet_sumo.sweep import load_sweep
+    from imanet_sumo.sweep_file import load_sweep
 
     print(f"{'sweep':<24}{'env':<24}{'agent':<9}{'K':>3}{'steps/run':>11}{'solo/s':>9}{'stack/s':>9}"
           f"{'solo h':>9}{'stack h':>9}")

@@ -174,6 +174,7 @@ episodes = 6
 
 def test_sweep_killed_by_sigkill_reruns_to_the_uninterrupted_results(tmp_path):
     from imanet_sumo import sweep as sw
+    from imanet_sumo import sweep_file as sf
 
     def write(name: str) -> Path:
         path = tmp_path / f"{name}.toml"
@@ -181,7 +182,7 @@ def test_sweep_killed_by_sigkill_reruns_to_the_uninterrupted_results(tmp_path):
         return path
 
     names = [f"predator-prey-small/nc/seed-{s}" for s in (0, 1)]
-    sw.run_sweep(sw.load_sweep(write("ref")), workers=1, progress=False)
+    sw.run_sweep(sf.load_sweep(write("ref")), workers=1, progress=False)
     path = write("killed")
     out = tmp_path / "killed"
     rng = random.Random(3000)
@@ -193,7 +194,7 @@ def test_sweep_killed_by_sigkill_reruns_to_the_uninterrupted_results(tmp_path):
     from tests.test_sweep import still_alive
 
     assert still_alive(children) == [], "a run's process outlived the killed sweep"
-    rerun = sw.run_sweep(sw.load_sweep(path), workers=1, progress=False)
+    rerun = sw.run_sweep(sf.load_sweep(path), workers=1, progress=False)
     assert sum(rerun.counts.get(k, 0) for k in ("done", "skipped")) == 2, rerun.summary()
     for name in names:
         assert _progress(out / name) == _progress(tmp_path / "ref" / name)

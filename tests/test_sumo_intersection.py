@@ -410,7 +410,8 @@ def test_sweep_tags_a_network_by_its_file_name():
 def test_sweep_recognises_its_runs_on_a_network_given_by_relative_path(nets, tmp_path, monkeypatch):
     """The trainer saves the network as an absolute path; the sweep's check of a run folder
     (before resuming or skipping it) must accept that as the sweep file's relative path."""
-    from imanet_sumo.sweep import check_run_folder, load_sweep
+    from imanet_sumo.sweep import check_run_folder
+    from imanet_sumo.sweep_file import load_sweep
 
     monkeypatch.chdir(nets["cross"].parent)
     sweep_file = tmp_path / "s.toml"

@@ -25,6 +25,7 @@ import torch
 
 from imanet_sumo import runs
 from imanet_sumo import sweep as sw
+from imanet_sumo import sweep_file as sf
 from tests import sweep_jobs
 
 EPOCHS = 4
@@ -75,7 +76,7 @@ def results(out: Path, name: str) -> dict[str, list[dict]]:
 def reference(tmp_path_factory):
     """The tiny sweep, uninterrupted, on the local pool with 2 workers."""
     tmp = tmp_path_factory.mktemp("reference")
-    spec = sw.load_sweep(write_sweep(tmp))
+    spec = sf.load_sweep(write_sweep(tmp))
     result = sw.run_sweep(spec, workers=2, progress=False)
     return spec, result
 
@@ -116,7 +117,7 @@ def test_stacked_seeds_give_the_solo_runs_and_a_failing_seed_fails_alone(referen
     for cell in ("predator-prey-small/nc", "predator-prey-small/imanet"):
         log = (ref_spec.out / "logs" / cell / "seeds-0-1.train.stdout").read_text()
         assert "train_runs(" in log.splitlines()[0] and "seeds=[0, 1]" in log.splitlines()[0]
-    solo = sw.load_sweep(write_sweep(tmp_path, TINY.replace("seeds = [0, 1]", "seeds = [0, 1]\nstack_seeds = false")))
+    solo = sf.load_sweep(write_sweep(tmp_path, TINY.replace("seeds = [0, 1]", "seeds = [0, 1]\nstack_seeds = false")))
     assert sw.run_sweep(solo, workers=2, progress=False).counts == {"done": 4}
     assert not (solo.out / "logs" / "predator-prey-small" / "nc" / "seeds-0-1.train.stdout").exists()
     for name in NAMES:
@@ -126,11 +127,11 @@ def test_stacked_seeds_give_the_solo_runs_and_a_failing_seed_fails_alone(referen
 
     # A stopped group with one seed's checkpoint damaged: that seed fails, the other finishes.
     text = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').split("[evaluate]")[0]
-    short = sw.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 1"), "short.toml"),
+    short = sf.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 1"), "short.toml"),
                           out=tmp_path / "group")
     assert sw.run_sweep(short, workers=1, progress=False).counts == {"done": 2}
     runs.checkpoint_path(tmp_path / "group" / "predator-prey-small/nc/seed-0", "last").write_bytes(b"damaged")
-    longer = sw.load_sweep(write_sweep(tmp_path, text, "longer.toml"), out=tmp_path / "group")
+    longer = sf.load_sweep(write_sweep(tmp_path, text, "longer.toml"), out=tmp_path / "group")
     result = sw.run_sweep(longer, workers=1, progress=False)
     assert result.counts == {"done": 1, "failed": 1}, result.summary()
     record = json.loads((tmp_path / "group" / "predator-prey-small/nc/seed-0" / "failed.json").read_text())
@@ -140,7 +141,7 @@ def test_stacked_seeds_give_the_solo_runs_and_a_failing_seed_fails_alone(referen
 
 def test_a_crashed_group_is_retried_one_run_at_a_time(tmp_path, monkeypatch):
     text = NC_THREE_SEEDS
-    spec = sw.load_sweep(write_sweep(tmp_path, text.split("[evaluate]")[0]))
+    spec = sf.load_sweep(write_sweep(tmp_path, text.split("[evaluate]")[0]))
     monkeypatch.setenv("SWEEP_TEST_FAIL", "1")
     result = sw.run_sweep(spec, workers=1, job=sweep_jobs.crash_training_of_seed, progress=False)
     assert result.counts == {"done": 2, "failed": 1}, result.summary()
@@ -154,7 +155,7 @@ def test_a_crashed_group_is_retried_one_run_at_a_time(tmp_path, monkeypatch):
 
 def test_a_foreign_file_fails_only_its_own_seed(tmp_path):
     text = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').split("[evaluate]")[0]
-    spec = sw.load_sweep(write_sweep(tmp_path, text))
+    spec = sf.load_sweep(write_sweep(tmp_path, text))
     (spec.out / "predator-prey-small/nc/seed-1").mkdir(parents=True)
     (spec.out / "predator-prey-small/nc/seed-1/notes.txt").write_text("mine")
     result = sw.run_sweep(spec, workers=1, progress=False)
@@ -166,7 +167,7 @@ def test_a_foreign_file_fails_only_its_own_seed(tmp_path):
 
 def test_groups_are_cells_split_to_fill_the_workers(tmp_path):
     text = TINY.replace("seeds = [0, 1]", "seeds = [0, 1, 2, 3, 4]")
-    spec = sw.load_sweep(write_sweep(tmp_path, text))
+    spec = sf.load_sweep(write_sweep(tmp_path, text))
     plans = sw.plan_runs(spec, threads=1)
 
     def shape(groups):
@@ -178,12 +179,12 @@ def test_groups_are_cells_split_to_fill_the_workers(tmp_path):
         [("imanet", 3), ("imanet", 4)]]
     assert len(sw.group_plans(plans, True, 64)) == 10 and len(sw.group_plans(plans, False, 1)) == 10
     with pytest.raises(ValueError, match="seeds"):
-        sw.load_sweep(write_sweep(tmp_path, TINY.replace("batch_size = 40", 'batch_size = 40\nseeds = "5-6"'), "b.toml"))
+        sf.load_sweep(write_sweep(tmp_path, TINY.replace("batch_size = 40", 'batch_size = 40\nseeds = "5-6"'), "b.toml"))
 
 
 def test_stack_seeds_must_be_a_bool(tmp_path):
     with pytest.raises(ValueError, match="stack_seeds = 'yes'"):
-        sw.load_sweep(write_sweep(tmp_path, TINY.replace("seeds = [0, 1]", 'seeds = [0, 1]\nstack_seeds = "yes"')))
+        sf.load_sweep(write_sweep(tmp_path, TINY.replace("seeds = [0, 1]", 'seeds = [0, 1]\nstack_seeds = "yes"')))
 
 
 def _status(pid: int) -> dict[str, str]:
@@ -238,7 +239,7 @@ def test_killed_sweep_resumes_to_the_uninterrupted_results(reference, tmp_path):
     assert min(sw.progress_epochs(out / n) for n in NAMES) < EPOCHS  # stopped half-way
     assert not list(out.rglob("failed.json")), "a run stopped by Ctrl-C was taken for a failure"
 
-    rerun = sw.run_sweep(sw.load_sweep(path), workers=2, progress=False)
+    rerun = sw.run_sweep(sf.load_sweep(path), workers=2, progress=False)
     assert rerun.counts.get("done", 0) + rerun.counts.get("skipped", 0) == 4, rerun.summary()
     assert rerun.counts.get("done", 0) >= 1
     for name in NAMES:
@@ -250,7 +251,7 @@ def test_failed_run_is_recorded_and_the_others_go_on(tmp_path, monkeypatch):
     # One process per run: a crash of a stacked group's process would take all its seeds.
     text = text.replace(f"epochs = {EPOCHS}", "epochs = 2").split("[evaluate]")[0].replace(
         "seeds = [0, 1, 2]", "seeds = [0, 1, 2]\nstack_seeds = false")
-    spec = sw.load_sweep(write_sweep(tmp_path, text))
+    spec = sf.load_sweep(write_sweep(tmp_path, text))
     job = sweep_jobs.crash_training_of_seed
     monkeypatch.setenv("SWEEP_TEST_FAIL", "1")
 
@@ -277,7 +278,7 @@ def test_failed_run_is_recorded_and_the_others_go_on(tmp_path, monkeypatch):
 
     # A process that dies of a signal (as a crashed simulator does) is named so.
     monkeypatch.setenv("SWEEP_TEST_FAIL", "0")
-    died = sw.load_sweep(write_sweep(tmp_path, text, "died.toml"), out=tmp_path / "died")
+    died = sf.load_sweep(write_sweep(tmp_path, text, "died.toml"), out=tmp_path / "died")
     assert sw.run_sweep(died, workers=1, job=sweep_jobs.die_training_of_seed, progress=False).counts == {
         "done": 2, "failed": 1}
     record = json.loads((tmp_path / "died" / "predator-prey-small/nc/seed-0" / "failed.json").read_text())
@@ -286,7 +287,7 @@ def test_failed_run_is_recorded_and_the_others_go_on(tmp_path, monkeypatch):
 
 def test_ray_backend_gives_the_local_results(reference, tmp_path):
     ref_spec, _ = reference
-    spec = sw.load_sweep(write_sweep(tmp_path))
+    spec = sf.load_sweep(write_sweep(tmp_path))
     result = sw.run_sweep(spec, backend="ray", workers=2, progress=False)
     assert result.counts == {"done": 4}, [o.error for o in result.outcomes]
     for name in NAMES:
@@ -309,7 +310,7 @@ def test_expansion_names_and_quick(tmp_path):
         evaluate = { episodes = 2 }
         """
     )
-    spec = sw.load_sweep(write_sweep(tmp_path, text))
+    spec = sf.load_sweep(write_sweep(tmp_path, text))
     runs = spec.runs()
     assert len(runs) == 2 * 2 * 2
     names = [r.name for r in runs]
@@ -317,16 +318,16 @@ def test_expansion_names_and_quick(tmp_path):
     assert "predator-prey-small+max_steps=10+vision=2/imanet/seed-1" in names
     assert all(r.overrides["max_steps"] == 10 for r in runs)
 
-    quick = sw.load_sweep(write_sweep(tmp_path, text), quick=True)
+    quick = sf.load_sweep(write_sweep(tmp_path, text), quick=True)
     assert quick.seeds == (3,) and quick.epochs == 1 and quick.evaluate == {"episodes": 2}
     assert quick.train["batch_size"] == 40  # the rest of [train] is kept
     assert quick.out == Path(str(spec.out) + "-quick")
-    assert sw.load_sweep(write_sweep(tmp_path, text), out=tmp_path / "x").out == tmp_path / "x"
+    assert sf.load_sweep(write_sweep(tmp_path, text), out=tmp_path / "x").out == tmp_path / "x"
 
 
 def test_order_seeds_starts_every_agent_of_a_seed_before_the_next_seed(tmp_path):
-    envs_first = sw.load_sweep(write_sweep(tmp_path, TINY)).runs()
-    seeds_first = sw.load_sweep(write_sweep(tmp_path, TINY.replace("seeds = [0, 1]", 'seeds = [0, 1]\norder = "seeds"'))).runs()
+    envs_first = sf.load_sweep(write_sweep(tmp_path, TINY)).runs()
+    seeds_first = sf.load_sweep(write_sweep(tmp_path, TINY.replace("seeds = [0, 1]", 'seeds = [0, 1]\norder = "seeds"'))).runs()
     assert [r.name for r in envs_first] == NAMES  # nc 0, nc 1, imanet 0, imanet 1
     assert [(r.agent, r.seed) for r in seeds_first] == [("nc", 0), ("imanet", 0), ("nc", 1), ("imanet", 1)]
     assert sorted(seeds_first, key=lambda r: r.name) == sorted(envs_first, key=lambda r: r.name)  # same runs
@@ -334,13 +335,13 @@ def test_order_seeds_starts_every_agent_of_a_seed_before_the_next_seed(tmp_path)
 
 def test_override_tag_is_safe_and_unique():
     assert runs.override_tag({}) == ""
-    assert sw.run_name("grid-junction-easy", "nc", 0, {"p_arrive": 0.3}) == "grid-junction-easy+p_arrive=0.3/nc/seed-0"
+    assert sf.run_name("grid-junction-easy", "nc", 0, {"p_arrive": 0.3}) == "grid-junction-easy+p_arrive=0.3/nc/seed-0"
     a, b = runs.override_tag({"name": "a/b"}), runs.override_tag({"name": "a b"})
     assert "/" not in a and " " not in b and a != b
 
 
 def test_train_options_split_into_config_model_and_logger():
-    config, model, logger = sw.train_options({"batch_size": 64, "normalize_advantages": False,
+    config, model, logger = sf.train_options({"batch_size": 64, "normalize_advantages": False,
                                               "scale_scores": True, "reward_mode": "team", "logger": "tensorboard"},
                                              "imanet")
     assert config.batch_size == 64 and config.normalize_advantages is False and config.reward_mode == "team"
@@ -351,15 +352,15 @@ def test_a_run_declares_the_cores_it_uses(tmp_path):
     """A SUMO run with worker processes declares them (one core each, besides its threads)."""
     text = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').replace(
         '"predator-prey-small"]', '"predator-prey-small", "sumo-junction-easy"]')
-    plans = sw.plan_runs(sw.load_sweep(write_sweep(tmp_path, text)), threads=2)
+    plans = sw.plan_runs(sf.load_sweep(write_sweep(tmp_path, text)), threads=2)
     assert [(p.train_workers, p.eval_workers) for p in plans] == [(0, 0)] * 4  # grid, and SUMO's copies
     assert sw.group_cpus(plans[2:]) == 2
     workers = text.replace('"predator-prey-small", ', "") + '\n[overrides]\nbatching = "workers"\n'
-    plans = sw.plan_runs(sw.load_sweep(write_sweep(tmp_path, workers, "w.toml")), threads=2)
+    plans = sw.plan_runs(sf.load_sweep(write_sweep(tmp_path, workers, "w.toml")), threads=2)
     # batch_size 40 over T_max 20 of the easy junction: B = 2 envs per seed; evaluation: 6 episodes at once
     assert [(p.train_workers, p.eval_workers) for p in plans] == [(2, 6), (2, 6)]
     assert sw.group_cpus(plans) == 2 + 6 and sw.group_cpus(plans[:1]) == 2 + 6
-    no_eval = sw.plan_runs(sw.load_sweep(write_sweep(tmp_path, workers.replace("[evaluate]\nepisodes = 6", ""),
+    no_eval = sw.plan_runs(sf.load_sweep(write_sweep(tmp_path, workers.replace("[evaluate]\nepisodes = 6", ""),
                                                      "t.toml")), threads=2)
     assert sw.group_cpus(no_eval) == 2 + 2 * 2  # the two seeds' envs in one training process
 
@@ -370,20 +371,20 @@ def test_groups_that_declare_more_cores_share_the_pool(tmp_path):
     side: each waits for the other to start, so run one after the other, they fail."""
     text = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').split("[evaluate]")[0].replace(
         f"epochs = {EPOCHS}", "epochs = 1").replace('"predator-prey-small"]', '"sumo-junction-easy"]')
-    spec = sw.load_sweep(write_sweep(tmp_path, text + '\n[overrides]\nbatching = "workers"\n'))
+    spec = sf.load_sweep(write_sweep(tmp_path, text + '\n[overrides]\nbatching = "workers"\n'))
     result = sw.run_sweep(spec, workers=6, job=sweep_jobs.meet_the_other_seed, progress=False)
     assert result.counts == {"done": 2}, [o.error for o in result.outcomes]
 
 
 def test_a_lone_run_trains_into_a_folder_of_any_name(tmp_path):
-    spec = sw.load_sweep(write_sweep(tmp_path, TINY.split("[evaluate]")[0].replace(f"epochs = {EPOCHS}", "epochs = 1")))
+    spec = sf.load_sweep(write_sweep(tmp_path, TINY.split("[evaluate]")[0].replace(f"epochs = {EPOCHS}", "epochs = 1")))
     plan = dataclasses.replace(sw.plan_runs(spec, threads=1)[0], run_dir=tmp_path / "my run")
     assert sw.execute_run(plan).status == "done"
     assert sw.progress_epochs(tmp_path / "my run") == 1
 
 
 def test_a_job_must_be_importable_by_name(tmp_path):
-    spec = sw.load_sweep(write_sweep(tmp_path))
+    spec = sf.load_sweep(write_sweep(tmp_path))
     with pytest.raises(ValueError, match="module-level function"):
         sw.plan_runs(spec, threads=1, job=lambda call: 0)
 
@@ -426,14 +427,14 @@ BAD = [  # (text replaced in TINY, replacement, what the error must say)
 def test_a_missing_network_is_named_when_the_file_loads(tmp_path):
     text = TINY.replace('"predator-prey-small"]', '"sumo-intersection"]') + '[overrides]\nnet_file = "nets/nosuch.net.xml"\n'
     with pytest.raises(ValueError, match=r"net_file='nets/nosuch.net.xml': no such file \(/"):
-        sw.load_sweep(write_sweep(tmp_path, text))
+        sf.load_sweep(write_sweep(tmp_path, text))
 
 
 def test_a_net_dir_without_the_level_is_named_when_the_file_loads(tmp_path):
     (tmp_path / "built").mkdir()  # a folder, but no easy/ inside
     text = TINY.replace('"predator-prey-small"]', '"sumo-junction-easy"]') + f'[overrides]\nnet_dir = "{tmp_path / "built"}"\n'
     with pytest.raises(ValueError, match=r"net_dir='.*built': net file of level easy not found"):
-        sw.load_sweep(write_sweep(tmp_path, text))
+        sf.load_sweep(write_sweep(tmp_path, text))
 
 
 @pytest.mark.parametrize("old,new,message", BAD, ids=[m[:28] for _, _, m in BAD])
@@ -441,39 +442,39 @@ def test_bad_sweep_files_name_the_problem(tmp_path, old, new, message):
     text = TINY.replace(old, new, 1)
     assert text != TINY
     with pytest.raises(ValueError) as err:
-        sw.load_sweep(write_sweep(tmp_path, text))
+        sf.load_sweep(write_sweep(tmp_path, text))
     assert message in str(err.value)
     assert "tiny.toml" in str(err.value)
 
 
 def test_a_model_option_at_its_default_is_left_out_for_agents_without_it(tmp_path):
-    spec = sw.load_sweep(write_sweep(tmp_path, TINY.replace("batch_size = 40", "batch_size = 40\nscale_scores = false")))
-    assert sw.train_options(spec.train, "nc")[1] == {"hidden_size": 16}
-    assert sw.train_options(spec.train, "imanet")[1] == {"hidden_size": 16, "scale_scores": False}
+    spec = sf.load_sweep(write_sweep(tmp_path, TINY.replace("batch_size = 40", "batch_size = 40\nscale_scores = false")))
+    assert sf.train_options(spec.train, "nc")[1] == {"hidden_size": 16}
+    assert sf.train_options(spec.train, "imanet")[1] == {"hidden_size": 16, "scale_scores": False}
 
 
 def test_out_may_come_from_the_command_line_and_quick_is_checked_with_it(tmp_path):
     text = TINY.replace('out = "OUT"', "", 1) + "\n[quick]\ntrain = { epochs = 1 }\n"
-    spec = sw.load_sweep(write_sweep(tmp_path, text), out=tmp_path / "given")
+    spec = sf.load_sweep(write_sweep(tmp_path, text), out=tmp_path / "given")
     assert spec.out == tmp_path / "given"
-    assert sw.load_sweep(write_sweep(tmp_path, text), quick=True, out=tmp_path / "q").train["epochs"] == 1
+    assert sf.load_sweep(write_sweep(tmp_path, text), quick=True, out=tmp_path / "q").train["epochs"] == 1
     with pytest.raises(ValueError, match=r"\(in the \[quick\] table, which --quick applies\)"):
-        sw.load_sweep(write_sweep(tmp_path, TINY + "\n[quick]\nagents = ['bigbrain']\n"))
+        sf.load_sweep(write_sweep(tmp_path, TINY + "\n[quick]\nagents = ['bigbrain']\n"))
     with pytest.raises(FileNotFoundError, match="sweep file .*nope.toml does not exist"):
-        sw.load_sweep(tmp_path / "nope.toml")
+        sf.load_sweep(tmp_path / "nope.toml")
 
 
 def test_bad_overrides_quick_and_toml(tmp_path):
     with pytest.raises(ValueError, match="overrides .*p_arrive.* on predator-prey-small"):
-        sw.load_sweep(write_sweep(tmp_path, TINY + "\n[overrides]\np_arrive = 0.3\n"))
+        sf.load_sweep(write_sweep(tmp_path, TINY + "\n[overrides]\np_arrive = 0.3\n"))
     with pytest.raises(ValueError, match=r"--quick needs a \[quick\] table"):
-        sw.load_sweep(write_sweep(tmp_path), quick=True)
+        sf.load_sweep(write_sweep(tmp_path), quick=True)
     with pytest.raises(ValueError, match="not valid TOML"):
-        sw.load_sweep(write_sweep(tmp_path, TINY + "\n[train\n"))
+        sf.load_sweep(write_sweep(tmp_path, TINY + "\n[train\n"))
     with pytest.raises(ValueError, match="backend 'slurm': must be one of local, ray"):
-        sw.run_sweep(sw.load_sweep(write_sweep(tmp_path)), backend="slurm")
+        sw.run_sweep(sf.load_sweep(write_sweep(tmp_path)), backend="slurm")
     with pytest.raises(ValueError, match="workers=0"):
-        sw.run_sweep(sw.load_sweep(write_sweep(tmp_path)), workers=0)
+        sw.run_sweep(sf.load_sweep(write_sweep(tmp_path)), workers=0)
 
 
 def test_run_state_follows_the_checkpoint(tmp_path):
@@ -544,8 +545,8 @@ def test_a_run_trained_on_before_its_evaluation_is_evaluated_again(tmp_path):
 
     text = NC_THREE_SEEDS.replace("seeds = [0, 1, 2]", "seeds = [0]").replace(
         "episodes = 6", 'episodes = 3\ncheckpoint = "last"')
-    one = sw.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 1"), "one.toml"))
-    two = sw.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 2"), "two.toml"))
+    one = sf.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 1"), "one.toml"))
+    two = sf.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 2"), "two.toml"))
     run_dir = one.out / "predator-prey-small/nc/seed-0"
     summary = run_dir / "eval-last" / "predator-prey-small" / "summary.json"
     assert [r.status for r in sw.run_sweep(one, workers=1, progress=False).outcomes] == ["done"]
@@ -556,7 +557,7 @@ def test_a_run_trained_on_before_its_evaluation_is_evaluated_again(tmp_path):
     assert json.loads(summary.read_text())["checkpoint_epoch"] == 2
     assert sw.progress_epochs(run_dir) == 2
     assert sw.run_state(run_dir, 2, ("predator-prey-small",), two.evaluate) == "done"
-    more = sw.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 2").replace(
+    more = sf.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 2").replace(
         "episodes = 3", "episodes = 4"), "more.toml"))  # the file's evaluation changed: evaluated again
     sw.run_sweep(more, workers=1, progress=False)
     assert json.loads(summary.read_text())["episodes"] == 4
@@ -567,7 +568,7 @@ def test_a_sweep_evaluates_the_best_and_the_last_checkpoint_each_in_its_folder(t
 
     text = NC_THREE_SEEDS.replace("seeds = [0, 1, 2]", "seeds = [0]").replace(
         "episodes = 6", 'episodes = 3\ncheckpoints = ["best", "last"]')
-    spec = sw.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 2")))
+    spec = sf.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 2")))
     assert spec.eval_checkpoints == ("best", "last") and "checkpoint" not in spec.evaluate
     run_dir = spec.out / "predator-prey-small/nc/seed-0"
     assert [r.status for r in sw.run_sweep(spec, workers=1, progress=False).outcomes] == ["done"]
@@ -580,7 +581,7 @@ def test_a_sweep_evaluates_the_best_and_the_last_checkpoint_each_in_its_folder(t
     assert (spec.out / "logs" / "predator-prey-small/nc/seed-0.evaluate-predator-prey-small-last.stdout").is_file()
     before = summaries["best"].read_bytes()
     resume(run_dir, epochs=3, progress=False)  # trained on: the last checkpoint moved, the best may not have
-    raised = sw.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 3"), "raised.toml"))
+    raised = sf.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 3"), "raised.toml"))
     sw.run_sweep(raised, workers=1, progress=False)
     assert json.loads(summaries["last"].read_text())["checkpoint_epoch"] == 3
     if sw.checkpoint_epoch(run_dir, "best") == json.loads(before)["checkpoint_epoch"]:
@@ -591,13 +592,13 @@ def test_a_sweep_evaluates_the_best_and_the_last_checkpoint_each_in_its_folder(t
     shutil.rmtree(run_dir / "eval-last")  # the dry run sees the missing evaluation of the last checkpoint
     assert main(["sweep", str(tmp_path / "raised.toml"), "--dry-run"]) == 0
     assert "evaluate predator-prey-small/nc/seed-0" in " ".join(capsys.readouterr().out.split())
-    quick = sw.load_sweep(write_sweep(tmp_path, text + '[quick]\nevaluate = { checkpoint = "last" }\n', "quick.toml"),
+    quick = sf.load_sweep(write_sweep(tmp_path, text + '[quick]\nevaluate = { checkpoint = "last" }\n', "quick.toml"),
                           quick=True)  # [quick]'s checkpoint replaces the file's checkpoints
     assert quick.eval_checkpoints == () and quick.evaluate["checkpoint"] == "last"
 
 
 def test_a_folder_of_another_run_is_never_touched(tmp_path):
-    spec = sw.load_sweep(write_sweep(tmp_path))
+    spec = sf.load_sweep(write_sweep(tmp_path))
     run = spec.runs()[0]
     run_dir = spec.out / run.name
     run_dir.mkdir(parents=True)
@@ -624,7 +625,7 @@ def test_a_folder_of_another_run_is_never_touched(tmp_path):
 @pytest.mark.parametrize("name", ["paper-predator-prey", "paper-density", "paper-traffic-junction"])
 def test_shipped_paper_sweeps(name):
     path = REPO / "sweeps" / f"{name}.toml"
-    full = sw.load_sweep(path)
+    full = sf.load_sweep(path)
     assert full.epochs == 1000 and full.seeds == (0, 1, 2, 3, 4)
     agents = ("nc", "imanet") if name == "paper-density" else ("nc", "commnet", "imanet")
     assert full.agents == agents
@@ -637,7 +638,7 @@ def test_shipped_paper_sweeps(name):
     assert full.envs == envs
     assert len(full.runs()) == len(envs) * len(agents) * 5
     assert full.order == "seeds"  # a part-way sweep holds whole seeds, comparable across agents
-    quick = sw.load_sweep(path, quick=True)
+    quick = sf.load_sweep(path, quick=True)
     assert quick.epochs <= 2 and len(quick.seeds) <= 2 and quick.out != full.out
     assert sw.plan_runs(quick, threads=1)  # every option spelled as the trainer takes it
 
@@ -662,7 +663,7 @@ def test_cli_dry_run_and_errors(tmp_path, capsys):
 def test_ray_missing_names_the_extra(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray now raises ImportError
     with pytest.raises(ValueError, match=r"pip install 'imanet-sumo\[ray\]'"):
-        sw.run_sweep(sw.load_sweep(write_sweep(tmp_path)), backend="ray")
+        sw.run_sweep(sf.load_sweep(write_sweep(tmp_path)), backend="ray")
 
 
 @pytest.mark.parametrize("line, table, message", [
@@ -680,4 +681,4 @@ def test_option_values_of_the_wrong_type_fail_when_the_file_loads(tmp_path, line
     lines = [ln for ln in TINY.splitlines() if not ln.startswith(key + " = ")]  # the file's own value out
     text = "\n".join(lines).replace(f"[{table}]", f"[{table}]\n{line}") + "\n"
     with pytest.raises(ValueError, match=message):
-        sw.load_sweep(write_sweep(tmp_path, text))
+        sf.load_sweep(write_sweep(tmp_path, text))

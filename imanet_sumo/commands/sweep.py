@@ -14,7 +14,7 @@ def add_parser(subparsers) -> None:
         "sweep's output folder. A rerun skips finished runs, resumes interrupted ones from their "
         "last checkpoint and skips failed ones (failed.json) unless --retry-failed. "
         "Ctrl-C / SIGTERM stops the running runs, losing at most their unfinished epoch. "
-        "The file format is described in imanet_sumo/sweep.py; sweeps/ has the paper's.",
+        "The file format is described in imanet_sumo/sweep_file.py; sweeps/ has the paper's.",
     )
     p.add_argument("sweep_file", metavar="SWEEP.toml", help="the sweep file")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
@@ -33,8 +33,9 @@ def add_parser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from imanet_sumo import sweep as sw
+    from imanet_sumo.sweep_file import load_sweep
 
-    spec = sw.load_sweep(args.sweep_file, quick=args.quick, out=args.out)
+    spec = load_sweep(args.sweep_file, quick=args.quick, out=args.out)
     if args.dry_run:
         return _dry_run(spec, args)
     stop = threading.Event()
