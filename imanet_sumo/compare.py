@@ -34,7 +34,8 @@ import pandas as pd
 
 from gridworld.junction_layout import LEVELS
 from imanet_sumo import runs
-from imanet_sumo.evaluate import _open_env, evaluate, play_episodes
+from imanet_sumo.evaluate import (_open_env, evaluate, evaluation_target, has_greedy_replay, lost_by_replacing,
+                                  play_episodes)
 from imanet_sumo.registry import SUMO_FAMILIES, env_spec
 
 #: Columns of the side-by-side table, from episodes.csv (NaN where an env has no such metric).
@@ -219,29 +220,37 @@ def disagreement_cases(frame: pd.DataFrame) -> pd.DataFrame:
 
 def compare(
     run_dirs: list[str | Path], level: str, episodes: int = 100, seed: int = 0, greedy: bool = False,
-    checkpoint: str = "best", num_envs: int = 25, save_attention: bool = False,
+    checkpoint: str = "best", num_envs: int = 25, save_attention: bool = False, replace: bool = True,
 ) -> dict[str, pd.DataFrame]:
     """Evaluate each run on the grid and SUMO version of ``level``; see the module docstring.
 
     The run's own task overrides (``p_arrive``, ``n_max``, ...) are applied on all
     three envs, so each plays the task the policy was trained on. ``save_attention``
-    keeps IMANet's attention of both evaluations (``attention.npz``).
+    keeps IMANet's attention of both evaluations (``attention.npz``). An evaluation
+    that kept a greedy replay is written with one again. Every run is checked
+    before any is evaluated; ``replace=False`` refuses, before anything is
+    written, to replace an evaluation of the same checkpoint with other episodes or
+    another seed (:func:`imanet_sumo.evaluate.lost_by_replacing`).
 
     Raises:
         ValueError: unknown level, a run whose observation size does not fit the level.
         FileNotFoundError: a folder that is not a run.
+        FileExistsError: ``replace=False`` and an evaluation would be lost.
     """
     env_ids = eval_envs(level)
     if not run_dirs:
         raise ValueError("no run folder given")
+    configs = {run_dir: _check_run(run_dir) for run_dir in map(Path, run_dirs)}
+    targets = {(run_dir, env_id): evaluation_target(run_dir, env_id, checkpoint, greedy)
+               for run_dir, config in configs.items() for env_id in env_ids if _runs_on(config, env_id)}
+    if not replace:
+        for (run_dir, _), folder in targets.items():
+            lost = lost_by_replacing(folder, runs.checkpoint_epoch(run_dir, checkpoint), episodes, seed, greedy,
+                                     has_greedy_replay(folder))
+            if lost:
+                raise FileExistsError(lost)
     side, agree, written = [], [], set()
-    for run_dir in map(Path, run_dirs):
-        config = runs.load_config(run_dir)
-        if env_spec(config["env_id"]).family == "sumo-intersection":
-            raise ValueError(f"{str(run_dir)!r} was trained on sumo-intersection (a network of its own), not a "
-                             f"grid layout: compare plays the grid, SUMO cell and kinematic versions of a level. "
-                             "Evaluate it on another network with: imanet-sumo evaluate RUN --env sumo-intersection "
-                             "--set net_file=OTHER.net.xml (the run's n_max, p_arrive... go with it; --set changes them)")
+    for run_dir, config in configs.items():
         row: dict[str, Any] = {"run": _label(config), "agent": config["agent"], "train_env": config["env_id"],
                                "obs_speed": bool(config.get("overrides", {}).get("obs_speed", False)),
                                "seed": config["seed"]}
@@ -253,7 +262,8 @@ def compare(
             summary = evaluate(run_dir, env_id=env_id, episodes=episodes, seed=seed, greedy=greedy,
                                checkpoint=checkpoint, num_envs=min(num_envs, episodes),
                                save_attention=save_attention,
-                               greedy_replay=False)  # compare reads the evaluation's own episodes only
+                               # compare reads the sampled episodes only; a replay already there is kept
+                               greedy_replay=has_greedy_replay(targets[run_dir, env_id]))
             name = summary.get("folder", env_id)  # env_id+greedy for greedy actions
             written.add(name)
             folder = runs.evaluation_dir(run_dir, name, checkpoint)  # eval/ or eval-last/
@@ -275,6 +285,17 @@ def compare(
         "matrix": evaluation_matrix(episodes_frame, "success"),
         "over_seeds": over_seeds(side_by_side),
     }
+
+
+def _check_run(run_dir: Path) -> dict[str, Any]:
+    """The config of a run compare can play (one trained on a level's layout)."""
+    config = runs.load_config(run_dir)
+    if env_spec(config["env_id"]).family == "sumo-intersection":
+        raise ValueError(f"{str(run_dir)!r} was trained on sumo-intersection (a network of its own), not a "
+                         f"grid layout: compare plays the grid, SUMO cell and kinematic versions of a level. "
+                         "Evaluate it on another network with: imanet-sumo evaluate RUN --env sumo-intersection "
+                         "--set net_file=OTHER.net.xml (the run's n_max, p_arrive... go with it; --set changes them)")
+    return config
 
 
 def over_seeds(side_by_side: pd.DataFrame) -> pd.DataFrame:

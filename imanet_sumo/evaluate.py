@@ -34,6 +34,12 @@ greedy episodes, which tables must not read as the sampled ones of the standard 
 another network goes to ``eval/<env_id>@<network>``, tagged where its task differs from
 the run's own task carried there (``@star5+p_arrive=0.12``); a second network file of
 one name gets a hash of its bytes after the name (:func:`_apart_from_namesakes`).
+
+An evaluation replaces the one in its folder. With ``replace=False`` (the command
+line's default) it refuses to replace one of the same checkpoint that it would
+lose something of: other episodes or another seed, or a greedy replay it would not
+keep (:func:`lost_by_replacing`); one of a checkpoint that has moved on since is
+stale and is replaced.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ from __future__ import annotations
 import filecmp
 import hashlib
 import io
+import json
 import math
 import os
 import shutil
@@ -292,9 +299,60 @@ def _same_network(recorded: str | None, net: str) -> bool:
     return os.path.isfile(net) and filecmp.cmp(recorded, net, shallow=False)
 
 
-def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_envs: int):
+def _task(run_config: dict, env_id: str | None, overrides: dict | None) -> tuple[str, dict[str, Any]]:
+    """The env id and the resolved env overrides an evaluation plays."""
     env_id = env_id or run_config["env_id"]
-    overrides = env_spec(env_id).resolved(evaluation_overrides(run_config, env_id, overrides))
+    return env_id, env_spec(env_id).resolved(evaluation_overrides(run_config, env_id, overrides))
+
+
+def _target(run_dir, run_config: dict, env_id: str, resolved: dict, checkpoint: str, greedy: bool) -> Path:
+    """The folder an evaluation of this task writes."""
+    name = _apart_from_namesakes(runs.evaluation_dir(run_dir, "", checkpoint), run_config,
+                                 eval_folder_name(run_config, env_id, resolved, greedy), resolved.get("net_file", ""))
+    return runs.evaluation_dir(run_dir, name, checkpoint)
+
+
+def evaluation_target(run_dir: str | Path, env_id: str | None = None, checkpoint: str = "best", greedy: bool = False,
+                      overrides: dict[str, Any] | None = None) -> Path:
+    """The folder :func:`evaluate` with these arguments writes, found without playing."""
+    run_config = runs.load_config(run_dir)
+    env_id, resolved = _task(run_config, env_id, overrides)
+    return _target(run_dir, run_config, env_id, resolved, checkpoint, greedy)
+
+
+def lost_by_replacing(folder: Path, checkpoint_epoch: int, episodes: int, seed: int, greedy: bool,
+                      greedy_replay: bool) -> str | None:
+    """What an evaluation written to ``folder`` would lose of the one there, in words, or
+    None: nothing there, one of another checkpoint epoch (stale), or one of the same
+    episodes, seed and replay (the same measurement again)."""
+    try:
+        old = json.loads((folder / runs.SUMMARY_FILE).read_text())
+        then, old_episodes, old_seed = int(old["checkpoint_epoch"]), int(old["episodes"]), int(old["seed"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None  # nothing there, or a summary that does not say what it evaluated
+    if then != checkpoint_epoch:
+        return None
+    lost = []
+    if (old_episodes, old_seed) != (episodes, seed):
+        lost.append(f"its {old_episodes} episodes from seed {old_seed} (this one: {episodes} from seed {seed})")
+    if "greedy_metrics" in old and not (greedy_replay and not greedy):
+        lost.append("its greedy replay (episodes_greedy.csv)")
+    if not lost:
+        return None
+    return (f"{folder} holds an evaluation of this checkpoint (epoch {then}); this one would replace "
+            + " and ".join(lost))
+
+
+def has_greedy_replay(folder: Path) -> bool:
+    """Whether the evaluation in ``folder`` kept a greedy replay of its episodes."""
+    try:
+        return "greedy_metrics" in json.loads((folder / runs.SUMMARY_FILE).read_text())
+    except (OSError, ValueError, TypeError):
+        return False
+
+
+def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_envs: int):
+    env_id, overrides = _task(run_config, env_id, overrides)
     env = make_batch_env(env_id, num_envs=num_envs, **overrides)
     try:
         _check_compatible(env, run_config, env_id)
@@ -406,7 +464,7 @@ def check_options(**options: Any) -> None:
 def evaluate(
     run_dir: str | Path, env_id: str | None = None, episodes: int = 100, seed: int = 0, greedy: bool = False,
     checkpoint: str = "best", overrides: dict[str, Any] | None = None, num_envs: int = 50,
-    save_attention: bool = True, greedy_replay: bool = True,
+    save_attention: bool = True, greedy_replay: bool = True, replace: bool = True,
 ) -> dict[str, Any]:
     """Evaluate a run and write ``RUN_DIR/eval/<env_id>/`` (``eval-last/`` for the last
     checkpoint; see module docstring).
@@ -426,6 +484,8 @@ def evaluate(
         greedy_replay: with sampled actions, also replay the same episodes
             greedily (``episodes_greedy.csv``, ``greedy_metrics``): a policy's
             sampled and most-likely behaviour can differ a lot.
+        replace: replace whatever evaluation the folder holds; False refuses to
+            replace one of this checkpoint that :func:`lost_by_replacing` names.
 
     Returns:
         The summary dict written to ``summary.json`` (with ``"extras"``, the per
@@ -434,15 +494,17 @@ def evaluate(
     Raises:
         FileNotFoundError: not a run folder, or no such checkpoint.
         ValueError: unknown env, different observation size or action count.
+        FileExistsError: ``replace=False`` and the folder holds an evaluation it would lose.
     """
     check_options(episodes=episodes, seed=seed, greedy=greedy, checkpoint=checkpoint, num_envs=num_envs,
                   save_attention=save_attention, greedy_replay=greedy_replay)
     model, run_config, checkpoint_epoch = load_model_and_epoch(run_dir, checkpoint)
+    out_dir = _target(run_dir, run_config, *_task(run_config, env_id, overrides), checkpoint, greedy)
+    lost = None if replace else lost_by_replacing(out_dir, checkpoint_epoch, episodes, seed, greedy, greedy_replay)
+    if lost:
+        raise FileExistsError(lost)
     env, env_id, overrides = _open_env(run_config, env_id, overrides, min(num_envs, episodes))
     save_attention = save_attention and model.has_attention  # only models that attend have weights to keep
-    name = _apart_from_namesakes(runs.evaluation_dir(run_dir, "", checkpoint), run_config,
-                                 eval_folder_name(run_config, env_id, overrides, greedy), overrides.get("net_file", ""))
-    out_dir = runs.evaluation_dir(run_dir, name, checkpoint)
     with runs.replaced_folder(out_dir) as fresh:
         # Every file goes into a fresh folder that replaces the old one in one rename:
         # an interrupted evaluation leaves the previous one whole, never a mix of both.

@@ -394,3 +394,15 @@ def load_checkpoint(run_dir: str | os.PathLike, which: str = "last") -> dict[str
     if not isinstance(payload, dict) or "epoch" not in payload:
         raise ValueError(f"checkpoint {str(path)!r} is not a checkpoint of this tool (no epoch)")
     return payload
+
+
+def checkpoint_epoch(run_dir: str | os.PathLike, which: str = "last") -> int:
+    """The epoch that ``checkpoints/WHICH.pt`` holds (0 if there is none, or it cannot be read)."""
+    if not checkpoint_path(run_dir, which).is_file():
+        return 0
+    try:
+        return int(load_checkpoint(run_dir, which)["epoch"])
+    except (ValueError, KeyError, TypeError):  # KeyError, TypeError: a checkpoint without an int epoch
+        # corrupt or truncated: the run is not finished; a sweep's resume fails with the
+        # loader's message and leaves failed.json (a dry run just plans "resume")
+        return 0

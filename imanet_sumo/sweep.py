@@ -80,18 +80,6 @@ def progress_epochs(run_dir: Path) -> int:
     return len(runs.read_progress(run_dir))
 
 
-def checkpoint_epoch(run_dir: Path, which: str = "last") -> int:
-    """The epoch that ``checkpoints/WHICH.pt`` holds (0 if there is none, or it cannot be read)."""
-    if not runs.checkpoint_path(run_dir, which).is_file():
-        return 0
-    try:
-        return int(runs.load_checkpoint(run_dir, which)["epoch"])
-    except (ValueError, KeyError, TypeError):  # KeyError, TypeError: a checkpoint without an int epoch
-        # corrupt or truncated: the run is not finished; its resume fails with the
-        # loader's message and leaves failed.json (a dry run just plans "resume")
-        return 0
-
-
 #: What summary.json records of the evaluation settings; another value means another evaluation.
 _SUMMARY_SETTINGS = ("checkpoint", "episodes", "seed", "greedy")
 
@@ -132,7 +120,7 @@ def evaluation_is_current(run_dir: Path, env_id: str, evaluate: dict[str, Any] |
         return False
     if isinstance(summary.get("overrides"), dict) and not _plays_the_standard_task(run_dir, env_id, summary["overrides"]):
         return False  # e.g. evaluated on another env before the run's own task went with it there
-    return checkpoint_epoch(run_dir, summary["checkpoint"]) == summary["checkpoint_epoch"]
+    return runs.checkpoint_epoch(run_dir, summary["checkpoint"]) == summary["checkpoint_epoch"]
 
 
 def _plays_the_standard_task(run_dir: Path, env_id: str, played: dict[str, Any]) -> bool:
@@ -174,7 +162,7 @@ def run_state(run_dir: Path, epochs: int, eval_envs: Sequence[str], evaluate: di
         return "failed"
     # the trainer appends the epoch's row before it writes last.pt: a run stopped
     # in between has every row but must still redo its last epoch
-    if progress_epochs(run_dir) >= epochs and checkpoint_epoch(run_dir) >= epochs:
+    if progress_epochs(run_dir) >= epochs and runs.checkpoint_epoch(run_dir) >= epochs:
         if all(evaluation_is_current(run_dir, e, options) for e in eval_envs
                for options in evaluation_options(evaluate, checkpoints)):
             return "done"
@@ -573,7 +561,7 @@ def _training_call(plans: Sequence[RunPlan]) -> Call:
 
 def _trained_epochs(plan: RunPlan) -> int:
     """The epochs a run has whole: both in progress.csv and in its last checkpoint."""
-    return min(progress_epochs(plan.run_dir), checkpoint_epoch(plan.run_dir))
+    return min(progress_epochs(plan.run_dir), runs.checkpoint_epoch(plan.run_dir))
 
 
 def _exit_message(what: str, rc: int) -> str:

@@ -31,6 +31,16 @@ def test_rollout_prints_mean_and_std(capsys):
     assert "mean" in out and "std" in out and "collisions" in out
 
 
+def test_set_takes_the_spellings_envs_prints():
+    from imanet_sumo.commands.common import parse_overrides
+
+    # `imanet-sumo envs` prints defaults as Python does (gui=False, depart_speed=None)
+    assert parse_overrides(["ssm=True", "gui=FALSE", "depart_speed=None", "obs_speed=false", "x=null"]) == {
+        "ssm": True, "gui": False, "depart_speed": None, "obs_speed": False, "x": None}
+    assert parse_overrides(["backend=traci", "p_arrive=0.3", "name=Nonesuch"]) == {
+        "backend": "traci", "p_arrive": 0.3, "name": "Nonesuch"}
+
+
 @pytest.mark.parametrize("argv, message", [
     (["rollout", "grid-junction-huge"], "'grid-junction-huge' is not registered"),
     (["rollout", "predator-prey-small", "--policy", "forward"], "policy='forward' needs a Traffic Junction env"),
@@ -91,6 +101,19 @@ def test_compare_export_and_report_on_a_tiny_run(tiny_sumo_run, tmp_path, capsys
     assert len(pd.read_parquet(direct)) == agreement["sumo"]  # same seeds, same policy, same events
     assert main(["evaluate", str(run), "--episodes", "2", "--collisions", str(tmp_path / "e.json")]) == 2
 
+    # An evaluation of this checkpoint with other episodes is kept unless --replace:
+    # compare checks every run before it evaluates any, so a refusal writes nothing.
+    folders = [run / "eval" / env for env in ("grid-junction-easy", "sumo-junction-easy", "sumo-kinematic-easy")]
+    before = [(f / "summary.json").read_bytes() for f in folders]
+    capsys.readouterr()
+    assert main(["compare", str(run), "--episodes", "3", "--out", str(tmp_path / "cmp3")]) == 2
+    err = capsys.readouterr().err
+    assert "holds an evaluation of this checkpoint (epoch 1); this one would replace its 8 episodes from seed 0 " \
+           "(this one: 3 from seed 0)" in err and "nothing was evaluated (--replace replaces it)" in err
+    assert main(["evaluate", str(run), "--env", "sumo-junction-easy", "--episodes", "3"]) == 2
+    assert "--replace replaces it" in capsys.readouterr().err
+    assert [(f / "summary.json").read_bytes() for f in folders] == before and not (tmp_path / "cmp3").exists()
+
     report = tmp_path / "report"
     assert main(["report", str(run), "--out", str(report)]) == 0
     index = (report / "index.md").read_text()
@@ -110,7 +133,7 @@ def test_compare_trace_finds_exactly_the_disagreements_of_the_evaluation(tiny_su
 
     run = tiny_sumo_run
     assert main(["compare", str(run), "--level", "easy", "--episodes", "4", "--trace", "12",
-                 "--seed", "7", "--out", str(tmp_path / "cmp")]) == 0
+                 "--seed", "7", "--out", str(tmp_path / "cmp"), "--replace"]) == 0
     assert "Disagreeing pairs per case" in capsys.readouterr().out
     found = pd.read_csv(tmp_path / "cmp" / "disagreements.csv", keep_default_na=False)
     assert set(found["case"]) <= set(CASES) and set(found["kind"]) <= {"grid_only", "sumo_only"}

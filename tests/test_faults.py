@@ -125,10 +125,10 @@ def test_evaluation_killed_anywhere_leaves_the_old_one_or_none(reference, tmp_pa
     shutil.copytree(reference, run)
     folder = run / "eval" / ENV
     before = {p.name: p.read_bytes() for p in folder.iterdir()}
-    cmd = _cli("evaluate", str(run), "--episodes", "400", "--num-envs", "4", "--seed", "7")
+    cmd = _cli("evaluate", str(run), "--episodes", "400", "--num-envs", "4", "--seed", "7", "--replace")
     _kill_after(cmd, rng.uniform(0.3, 3.0), lambda: False)
     after = {p.name: p.read_bytes() for p in folder.iterdir()}
-    fresh = subprocess.run(_cli("evaluate", str(run), "--episodes", "400", "--num-envs", "4", "--seed", "7"),
+    fresh = subprocess.run(_cli("evaluate", str(run), "--episodes", "400", "--num-envs", "4", "--seed", "7", "--replace"),
                            cwd=REPO, env=_env(), capture_output=True)
     assert fresh.returncode == 0
     rerun = {p.name: p.read_bytes() for p in folder.iterdir()}

@@ -576,7 +576,7 @@ def test_a_sweep_evaluates_the_best_and_the_last_checkpoint_each_in_its_folder(t
     for which, path in summaries.items():
         summary = json.loads(path.read_text())
         assert summary["checkpoint"] == which and summary["episodes"] == 3
-        assert summary["checkpoint_epoch"] == sw.checkpoint_epoch(run_dir, which)
+        assert summary["checkpoint_epoch"] == runs.checkpoint_epoch(run_dir, which)
     assert json.loads(summaries["last"].read_text())["checkpoint_epoch"] == 2
     assert (spec.out / "logs" / "predator-prey-small/nc/seed-0.evaluate-predator-prey-small-last.stdout").is_file()
     before = summaries["best"].read_bytes()
@@ -584,7 +584,7 @@ def test_a_sweep_evaluates_the_best_and_the_last_checkpoint_each_in_its_folder(t
     raised = sf.load_sweep(write_sweep(tmp_path, text.replace(f"epochs = {EPOCHS}", "epochs = 3"), "raised.toml"))
     sw.run_sweep(raised, workers=1, progress=False)
     assert json.loads(summaries["last"].read_text())["checkpoint_epoch"] == 3
-    if sw.checkpoint_epoch(run_dir, "best") == json.loads(before)["checkpoint_epoch"]:
+    if runs.checkpoint_epoch(run_dir, "best") == json.loads(before)["checkpoint_epoch"]:
         assert summaries["best"].read_bytes() == before  # still current: not evaluated again
     assert sw.run_state(run_dir, 3, ("predator-prey-small",), raised.evaluate, raised.eval_checkpoints) == "done"
     from imanet_sumo.cli import main

@@ -190,7 +190,16 @@ def test_the_last_checkpoint_is_evaluated_in_its_own_folder(trained_imanet, caps
     for which, summary, n in (("best", best, 3), ("last", last, 4)):  # the last did not replace the best
         written = json.loads((folders[which] / "summary.json").read_text())
         assert written["checkpoint"] == which and written["episodes"] == n and written["metrics"] == summary["metrics"]
-    assert main(["evaluate", str(trained_imanet), "--checkpoint", "last", "--episodes", "2", "--no-attention"]) == 0
+    assert main(["evaluate", str(trained_imanet), "--checkpoint", "last", "--episodes", "2", "--no-attention"]) == 2
+    assert "its 4 episodes from seed 5 (this one: 2 from seed 0); --replace replaces it" in capsys.readouterr().err
+    assert json.loads((folders["last"] / "summary.json").read_text())["episodes"] == 4  # kept
+    assert main(["evaluate", str(trained_imanet), "--checkpoint", "last", "--episodes", "4", "--seed", "5",
+                 "--no-attention"]) == 0  # the same measurement again: nothing to lose
+    assert main(["evaluate", str(trained_imanet), "--checkpoint", "last", "--episodes", "4", "--seed", "5",
+                 "--no-greedy-replay"]) == 2  # would drop the greedy replay
+    assert "this one would replace its greedy replay (episodes_greedy.csv); --replace" in capsys.readouterr().err
+    assert main(["evaluate", str(trained_imanet), "--checkpoint", "last", "--episodes", "2", "--no-attention",
+                 "--replace"]) == 0
     assert f"written to {folders['last']}/" in capsys.readouterr().out
     assert json.loads((folders["best"] / "summary.json").read_text())["episodes"] == 3
 

@@ -7,11 +7,16 @@ import json
 from typing import Any
 
 
+_PYTHON_WORDS = {"true": True, "false": False, "none": None, "null": None}
+
+
 def parse_overrides(items: list[str] | None) -> dict[str, Any]:
     """Turn ``["p_arrive=0.3", "n_max=5"]`` into ``{"p_arrive": 0.3, "n_max": 5}``.
 
     Values are read as JSON where they parse (numbers, true/false, null), else
-    kept as strings, so ``backend=traci`` needs no quotes.
+    kept as strings, so ``backend=traci`` needs no quotes. ``True``, ``False`` and
+    ``None`` in any case are the booleans and None too, as ``imanet-sumo envs``
+    prints the defaults that way.
     """
     out: dict[str, Any] = {}
     for item in items or []:
@@ -21,7 +26,7 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
         try:
             out[key] = json.loads(raw)
         except json.JSONDecodeError:
-            out[key] = raw
+            out[key] = _PYTHON_WORDS.get(raw.lower(), raw)
     return out
 
 

@@ -16,7 +16,8 @@ def add_parser(subparsers) -> None:
         "(same cell) collisions on SUMO positions agree; and the train env x eval env success "
         "matrix. A run trained with obs_speed is not played on the grid (no speeds there). The "
         "evaluations are also kept in each run's eval/ folder (eval-last/ with --checkpoint last; "
-        "eval/ENV_ID+greedy/ with --greedy).",
+        "eval/ENV_ID+greedy/ with --greedy), as 'imanet-sumo evaluate' writes them; one of the same "
+        "checkpoint with other episodes or seed is not replaced without --replace.",
     )
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders trained on a junction env")
     p.add_argument("--level", default="easy", choices=("easy", "medium", "hard"), help="junction level (default: easy)")
@@ -29,6 +30,8 @@ def add_parser(subparsers) -> None:
                    help="also replay EPISODES SUMO episodes per run, one at a time, and write "
                    "disagreements.csv: every pair on which SUMO and the grid rule disagree, with "
                    "where SUMO had both cars and its case (imanet_sumo.compare.CASES); 0: off (default: 0)")
+    p.add_argument("--replace", action="store_true", help="replace a run's evaluation of the same checkpoint "
+                   "with other --episodes or --seed; without it compare refuses, before evaluating anything")
     p.add_argument("--out", default=None, help="folder for the tables (default: compare-LEVEL)")
     p.set_defaults(func=run)
 
@@ -40,8 +43,12 @@ def run(args: argparse.Namespace) -> int:
     from imanet_sumo.compare import compare, disagreement_cases, disagreements, format_tables, write_tables
 
     trace = check_int("--trace", args.trace, 0)
-    tables = compare(args.runs, args.level, episodes=check_int("--episodes", args.episodes, 1),
-                     seed=check_int("--seed", args.seed, 0), greedy=args.greedy, checkpoint=args.checkpoint)
+    try:
+        tables = compare(args.runs, args.level, episodes=check_int("--episodes", args.episodes, 1),
+                         seed=check_int("--seed", args.seed, 0), greedy=args.greedy, checkpoint=args.checkpoint,
+                         replace=args.replace)
+    except FileExistsError as err:
+        raise FileExistsError(f"{err}; nothing was evaluated (--replace replaces it)") from None
     if trace:
         frames = [disagreements(run_dir, args.level, episodes=trace, seed=args.seed, greedy=args.greedy,
                                 checkpoint=args.checkpoint).assign(run=label)

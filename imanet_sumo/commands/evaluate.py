@@ -32,6 +32,10 @@ def add_parser(subparsers) -> None:
                    "success; with an arrival curriculum, from its curriculum_end on) or last (where training ended); default: best")
     p.add_argument("--num-envs", type=int, default=50, help="envs stepped together (default: 50)")
     p.add_argument("--no-attention", action="store_true", help="do not write attention.npz")
+    p.add_argument("--replace", action="store_true", help="replace an evaluation of the same checkpoint "
+                   "with other --episodes or --seed (or with a greedy replay that this one would not keep); "
+                   "without it such an evaluation is kept and this one refused. One of an older checkpoint "
+                   "is always replaced")
     p.add_argument("--collisions", metavar="FILE", help="also write this evaluation's collision events to FILE "
                    "(.parquet or .csv, by extension; SUMO junctions report them)")
     add_override_argument(p, note=". The evaluation plays the run's own task (its training overrides, on another "
@@ -51,11 +55,15 @@ def run(args: argparse.Namespace) -> int:
     if args.collisions and Path(args.collisions).suffix not in (".csv", ".parquet"):
         raise ValueError(f"--collisions {args.collisions!r}: the file must end in .csv or .parquet")
 
-    summary = evaluate(
-        args.run_dir, env_id=args.env_id, episodes=args.episodes, seed=args.seed, greedy=args.greedy,
-        checkpoint=args.checkpoint, overrides=parse_overrides(args.overrides) if args.overrides else None,
-        num_envs=args.num_envs, save_attention=not args.no_attention, greedy_replay=not args.no_greedy_replay,
-    )
+    try:
+        summary = evaluate(
+            args.run_dir, env_id=args.env_id, episodes=args.episodes, seed=args.seed, greedy=args.greedy,
+            checkpoint=args.checkpoint, overrides=parse_overrides(args.overrides) if args.overrides else None,
+            num_envs=args.num_envs, save_attention=not args.no_attention, greedy_replay=not args.no_greedy_replay,
+            replace=args.replace,
+        )
+    except FileExistsError as err:
+        raise FileExistsError(f"{err}; --replace replaces it") from None
     mode = "greedy" if args.greedy else "sampled"
     print(f"{summary['env_id']}: {summary['episodes']} episodes, {summary['agent']} ({mode}, "
           f"{summary['checkpoint']} checkpoint of epoch {summary['checkpoint_epoch']}), seed {summary['seed']}")

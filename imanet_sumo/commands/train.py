@@ -142,7 +142,6 @@ def _note_stale_evaluations(run_dir: str) -> None:
     from pathlib import Path
 
     from imanet_sumo import runs
-    from imanet_sumo.sweep import checkpoint_epoch
 
     for which, folder in runs.EVAL_DIRS.items():
         now = None
@@ -152,7 +151,7 @@ def _note_stale_evaluations(run_dir: str) -> None:
                 then = int(summary["checkpoint_epoch"])
             except (OSError, ValueError, KeyError, TypeError):
                 continue  # a summary that does not say what it evaluated is taken as it is
-            now = checkpoint_epoch(Path(run_dir), which) if now is None else now
+            now = runs.checkpoint_epoch(run_dir, which) if now is None else now
             if now and then != now:
                 env = f" --env {summary['env_id']}" if isinstance(summary.get("env_id"), str) else ""
                 last = " --checkpoint last" if which == "last" else ""
