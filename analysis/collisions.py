@@ -346,6 +346,11 @@ def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, e
             without SUMO evaluations, or ``eval_env`` not among them.
     """
     infos = read_runs([run_dir])
+    if not infos:
+        from imanet_sumo.runs import load_config
+
+        load_config(run_dir)  # names what the folder is instead: missing, a file, no config.json
+        raise FileNotFoundError(f"{str(run_dir)!r} holds no run")
     if len(infos) > 1:  # the stats pair each run's events with its own episodes
         raise ValueError(f"{str(run_dir)!r} holds {len(infos)} runs; export-collisions takes one run folder "
                          f"(e.g. {str(infos[0].path)!r})")
@@ -365,7 +370,7 @@ def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, e
                     raise ValueError(f"{str(given)!r} lies in {kept}, the run's own evaluations: "
                                      "export-collisions writes elsewhere")
     if eval_env is not None and eval_env not in sumo_evals:
-        raise ValueError(f"eval_env {eval_env!r}: not a SUMO evaluation of {str(run_dir)!r}; "
+        raise ValueError(f"{eval_env!r}: not a SUMO evaluation of {str(run_dir)!r}; "
                          f"it has {', '.join(sumo_evals)}")
     suffix = Path(out_file).suffix
     if suffix not in (".csv", ".parquet"):

@@ -54,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = args.func(args)
     except (ValueError, UsageError, FileNotFoundError, FileExistsError, SumoError) as err:
-        print(f"imanet-sumo {args.command}: error: {err}", file=sys.stderr)
+        command = " ".join(filter(None, (args.command, getattr(args, "action", None))))  # networks build
+        print(f"imanet-sumo {command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"imanet-sumo {args.command}: interrupted", file=sys.stderr)

@@ -327,9 +327,15 @@ def format_tables(tables: dict[str, pd.DataFrame]) -> str:
         + "\n\nSUMO collisions vs grid-rule collisions on SUMO positions (pairs per decision step)\n"
         + tables["agreement"].to_string()
         + "\n\nSuccess rate, train env x eval env\n" + tables["matrix"].to_string(float_format=fmt) + "\n"
-        + ("\nDisagreeing pairs per case (compare --trace; the cases: imanet_sumo.compare.CASES)\n"
-           + tables["cases"].to_string() + "\n" if "cases" in tables else "")
+        + (_cases_text(tables["cases"]) if "cases" in tables else "")
     )
+
+
+def _cases_text(cases: pd.DataFrame) -> str:
+    head = ("\nDisagreeing pairs per case (compare --trace; the cases: imanet_sumo.compare.CASES; a SUMO pair "
+            "one step after a same-cell pair of the same cars is one contact, not a disagreement, though the "
+            "agreement table counts it as sumo_only)\n")
+    return head + ("none in the traced episodes" if cases.empty else cases.to_string()) + "\n"
 
 
 def write_tables(tables: dict[str, pd.DataFrame], out_dir: str | Path) -> list[Path]:

@@ -67,7 +67,8 @@ from imanet_sumo.train import derive_seed, load_model, load_model_and_epoch, run
 COLLISION_EVENTS = "collision_events"
 
 
-def _check_compatible(env, run_config: dict, env_id: str) -> None:
+def _check_compatible(env, run_config: dict, env_id: str, played: dict) -> None:
+    """The env (playing ``played``, its resolved overrides) fits the run's model, or a ValueError."""
     if env.obs_dim != run_config["obs_dim"]:
         hint = ""
         if env_spec(env_id).family == "sumo-intersection":
@@ -75,6 +76,10 @@ def _check_compatible(env, run_config: dict, env_id: str) -> None:
                        for k in ("n_max", "k")}
             hint = (f"; on sumo-intersection the size is n_max + 3 + 6 k + 2, so give the run's "
                     f"--set n_max={trained['n_max']} --set k={trained['k']}")
+        else:
+            now, then = (bool(o.get("obs_speed")) for o in (played, run_config.get("overrides") or {}))
+            if now != then:  # the speed features change the size
+                hint = f" (obs_speed={str(now).lower()} here, {str(then).lower()} in training)"
         raise ValueError(
             f"{env_id} has observation size {env.obs_dim} but the run was trained on "
             f"{run_config['env_id']} with observation size {run_config['obs_dim']}{hint}"
@@ -355,7 +360,7 @@ def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_
     env_id, overrides = _task(run_config, env_id, overrides)
     env = make_batch_env(env_id, num_envs=num_envs, **overrides)
     try:
-        _check_compatible(env, run_config, env_id)
+        _check_compatible(env, run_config, env_id, overrides)
     except ValueError:
         env.close()
         raise

@@ -23,6 +23,10 @@ def test_envs_lists_every_id_with_parameters(capsys):
     out = capsys.readouterr().out
     assert "grid-junction-hard" in out and "sumo-junction-easy" in out
     assert "p_arrive=0.05" in out and "n_agents=10" in out
+    assert main(["envs", "sumo-junction-easy"]) == 0
+    one = capsys.readouterr().out
+    assert one.startswith("sumo-junction-easy") and "grid-junction-hard" not in one
+    assert "gui=false" in one and "depart_speed=null" in one  # as --set takes them
 
 
 def test_rollout_prints_mean_and_std(capsys):
@@ -31,10 +35,15 @@ def test_rollout_prints_mean_and_std(capsys):
     assert "mean" in out and "std" in out and "collisions" in out
 
 
+def test_export_of_a_folder_that_is_not_a_run_says_so(tmp_path, capsys):
+    assert main(["export-collisions", str(tmp_path), "--out", str(tmp_path / "x.csv")]) == 2
+    assert "is not a run folder: it has no config.json" in capsys.readouterr().err
+
+
 def test_set_takes_the_spellings_envs_prints():
     from imanet_sumo.commands.common import parse_overrides
 
-    # `imanet-sumo envs` prints defaults as Python does (gui=False, depart_speed=None)
+    # the way Python writes them (gui=False, depart_speed=None), as users copy them from error messages
     assert parse_overrides(["ssm=True", "gui=FALSE", "depart_speed=None", "obs_speed=false", "x=null"]) == {
         "ssm": True, "gui": False, "depart_speed": None, "obs_speed": False, "x": None}
     assert parse_overrides(["backend=traci", "p_arrive=0.3", "name=Nonesuch"]) == {
@@ -47,6 +56,8 @@ def test_set_takes_the_spellings_envs_prints():
     (["rollout", "grid-junction-easy", "--set", "p_arrive=1.5"], r"p_arrive=1.5: must be in [0, 1]"),
     (["rollout", "grid-junction-easy", "--set", "speed"], "--set 'speed': must be KEY=VALUE"),
     (["rollout", "grid-junction-easy", "--episodes", "0"], "--episodes=0: must be an integer >= 1"),
+    (["train", "--env", "grid-junction-easy", "--agent", "nc", "--comm-rounds", "2"],
+     "--comm-rounds is an option of tarmac, not of nc"),
 ])
 def test_bad_input_is_a_clear_error(argv, message, capsys):
     assert main(argv) == 2
@@ -113,6 +124,8 @@ def test_compare_export_and_report_on_a_tiny_run(tiny_sumo_run, tmp_path, capsys
     assert main(["evaluate", str(run), "--env", "sumo-junction-easy", "--episodes", "3"]) == 2
     assert "--replace replaces it" in capsys.readouterr().err
     assert [(f / "summary.json").read_bytes() for f in folders] == before and not (tmp_path / "cmp3").exists()
+    assert main(["evaluate", str(run), "--set", "obs_speed=true", "--episodes", "2"]) == 2
+    assert "(obs_speed=true here, false in training)" in capsys.readouterr().err
 
     report = tmp_path / "report"
     assert main(["report", str(run), "--out", str(report)]) == 0
@@ -153,6 +166,13 @@ def test_compare_trace_finds_exactly_the_disagreements_of_the_evaluation(tiny_su
     assert (on_road["a_lane"] != "").all() and (on_road["b_lane"] != "").all()
     assert main(["compare", str(run), "--trace", "-1"]) == 2
     assert "--trace=-1: must be an integer >= 0" in capsys.readouterr().err
+
+
+def test_a_trace_without_disagreements_says_so():
+    from imanet_sumo.compare import _cases_text, disagreement_cases
+
+    none = disagreement_cases(pd.DataFrame(columns=["run", "episode", "step", "kind", "case"]))
+    assert "none in the traced episodes" in _cases_text(none) and "Empty DataFrame" not in _cases_text(none)
 
 
 def test_report_of_nothing_is_a_clear_error(tmp_path, capsys):

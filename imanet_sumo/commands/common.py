@@ -15,8 +15,8 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
 
     Values are read as JSON where they parse (numbers, true/false, null), else
     kept as strings, so ``backend=traci`` needs no quotes. ``True``, ``False`` and
-    ``None`` in any case are the booleans and None too, as ``imanet-sumo envs``
-    prints the defaults that way.
+    ``None`` in any case are the booleans and None too (Python's spelling, which
+    error messages use).
     """
     out: dict[str, Any] = {}
     for item in items or []:

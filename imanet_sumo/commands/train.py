@@ -96,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
         model["attention"] = args.attention
     if args.comm_rounds is not None:
         model["comm_rounds"] = args.comm_rounds
+    _check_model_flags(args.agent, model)
     options = dict(config=TrainConfig(**given), model_options=model, overrides=parse_overrides(args.overrides),
                    **common)
     if args.seeds is None:
@@ -104,6 +105,18 @@ def run(args: argparse.Namespace) -> int:
         return _done([train(args.env_id, args.agent, seed=seed, out=out, **options)])
     result = train_seeds(args.env_id, args.agent, args.seeds, out=args.out, **options)
     return _done(result.run_dirs, result.failed)
+
+
+def _check_model_flags(agent: str, model: dict) -> None:
+    """A model option given for an agent without it, named by its flag and the agents that take it."""
+    from imanet_sumo.agents import AGENTS, model_options
+    from imanet_sumo.cli import UsageError
+
+    taken = model_options(agent)  # an unknown agent: its ValueError lists the agents
+    for key in model:
+        if key not in taken:
+            owners = [name for name in AGENTS if key in model_options(name)]
+            raise UsageError(f"--{key.replace('_', '-')} is an option of {', '.join(owners)}, not of {agent}")
 
 
 def parse_seeds(text: str) -> list[int]:
