@@ -330,10 +330,10 @@ def lost_by_replacing(folder: Path, checkpoint_epoch: int, episodes: int, seed: 
     """What an evaluation written to ``folder`` would lose of the one there, in words, or
     None: nothing there, one of another checkpoint epoch (stale), or one of the same
     episodes, seed and replay (the same measurement again)."""
+    old = _summary(folder)
     try:
-        old = json.loads((folder / runs.SUMMARY_FILE).read_text())
         then, old_episodes, old_seed = int(old["checkpoint_epoch"]), int(old["episodes"]), int(old["seed"])
-    except (OSError, ValueError, KeyError, TypeError):
+    except (KeyError, TypeError, ValueError):
         return None  # nothing there, or a summary that does not say what it evaluated
     if then != checkpoint_epoch:
         return None
@@ -350,10 +350,16 @@ def lost_by_replacing(folder: Path, checkpoint_epoch: int, episodes: int, seed: 
 
 def has_greedy_replay(folder: Path) -> bool:
     """Whether the evaluation in ``folder`` kept a greedy replay of its episodes."""
+    return "greedy_metrics" in _summary(folder)
+
+
+def _summary(folder: Path) -> dict[str, Any]:
+    """The ``summary.json`` of an evaluation folder; empty where there is none or it cannot be read."""
     try:
-        return "greedy_metrics" in json.loads((folder / runs.SUMMARY_FILE).read_text())
-    except (OSError, ValueError, TypeError):
-        return False
+        summary = json.loads((folder / runs.SUMMARY_FILE).read_text())
+    except (OSError, ValueError):
+        return {}
+    return summary if isinstance(summary, dict) else {}
 
 
 def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_envs: int):
