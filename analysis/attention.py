@@ -43,8 +43,7 @@ import numpy as np
 import pandas as pd
 
 from analysis._io import new_figure, save_figure
-
-ATTENTION_FILE = "attention.npz"
+from imanet_sumo.runs import ATTENTION_FILE
 PAIR_COLUMNS = ("episode", "t", "i", "j", "weight", "distance", "same_junction_next", "n_others", "uniform")
 
 

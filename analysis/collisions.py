@@ -350,7 +350,8 @@ def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, e
         from imanet_sumo.runs import load_config
 
         load_config(run_dir)  # names what the folder is instead: missing, a file, no config.json
-        raise FileNotFoundError(f"{str(run_dir)!r} holds no run")
+        raise FileNotFoundError(f"{str(run_dir)!r} holds no run that can be read (a failed.json, or a config.json "
+                                "that is not a run's: see the warning above)")
     if len(infos) > 1:  # the stats pair each run's events with its own episodes
         raise ValueError(f"{str(run_dir)!r} holds {len(infos)} runs; export-collisions takes one run folder "
                          f"(e.g. {str(infos[0].path)!r})")

@@ -61,7 +61,7 @@ def time_small_sweep(workers: int, tmp: Path) -> float:
     return wall
 
 
-def short_run(env_id: str, agent: str, sweep: sw.Sweep, updates: int, tmp: Path) -> tuple[float, float]:
+def short_run(env_id: str, agent: str, sweep: sf.Sweep, updates: int, tmp: Path) -> tuple[float, float]:
     """(env steps per second, env steps per update) of a short run as ``sweep`` trains it.
 
     Two epochs are trained and only the second one is timed, so one-off costs
@@ -70,7 +70,7 @@ def short_run(env_id: str, agent: str, sweep: sw.Sweep, updates: int, tmp: Path)
     out = tmp / "throughput" / env_id / agent
     train = {**sweep.train, "epochs": 2, "updates_per_epoch": updates, "threads": 1}
     # one run of a sweep, in a process of its own as there
-    run = sw.RunSpec(env_id, agent, 0, {}, "seed-0")
+    run = sf.RunSpec(env_id, agent, 0, {}, "seed-0")
     outcome = sw.execute_run(sw.RunPlan(run, out / "seed-0", tmp / "logs" / env_id / agent, 2, train, None, (),
                                         threads=1))
     if outcome.status != "done":

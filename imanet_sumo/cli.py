@@ -51,14 +51,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from imanet_sumo.sumo_sim import SumoError  # no SUMO import: the module loads libsumo only when used
 
+    command = " ".join(filter(None, (args.command, getattr(args, "action", None))))  # e.g. networks build
     try:
         result = args.func(args)
     except (ValueError, UsageError, FileNotFoundError, FileExistsError, SumoError) as err:
-        command = " ".join(filter(None, (args.command, getattr(args, "action", None))))  # networks build
         print(f"imanet-sumo {command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"imanet-sumo {args.command}: interrupted", file=sys.stderr)
+        print(f"imanet-sumo {command}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # the reader went away (``| head``): stop quietly, as Unix tools do
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -34,8 +34,8 @@ import pandas as pd
 
 from gridworld.junction_layout import LEVELS
 from imanet_sumo import runs
-from imanet_sumo.evaluate import (_open_env, evaluate, evaluation_target, has_greedy_replay, lost_by_replacing,
-                                  play_episodes)
+from imanet_sumo.evaluate import (EvaluationKept, _open_env, evaluate, evaluation_target, has_greedy_replay,
+                                  lost_by_replacing, play_episodes)
 from imanet_sumo.registry import SUMO_FAMILIES, env_spec
 
 #: Columns of the side-by-side table, from episodes.csv (NaN where an env has no such metric).
@@ -227,15 +227,17 @@ def compare(
     The run's own task overrides (``p_arrive``, ``n_max``, ...) are applied on all
     three envs, so each plays the task the policy was trained on. ``save_attention``
     keeps IMANet's attention of both evaluations (``attention.npz``). An evaluation
-    that kept a greedy replay is written with one again. Every run is checked
-    before any is evaluated; ``replace=False`` refuses, before anything is
-    written, to replace an evaluation of the same checkpoint with other episodes or
-    another seed (:func:`imanet_sumo.evaluate.lost_by_replacing`).
+    that kept a greedy replay or attention weights is written with them again.
+    Before any run is evaluated, every run's config is read and, with
+    ``replace=False``, every evaluation it would replace is checked: one of the same
+    checkpoint with other episodes or another seed is refused, all of them in one
+    message (:func:`imanet_sumo.evaluate.lost_by_replacing`). A checkpoint that does
+    not load, or a policy that does not fit the level, is found when its run is played.
 
     Raises:
         ValueError: unknown level, a run whose observation size does not fit the level.
         FileNotFoundError: a folder that is not a run.
-        FileExistsError: ``replace=False`` and an evaluation would be lost.
+        EvaluationKept: ``replace=False`` and an evaluation would be lost.
     """
     env_ids = eval_envs(level)
     if not run_dirs:
@@ -244,11 +246,12 @@ def compare(
     targets = {(run_dir, env_id): evaluation_target(run_dir, env_id, checkpoint, greedy)
                for run_dir, config in configs.items() for env_id in env_ids if _runs_on(config, env_id)}
     if not replace:
-        for (run_dir, _), folder in targets.items():
-            lost = lost_by_replacing(folder, runs.checkpoint_epoch(run_dir, checkpoint), episodes, seed, greedy,
-                                     has_greedy_replay(folder))
-            if lost:
-                raise FileExistsError(lost)
+        epochs = {run_dir: runs.checkpoint_epoch(run_dir, checkpoint) for run_dir in configs}
+        lost = [lost_by_replacing(folder, epochs[run_dir], episodes, seed, greedy, has_greedy_replay(folder),
+                                  save_attention or (folder / runs.ATTENTION_FILE).is_file())
+                for (run_dir, _), folder in targets.items()]
+        if any(lost):
+            raise EvaluationKept("; ".join(filter(None, lost)))
     side, agree, written = [], [], set()
     for run_dir, config in configs.items():
         row: dict[str, Any] = {"run": _label(config), "agent": config["agent"], "train_env": config["env_id"],
@@ -258,12 +261,13 @@ def compare(
             if not _runs_on(config, env_id):
                 row.update({(env_id, name): float("nan") for name in METRICS.values()})
                 continue
-            # evaluate plays the run's own task there (p_arrive, n_max, obs_speed...: standard_overrides)
+            # evaluate plays the run's own task there (p_arrive, n_max, obs_speed...: standard_overrides);
+            # compare reads the sampled episodes only, but a replay or weights already there are kept
+            target = targets[run_dir, env_id]
             summary = evaluate(run_dir, env_id=env_id, episodes=episodes, seed=seed, greedy=greedy,
                                checkpoint=checkpoint, num_envs=min(num_envs, episodes),
-                               save_attention=save_attention,
-                               # compare reads the sampled episodes only; a replay already there is kept
-                               greedy_replay=has_greedy_replay(targets[run_dir, env_id]))
+                               save_attention=save_attention or (target / runs.ATTENTION_FILE).is_file(),
+                               greedy_replay=has_greedy_replay(target))
             name = summary.get("folder", env_id)  # env_id+greedy for greedy actions
             written.add(name)
             folder = runs.evaluation_dir(run_dir, name, checkpoint)  # eval/ or eval-last/

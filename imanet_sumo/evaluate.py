@@ -36,10 +36,11 @@ the run's own task carried there (``@star5+p_arrive=0.12``); a second network fi
 one name gets a hash of its bytes after the name (:func:`_apart_from_namesakes`).
 
 An evaluation replaces the one in its folder. With ``replace=False`` (the command
-line's default) it refuses to replace one of the same checkpoint that it would
-lose something of: other episodes or another seed, or a greedy replay it would not
-keep (:func:`lost_by_replacing`); one of a checkpoint that has moved on since is
-stale and is replaced.
+line's default) it refuses (:class:`EvaluationKept`) to replace one of the same
+checkpoint that it would lose something of: other episodes or another seed, or a
+greedy replay or attention weights it would not write (:func:`lost_by_replacing`);
+one of a checkpoint that has moved on since is stale and is replaced. Sweeps
+replace (their file's settings are the ones they keep current).
 """
 
 from __future__ import annotations
@@ -67,6 +68,10 @@ from imanet_sumo.train import derive_seed, load_model, load_model_and_epoch, run
 COLLISION_EVENTS = "collision_events"
 
 
+class EvaluationKept(FileExistsError):
+    """An evaluation that ``replace=False`` keeps: the message says what would have been lost."""
+
+
 def _check_compatible(env, run_config: dict, env_id: str, played: dict) -> None:
     """The env (playing ``played``, its resolved overrides) fits the run's model, or a ValueError."""
     if env.obs_dim != run_config["obs_dim"]:
@@ -78,7 +83,9 @@ def _check_compatible(env, run_config: dict, env_id: str, played: dict) -> None:
                     f"--set n_max={trained['n_max']} --set k={trained['k']}")
         else:
             now, then = (bool(o.get("obs_speed")) for o in (played, run_config.get("overrides") or {}))
-            if now != then:  # the speed features change the size
+            if now != then and "obs_speed" not in env_spec(env_id).parameters():
+                hint = " (it was trained with obs_speed, and this env has no speeds to observe)"
+            elif now != then:  # the speed features change the size
                 hint = f" (obs_speed={str(now).lower()} here, {str(then).lower()} in training)"
         raise ValueError(
             f"{env_id} has observation size {env.obs_dim} but the run was trained on "
@@ -290,6 +297,8 @@ def _apart_from_namesakes(eval_root: Path, run_config: dict, name: str, net_file
     others = [runs.evaluated_net_file(folder) for folder in folders
               if folder.name == f"{env_id}@{stem}" or folder.name.startswith(f"{env_id}@{stem}+")]
     clash = any(not _same_network(o, net_file) for o in others)
+    if not os.path.isfile(net_file):
+        return name  # the env names the missing file when it opens
     if clash or (own and runs.network_name(own).replace("+", "-") == stem and not _same_network(own, net_file)):
         with open(net_file, "rb") as fh:
             stem = f"{stem}-{hashlib.sha1(fh.read()).hexdigest()[:6]}"
@@ -326,10 +335,11 @@ def evaluation_target(run_dir: str | Path, env_id: str | None = None, checkpoint
 
 
 def lost_by_replacing(folder: Path, checkpoint_epoch: int, episodes: int, seed: int, greedy: bool,
-                      greedy_replay: bool) -> str | None:
+                      greedy_replay: bool, save_attention: bool) -> str | None:
     """What an evaluation written to ``folder`` would lose of the one there, in words, or
     None: nothing there, one of another checkpoint epoch (stale), or one of the same
-    episodes, seed and replay (the same measurement again)."""
+    episodes and seed that this one writes all of again (``save_attention``: whether it
+    writes attention weights)."""
     old = _summary(folder)
     try:
         then, old_episodes, old_seed = int(old["checkpoint_epoch"]), int(old["episodes"]), int(old["seed"])
@@ -342,6 +352,8 @@ def lost_by_replacing(folder: Path, checkpoint_epoch: int, episodes: int, seed: 
         lost.append(f"its {old_episodes} episodes from seed {old_seed} (this one: {episodes} from seed {seed})")
     if "greedy_metrics" in old and not (greedy_replay and not greedy):
         lost.append("its greedy replay (episodes_greedy.csv)")
+    if (folder / runs.ATTENTION_FILE).is_file() and not save_attention:
+        lost.append(f"its attention weights ({runs.ATTENTION_FILE})")
     if not lost:
         return None
     return (f"{folder} holds an evaluation of this checkpoint (epoch {then}); this one would replace "
@@ -363,7 +375,11 @@ def _summary(folder: Path) -> dict[str, Any]:
 
 
 def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_envs: int):
-    env_id, overrides = _task(run_config, env_id, overrides)
+    """The env of an evaluation's task, checked against the run's model: (env, env id, resolved overrides)."""
+    return _make_env(run_config, *_task(run_config, env_id, overrides), num_envs)
+
+
+def _make_env(run_config: dict, env_id: str, overrides: dict, num_envs: int):
     env = make_batch_env(env_id, num_envs=num_envs, **overrides)
     try:
         _check_compatible(env, run_config, env_id, overrides)
@@ -505,17 +521,19 @@ def evaluate(
     Raises:
         FileNotFoundError: not a run folder, or no such checkpoint.
         ValueError: unknown env, different observation size or action count.
-        FileExistsError: ``replace=False`` and the folder holds an evaluation it would lose.
+        EvaluationKept: ``replace=False`` and the folder holds an evaluation it would lose.
     """
     check_options(episodes=episodes, seed=seed, greedy=greedy, checkpoint=checkpoint, num_envs=num_envs,
                   save_attention=save_attention, greedy_replay=greedy_replay)
     model, run_config, checkpoint_epoch = load_model_and_epoch(run_dir, checkpoint)
-    out_dir = _target(run_dir, run_config, *_task(run_config, env_id, overrides), checkpoint, greedy)
-    lost = None if replace else lost_by_replacing(out_dir, checkpoint_epoch, episodes, seed, greedy, greedy_replay)
-    if lost:
-        raise FileExistsError(lost)
-    env, env_id, overrides = _open_env(run_config, env_id, overrides, min(num_envs, episodes))
     save_attention = save_attention and model.has_attention  # only models that attend have weights to keep
+    env_id, overrides = _task(run_config, env_id, overrides)
+    out_dir = _target(run_dir, run_config, env_id, overrides, checkpoint, greedy)
+    lost = None if replace else lost_by_replacing(out_dir, checkpoint_epoch, episodes, seed, greedy, greedy_replay,
+                                                  save_attention)
+    if lost:
+        raise EvaluationKept(lost)
+    env, env_id, overrides = _make_env(run_config, env_id, overrides, min(num_envs, episodes))
     with runs.replaced_folder(out_dir) as fresh:
         # Every file goes into a fresh folder that replaces the old one in one rename:
         # an interrupted evaluation leaves the previous one whole, never a mix of both.
@@ -562,7 +580,7 @@ def _write_evaluation(fresh: Path, folder: str, run_dir, run_config, env_id, ove
         # other tasks give positions (grid cells, or SUMO metres on a user's network).
         where = "cells" if env_spec(env_id).family in JUNCTION_FAMILIES else "positions"
         records = fresh / ".records"
-        _write_npz(fresh / "attention.npz",
+        _write_npz(fresh / runs.ATTENTION_FILE,
                    {"attention": records / "attention.npy", "alive": records / "alive.npy",
                     where: records / "cells.npy"},
                    {"length": played["length"], "seed": np.arange(seed, seed + episodes, dtype=np.int64)})

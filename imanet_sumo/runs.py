@@ -74,6 +74,7 @@ GREEDY_EPISODES_FILE = "episodes_greedy.csv"
 #: episodes.csv holds greedy episodes, which must not pass for the sampled ones of ``eval/<env_id>/``.
 GREEDY_TAG = "+greedy"
 SUMMARY_FILE = "summary.json"  # an evaluation's last file: with it the evaluation is whole
+ATTENTION_FILE = "attention.npz"  # the attention weights of an evaluation (IMANet, TarMAC)
 FAILED_FILE = "failed.json"  # left by imanet_sumo.sweep when a run's process failed
 CHECKPOINT_DIR = "checkpoints"
 CHECKPOINTS = ("last", "best")

@@ -62,8 +62,6 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from imanet_sumo import runs
-
-
 from imanet_sumo.sweep_file import RunSpec, Sweep, train_options
 
 BACKENDS = ("local", "ray")

@@ -18,7 +18,7 @@ A sweep file names what to cross and how to train::
     threads = 1        # torch threads per run; default: cores // workers
 
     [evaluate]         # optional: evaluate each run after training
-    episodes = 100     # keywords of imanet_sumo.evaluate.evaluate, plus
+    episodes = 100     # imanet_sumo.evaluate.OPTIONS (evaluate's keywords), plus
     envs = ["grid-junction-easy"]   # the env ids to evaluate on (default: the run's), each
                                     # playing the run's task (its overrides that env has)
     checkpoints = ["best", "last"]  # evaluate both, each in its own folder (default: the one
@@ -38,7 +38,9 @@ the types and checks of the trainer's own configs (``TrainConfig``, each agent's
 model, :func:`imanet_sumo.evaluate.check_options`): a bad one never waits for its run.
 So are the ``[quick]`` table (without ``--quick`` too), repeated values, and each
 ``[evaluate] envs`` entry against the trained envs: one that cannot play the
-policy (another action count, or on grid envs another observation size) is refused.
+policy (another action count, or on grid envs another observation size) is refused,
+and so are ``[overrides]`` naming a network file that is not there (``*_file``) or a
+``net_dir`` without the level's network files.
 
 Running the loaded :class:`Sweep` is :mod:`imanet_sumo.sweep`.
 """

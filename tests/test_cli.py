@@ -58,6 +58,8 @@ def test_set_takes_the_spellings_envs_prints():
     (["rollout", "grid-junction-easy", "--episodes", "0"], "--episodes=0: must be an integer >= 1"),
     (["train", "--env", "grid-junction-easy", "--agent", "nc", "--comm-rounds", "2"],
      "--comm-rounds is an option of tarmac, not of nc"),
+    (["envs", "grid-junction-huge"], "env id 'grid-junction-huge' is not registered; known ids: predator-prey-small"),
+    (["networks", "inspect", "/nonexistent/x.net.xml"], "imanet-sumo networks inspect: error: network file"),
 ])
 def test_bad_input_is_a_clear_error(argv, message, capsys):
     assert main(argv) == 2
@@ -120,10 +122,23 @@ def test_compare_export_and_report_on_a_tiny_run(tiny_sumo_run, tmp_path, capsys
     assert main(["compare", str(run), "--episodes", "3", "--out", str(tmp_path / "cmp3")]) == 2
     err = capsys.readouterr().err
     assert "holds an evaluation of this checkpoint (epoch 1); this one would replace its 8 episodes from seed 0 " \
-           "(this one: 3 from seed 0)" in err and "nothing was evaluated (--replace replaces it)" in err
+           "(this one: 3 from seed 0)" in err and "nothing was evaluated (--replace replaces them)" in err
     assert main(["evaluate", str(run), "--env", "sumo-junction-easy", "--episodes", "3"]) == 2
     assert "--replace replaces it" in capsys.readouterr().err
     assert [(f / "summary.json").read_bytes() for f in folders] == before and not (tmp_path / "cmp3").exists()
+    import shutil
+
+    other = tmp_path / "other"  # a second run without evaluations, given first: compare writes nothing of it
+    shutil.copytree(run, other, ignore=shutil.ignore_patterns("eval"))
+    assert main(["compare", str(other), str(run), "--episodes", "3", "--out", str(tmp_path / "cmp3")]) == 2
+    assert f"{run / 'eval' / 'grid-junction-easy'} holds" in capsys.readouterr().err and not (other / "eval").exists()
+    # the same episodes again keep what the evaluation had beside them: greedy replay, attention
+    assert main(["compare", str(run), "--episodes", "8", "--out", str(tmp_path / "cmp8")]) == 0
+    assert (folders[1] / "episodes_greedy.csv").is_file() and (folders[1] / "attention.npz").is_file()
+    # an evaluation of a checkpoint that has moved on is stale: replaced without --replace
+    summary = json.loads((folders[1] / "summary.json").read_text())
+    (folders[1] / "summary.json").write_text(json.dumps({**summary, "checkpoint_epoch": 0}))
+    assert main(["evaluate", str(run), "--env", "sumo-junction-easy", "--episodes", "8", "--seed", "1"]) == 0
     assert main(["evaluate", str(run), "--set", "obs_speed=true", "--episodes", "2"]) == 2
     assert "(obs_speed=true here, false in training)" in capsys.readouterr().err
 

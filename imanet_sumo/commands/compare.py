@@ -41,14 +41,15 @@ def run(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from imanet_sumo.compare import compare, disagreement_cases, disagreements, format_tables, write_tables
+    from imanet_sumo.evaluate import EvaluationKept
 
     trace = check_int("--trace", args.trace, 0)
     try:
         tables = compare(args.runs, args.level, episodes=check_int("--episodes", args.episodes, 1),
                          seed=check_int("--seed", args.seed, 0), greedy=args.greedy, checkpoint=args.checkpoint,
                          replace=args.replace)
-    except FileExistsError as err:
-        raise FileExistsError(f"{err}; nothing was evaluated (--replace replaces it)") from None
+    except EvaluationKept as err:
+        raise EvaluationKept(f"{err}; nothing was evaluated (--replace replaces them)") from None
     if trace:
         frames = [disagreements(run_dir, args.level, episodes=trace, seed=args.seed, greedy=args.greedy,
                                 checkpoint=args.checkpoint).assign(run=label)

@@ -49,7 +49,7 @@ def add_parser(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from imanet_sumo.evaluate import evaluate
+    from imanet_sumo.evaluate import EvaluationKept, evaluate
     from imanet_sumo.runs import evaluation_dir
 
     if args.collisions and Path(args.collisions).suffix not in (".csv", ".parquet"):
@@ -62,8 +62,8 @@ def run(args: argparse.Namespace) -> int:
             num_envs=args.num_envs, save_attention=not args.no_attention, greedy_replay=not args.no_greedy_replay,
             replace=args.replace,
         )
-    except FileExistsError as err:
-        raise FileExistsError(f"{err}; --replace replaces it") from None
+    except EvaluationKept as err:
+        raise EvaluationKept(f"{err}; --replace replaces it") from None
     mode = "greedy" if args.greedy else "sampled"
     print(f"{summary['env_id']}: {summary['episodes']} episodes, {summary['agent']} ({mode}, "
           f"{summary['checkpoint']} checkpoint of epoch {summary['checkpoint_epoch']}), seed {summary['seed']}")
