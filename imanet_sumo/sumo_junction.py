@@ -103,7 +103,8 @@ class SumoJunctionConfig(SumoSettings, TrafficJunctionConfig):
         if self.grid_size != LEVEL_GRID[self.level]:  # the SUMO networks are generated for these only
             raise ValueError(
                 f"grid_size={self.grid_size!r}: the SUMO networks of level {self.level} are built for "
-                f"grid_size={LEVEL_GRID[self.level]} only"
+                f"grid_size={LEVEL_GRID[self.level]} only (each level has its env ids, e.g. "
+                f"sumo-junction-{self.level}: choose the level by the env id)"
             )
         object.__setattr__(self, "cell_length", networks.check_cell_length(self.cell_length))
         if not isinstance(self.net_dir, str):
