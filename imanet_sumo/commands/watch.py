@@ -113,9 +113,10 @@ def _watch(args: argparse.Namespace) -> int:
             print(f"episode {k + 1}/{episodes} (seed {seed + k}): "
                   + ", ".join(f"{name} {value:.3g}" for name, value in metrics.items()))
             for e in events:
-                print(f"  collision step {e['step']} t={e['sumo_time']:.2f}s {e['type']} at "
-                      f"{e['junction'] or e['lane']} ({e['x']:.1f}, {e['y']:.1f}): car {e['car_a']} "
-                      f"({e['route_a']}) and car {e['car_b']} ({e['route_b']})")
+                place = f"junction {e['junction']}" if e["junction"] else f"lane {e['lane']}"
+                print(f"  collision step {e['step']} t={e['sumo_time']:.2f}s (SUMO type {e['type']}) on {place} "
+                      f"({e['x']:.1f}, {e['y']:.1f}): car {e['car_a']} ({e['route_a']}) and car {e['car_b']} "
+                      f"({e['route_b']})")
     finally:
         core.close()
     return 0
