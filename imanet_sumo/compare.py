@@ -245,11 +245,13 @@ def compare(
     configs = {run_dir: _check_run(run_dir) for run_dir in map(Path, run_dirs)}
     targets = {(run_dir, env_id): evaluation_target(run_dir, env_id, checkpoint, greedy)
                for run_dir, config in configs.items() for env_id in env_ids if _runs_on(config, env_id)}
+    # what each evaluation there kept beside its episodes is written again: (greedy replay, attention)
+    keep = {key: (has_greedy_replay(folder), save_attention or (folder / runs.ATTENTION_FILE).is_file())
+            for key, folder in targets.items()}
     if not replace:
         epochs = {run_dir: runs.checkpoint_epoch(run_dir, checkpoint) for run_dir in configs}
-        lost = [lost_by_replacing(folder, epochs[run_dir], episodes, seed, greedy, has_greedy_replay(folder),
-                                  save_attention or (folder / runs.ATTENTION_FILE).is_file())
-                for (run_dir, _), folder in targets.items()]
+        lost = [lost_by_replacing(folder, epochs[key[0]], episodes, seed, greedy, *keep[key])
+                for key, folder in targets.items()]
         if any(lost):
             raise EvaluationKept("; ".join(filter(None, lost)))
     side, agree, written = [], [], set()
@@ -263,11 +265,10 @@ def compare(
                 continue
             # evaluate plays the run's own task there (p_arrive, n_max, obs_speed...: standard_overrides);
             # compare reads the sampled episodes only, but a replay or weights already there are kept
-            target = targets[run_dir, env_id]
+            replay, attention = keep[run_dir, env_id]
             summary = evaluate(run_dir, env_id=env_id, episodes=episodes, seed=seed, greedy=greedy,
                                checkpoint=checkpoint, num_envs=min(num_envs, episodes),
-                               save_attention=save_attention or (target / runs.ATTENTION_FILE).is_file(),
-                               greedy_replay=has_greedy_replay(target))
+                               save_attention=attention, greedy_replay=replay)
             name = summary.get("folder", env_id)  # env_id+greedy for greedy actions
             written.add(name)
             folder = runs.evaluation_dir(run_dir, name, checkpoint)  # eval/ or eval-last/

@@ -48,7 +48,6 @@ from __future__ import annotations
 import filecmp
 import hashlib
 import io
-import json
 import math
 import os
 import shutil
@@ -340,7 +339,7 @@ def lost_by_replacing(folder: Path, checkpoint_epoch: int, episodes: int, seed: 
     None: nothing there, one of another checkpoint epoch (stale), or one of the same
     episodes and seed that this one writes all of again (``save_attention``: whether it
     writes attention weights)."""
-    old = _summary(folder)
+    old = runs.read_summary(folder)
     try:
         then, old_episodes, old_seed = int(old["checkpoint_epoch"]), int(old["episodes"]), int(old["seed"])
     except (KeyError, TypeError, ValueError):
@@ -362,16 +361,8 @@ def lost_by_replacing(folder: Path, checkpoint_epoch: int, episodes: int, seed: 
 
 def has_greedy_replay(folder: Path) -> bool:
     """Whether the evaluation in ``folder`` kept a greedy replay of its episodes."""
-    return "greedy_metrics" in _summary(folder)
+    return "greedy_metrics" in runs.read_summary(folder)
 
-
-def _summary(folder: Path) -> dict[str, Any]:
-    """The ``summary.json`` of an evaluation folder; empty where there is none or it cannot be read."""
-    try:
-        summary = json.loads((folder / runs.SUMMARY_FILE).read_text())
-    except (OSError, ValueError):
-        return {}
-    return summary if isinstance(summary, dict) else {}
 
 
 def _open_env(run_config: dict, env_id: str | None, overrides: dict | None, num_envs: int):

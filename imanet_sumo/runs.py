@@ -107,13 +107,20 @@ def network_name(net_file: str | os.PathLike) -> str:
     return Path(net_file).name.split(".")[0]
 
 
+def read_summary(folder: str | os.PathLike) -> dict[str, Any]:
+    """The ``summary.json`` of an evaluation folder; empty where there is none or it cannot be read."""
+    try:
+        summary = json.loads((Path(folder) / SUMMARY_FILE).read_text())
+    except (OSError, ValueError):
+        return {}
+    return summary if isinstance(summary, dict) else {}
+
+
 def evaluated_net_file(folder: Path) -> str | None:
     """The user's network an evaluation folder ran on (its ``summary.json``'s ``net_file``;
     a transfer's differs from the run's), None where the summary names none."""
-    try:
-        net = json.loads((Path(folder) / SUMMARY_FILE).read_text()).get("overrides", {}).get("net_file")
-    except (OSError, ValueError, AttributeError):
-        return None
+    overrides = read_summary(folder).get("overrides")
+    net = overrides.get("net_file") if isinstance(overrides, dict) else None
     return net if isinstance(net, str) and net else None
 
 
