@@ -56,6 +56,12 @@ def test_set_takes_the_spellings_envs_prints():
     (["rollout", "grid-junction-easy", "--set", "p_arrive=1.5"], r"p_arrive=1.5: must be in [0, 1]"),
     (["rollout", "grid-junction-easy", "--set", "speed"], "--set 'speed': must be KEY=VALUE"),
     (["rollout", "grid-junction-easy", "--episodes", "0"], "--episodes=0: must be an integer >= 1"),
+    # every command names a bad number by the flag the user typed, not the library's keyword
+    (["train", "--env", "grid-junction-easy", "--agent", "nc", "--epochs", "0"], "--epochs=0: must be an integer >= 1"),
+    (["train", "--env", "grid-junction-easy", "--agent", "nc", "--hidden-size", "0"], "--hidden-size=0: must be"),
+    (["train", "--env", "grid-junction-easy", "--agent", "nc", "--seed", "-1"], "--seed=-1: must be an integer >= 0"),
+    (["train", "--resume", "/nonexistent/run", "--epochs", "0"], "--epochs=0: must be an integer >= 1"),
+    (["evaluate", "/nonexistent/run", "--episodes", "0"], "--episodes=0: must be an integer >= 1"),
     (["train", "--env", "grid-junction-easy", "--agent", "nc", "--comm-rounds", "2"],
      "--comm-rounds is an option of tarmac, not of nc"),
     (["envs", "grid-junction-huge"], "env id 'grid-junction-huge' is not registered; known ids: predator-prey-small"),

@@ -52,6 +52,10 @@ def run(args: argparse.Namespace) -> int:
     from imanet_sumo.evaluate import EvaluationKept, evaluate
     from imanet_sumo.runs import evaluation_dir
 
+    from gridworld.core import check_int
+
+    for flag, value, low in (("--episodes", args.episodes, 1), ("--seed", args.seed, 0), ("--num-envs", args.num_envs, 1)):
+        check_int(flag, value, low)  # named as typed, like the other commands' flags
     if args.collisions and Path(args.collisions).suffix not in (".csv", ".parquet"):
         raise ValueError(f"--collisions {args.collisions!r}: the file must end in .csv or .parquet")
 

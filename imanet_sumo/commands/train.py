@@ -75,6 +75,8 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"--resume continues a run with its saved config, so {', '.join(sorted(extra))} "
                              "cannot be given: of the training options only --epochs may change it (--logger "
                              "and --no-progress may be given too)")
+        if "epochs" in given:
+            _train_config({"epochs": given["epochs"]})  # a bad --epochs named as typed
         finished = [] if "epochs" in given else [f for f in map(_finished, args.resume) if f]
         if len(args.resume) == 1:
             code = _done([resume(args.resume[0], epochs=given.get("epochs"), **common)])
@@ -89,6 +91,13 @@ def run(args: argparse.Namespace) -> int:
         return code
     if not args.env_id or not args.agent:
         raise UsageError("--env and --agent are required (or --resume RUN_DIR)")
+    from gridworld.core import check_int
+
+    # Checked here so that an error names the flag as typed (--hidden-size, not hidden_size).
+    for flag, value, low in (("--seed", args.seed, 0), ("--hidden-size", args.hidden_size, 1),
+                             ("--comm-rounds", args.comm_rounds, 1)):
+        if value is not None:
+            check_int(flag, value, low)
     model = {"hidden_size": args.hidden_size}
     if args.scale_scores:
         model["scale_scores"] = True
@@ -97,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     if args.comm_rounds is not None:
         model["comm_rounds"] = args.comm_rounds
     _check_model_flags(args.agent, model)
-    options = dict(config=TrainConfig(**given), model_options=model, overrides=parse_overrides(args.overrides),
+    options = dict(config=_train_config(given), model_options=model, overrides=parse_overrides(args.overrides),
                    **common)
     if args.seeds is None:
         seed = args.seed or 0
@@ -105,6 +114,19 @@ def run(args: argparse.Namespace) -> int:
         return _done([train(args.env_id, args.agent, seed=seed, out=out, **options)])
     result = train_seeds(args.env_id, args.agent, args.seeds, out=args.out, **options)
     return _done(result.run_dirs, result.failed)
+
+
+def _train_config(given: dict):
+    """TrainConfig(**given), with a bad value named by its flag (``--epochs=0``, as typed)."""
+    from imanet_sumo.train import TrainConfig
+
+    try:
+        return TrainConfig(**given)
+    except ValueError as err:
+        name, sep, rest = str(err).partition("=")
+        if sep and name in given:
+            raise ValueError(f"--{name.replace('_', '-')}={rest}") from None
+        raise
 
 
 def _check_model_flags(agent: str, model: dict) -> None:
