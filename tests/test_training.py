@@ -95,7 +95,7 @@ def test_resume_equals_uninterrupted(tmp_path):
     assert all(torch.equal(full_opt[k]["square_avg"], cut_opt[k]["square_avg"]) for k in full_opt)
 
 
-def test_resume_can_extend_a_finished_run(tmp_path):
+def test_resume_can_extend_a_finished_run(tmp_path, capsys):
     cfg = TrainConfig(epochs=2, updates_per_epoch=1, batch_size=20)
     run = train("predator-prey-small", "nc", out=tmp_path / "r", config=cfg, progress=False)
     resume(run, epochs=3, progress=False)
@@ -103,6 +103,12 @@ def test_resume_can_extend_a_finished_run(tmp_path):
     assert runs.load_config(run)["train"]["epochs"] == 3
     with pytest.raises(ValueError, match="epochs=2: the run has already done 3"):
         resume(run, epochs=2, progress=False)
+    assert runs.load_config(run)["train"]["epochs"] == 3
+    # the command says it with the flag the user typed
+    from imanet_sumo.cli import main
+
+    assert main(["train", "--resume", str(run), "--epochs", "2", "--no-progress"]) == 2
+    assert "--epochs=2: the run has already done 3" in capsys.readouterr().err
     assert runs.load_config(run)["train"]["epochs"] == 3
 
 
@@ -357,7 +363,7 @@ def test_cli_train_evaluate_and_refusals(tmp_path, capsys):
     assert "records no collision events (only the SUMO envs do)" in capsys.readouterr().out
     assert not (tmp_path / "c.csv").exists()
     assert main(["report", str(out), "--out", str(tmp_path / "rep"), "--last-k", "0"]) == 2
-    assert "--last-k 0: must be an integer >= 1" in capsys.readouterr().err
+    assert "--last-k=0: must be an integer >= 1" in capsys.readouterr().err
     # Training on says which evaluations are now of an older checkpoint.
     assert main(["evaluate", str(out), "--episodes", "2", "--checkpoint", "last"]) == 0
     capsys.readouterr()

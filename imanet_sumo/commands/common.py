@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
+from collections.abc import Iterable
 from typing import Any
 
 
@@ -28,6 +30,31 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
         except json.JSONDecodeError:
             out[key] = _PYTHON_WORDS.get(raw.lower(), raw)
     return out
+
+
+def flag(name: str) -> str:
+    """The command-line flag of a library keyword: ``hidden_size`` -> ``--hidden-size``."""
+    return "--" + name.replace("_", "-")
+
+
+def named_as_flags(error: ValueError, names: Iterable[str]) -> ValueError:
+    """``error`` with the library keywords ``names`` written as the flags that set them.
+
+    The library's checks name a value as its keyword (``epochs=0``); a command names
+    it as the user typed it (``--epochs=0``). ``NAME=`` is rewritten for every name,
+    a bare name only where it holds an underscore (``give curriculum_end too``), so
+    that plain words such as "epochs" in the rest of a message stay words.
+    """
+    names = sorted(set(names), key=len, reverse=True)
+    if not names:
+        return error
+    text = re.sub(r"(?<![\w-])(" + "|".join(map(re.escape, names)) + r")=",
+                  lambda m: flag(m.group(1)) + "=", str(error))
+    joined = [n for n in names if "_" in n]
+    if joined:
+        text = re.sub(r"(?<![\w-])(" + "|".join(map(re.escape, joined)) + r")\b",
+                      lambda m: flag(m.group(1)), text)
+    return ValueError(text)
 
 
 def add_override_argument(parser: argparse.ArgumentParser, note: str = "") -> None:

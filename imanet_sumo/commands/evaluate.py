@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from imanet_sumo.commands.common import add_override_argument, parse_overrides
+from imanet_sumo.commands.common import add_override_argument, named_as_flags, parse_overrides
 
 
 def add_parser(subparsers) -> None:
@@ -49,13 +49,13 @@ def add_parser(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from imanet_sumo.evaluate import EvaluationKept, evaluate
+    from imanet_sumo.evaluate import EvaluationKept, check_options, evaluate
     from imanet_sumo.runs import evaluation_dir
 
-    from gridworld.core import check_int
-
-    for flag, value, low in (("--episodes", args.episodes, 1), ("--seed", args.seed, 0), ("--num-envs", args.num_envs, 1)):
-        check_int(flag, value, low)  # named as typed, like the other commands' flags
+    try:  # the library's checks, with a bad value named by its flag as typed
+        check_options(episodes=args.episodes, seed=args.seed, num_envs=args.num_envs)
+    except ValueError as err:
+        raise named_as_flags(err, ("episodes", "seed", "num_envs")) from None
     if args.collisions and Path(args.collisions).suffix not in (".csv", ".parquet"):
         raise ValueError(f"--collisions {args.collisions!r}: the file must end in .csv or .parquet")
 

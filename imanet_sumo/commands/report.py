@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
 
     for flag, value in (("--last-k", args.last_k), ("--smooth", args.smooth)):
         if value < 1:
-            raise UsageError(f"{flag} {value}: must be an integer >= 1")
+            raise UsageError(f"{flag}={value}: must be an integer >= 1")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"--out {str(out)!r} is a file: a report is a folder; choose a new or empty one")

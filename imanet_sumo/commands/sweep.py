@@ -36,6 +36,10 @@ def run(args: argparse.Namespace) -> int:
     from imanet_sumo import sweep as sw
     from imanet_sumo.sweep_file import load_sweep
 
+    if args.workers is not None:
+        from gridworld.core import check_int
+
+        check_int("--workers", args.workers, 1)
     spec = load_sweep(args.sweep_file, quick=args.quick, out=args.out)
     if args.dry_run:
         return _dry_run(spec, args)

@@ -6,7 +6,7 @@ import argparse
 import typing
 from dataclasses import fields
 
-from imanet_sumo.commands.common import add_override_argument, parse_overrides
+from imanet_sumo.commands.common import add_override_argument, flag, named_as_flags, parse_overrides
 
 
 def add_parser(subparsers) -> None:
@@ -50,12 +50,12 @@ def add_parser(subparsers) -> None:
     docs, hints = field_docs(TrainConfig), typing.get_type_hints(TrainConfig)
     group = p.add_argument_group("training hyper-parameters")
     for f in fields(TrainConfig):
-        flag, kind = "--" + f.name.replace("_", "-"), hints[f.name]
+        kind = hints[f.name]
         text = f"{docs[f.name]} (default: {f.default})"
         if kind is bool:
-            group.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=text)
+            group.add_argument(flag(f.name), action=argparse.BooleanOptionalAction, default=None, help=text)
         else:
-            group.add_argument(flag, type=kind, choices=f.metadata.get("choices"), default=None, help=text)
+            group.add_argument(flag(f.name), type=kind, choices=f.metadata.get("choices"), default=None, help=text)
     add_override_argument(p)
     p.set_defaults(func=run)
 
@@ -67,10 +67,10 @@ def run(args: argparse.Namespace) -> int:
     given = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if getattr(args, f.name) is not None}
     common = dict(progress=not args.no_progress, logger=args.logger)
     if args.resume:
-        extra = [f"--{k.replace('_', '-')}" for k in sorted(given) if k != "epochs"]
+        extra = [flag(k) for k in sorted(given) if k != "epochs"]
         named = {"--env": args.env_id, "--agent": args.agent, "--out": args.out, "--set": args.overrides,
                  "--seed": args.seed, "--seeds": args.seeds}
-        extra += [flag for flag, value in named.items() if value is not None and value != []]
+        extra += [name for name, value in named.items() if value is not None and value != []]
         if extra:
             raise UsageError(f"--resume continues a run with its saved config, so {', '.join(sorted(extra))} "
                              "cannot be given: of the training options only --epochs may change it (--logger "
@@ -79,7 +79,10 @@ def run(args: argparse.Namespace) -> int:
             _train_config({"epochs": given["epochs"]})  # a bad --epochs named as typed
         finished = [] if "epochs" in given else [f for f in map(_finished, args.resume) if f]
         if len(args.resume) == 1:
-            code = _done([resume(args.resume[0], epochs=given.get("epochs"), **common)])
+            try:
+                code = _done([resume(args.resume[0], epochs=given.get("epochs"), **common)])
+            except ValueError as err:  # e.g. --epochs below what the run has done
+                raise named_as_flags(err, _train_names()) from None
         else:
             result = resume_seeds(args.resume, epochs=given.get("epochs"), **common)
             code = _done(result.run_dirs, result.failed)
@@ -93,11 +96,6 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--env and --agent are required (or --resume RUN_DIR)")
     from gridworld.core import check_int
 
-    # Checked here so that an error names the flag as typed (--hidden-size, not hidden_size).
-    for flag, value, low in (("--seed", args.seed, 0), ("--hidden-size", args.hidden_size, 1),
-                             ("--comm-rounds", args.comm_rounds, 1)):
-        if value is not None:
-            check_int(flag, value, low)
     model = {"hidden_size": args.hidden_size}
     if args.scale_scores:
         model["scale_scores"] = True
@@ -106,6 +104,11 @@ def run(args: argparse.Namespace) -> int:
     if args.comm_rounds is not None:
         model["comm_rounds"] = args.comm_rounds
     _check_model_flags(args.agent, model)
+    # Checked here so that an error names the flag as typed (--hidden-size, not hidden_size).
+    for name, value, low in (("--seed", args.seed, 0), ("--hidden-size", args.hidden_size, 1),
+                             ("--comm-rounds", args.comm_rounds, 1)):
+        if value is not None:
+            check_int(name, value, low)
     options = dict(config=_train_config(given), model_options=model, overrides=parse_overrides(args.overrides),
                    **common)
     if args.seeds is None:
@@ -116,6 +119,13 @@ def run(args: argparse.Namespace) -> int:
     return _done(result.run_dirs, result.failed)
 
 
+def _train_names() -> list[str]:
+    """The training options (TrainConfig's fields), each set by its flag."""
+    from imanet_sumo.train import TrainConfig
+
+    return [f.name for f in fields(TrainConfig)]
+
+
 def _train_config(given: dict):
     """TrainConfig(**given), with a bad value named by its flag (``--epochs=0``, as typed)."""
     from imanet_sumo.train import TrainConfig
@@ -123,10 +133,7 @@ def _train_config(given: dict):
     try:
         return TrainConfig(**given)
     except ValueError as err:
-        name, sep, rest = str(err).partition("=")
-        if sep and name in given:
-            raise ValueError(f"--{name.replace('_', '-')}={rest}") from None
-        raise
+        raise named_as_flags(err, _train_names()) from None
 
 
 def _check_model_flags(agent: str, model: dict) -> None:
@@ -138,7 +145,7 @@ def _check_model_flags(agent: str, model: dict) -> None:
     for key in model:
         if key not in taken:
             owners = [name for name in AGENTS if key in model_options(name)]
-            raise UsageError(f"--{key.replace('_', '-')} is an option of {', '.join(owners)}, not of {agent}")
+            raise UsageError(f"{flag(key)} is an option of {', '.join(owners)}, not of {agent}")
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -202,5 +209,5 @@ def _done(run_dirs, failed=None) -> int:
     for run_dir in run_dirs:
         print(f"run folder: {run_dir}")
     for run_dir, message in (failed or {}).items():
-        print(f"failed: {run_dir}: {message}")
+        print(f"failed: {run_dir}: {named_as_flags(ValueError(message), _train_names())}")
     return 1 if failed else 0
