@@ -461,8 +461,8 @@ def _agent_model_options(train: dict[str, Any], agent: str) -> dict[str, Any]:
 
 def _check_train(source: str, train: dict[str, Any], agents: Sequence[str]) -> None:
     """[train] through the trainer's own types: TrainConfig (fields and ranges), each agent's
-    model options (built once, small, so its checks run) and the logger."""
-    from imanet_sumo.agents import build_agent
+    model options (the model's own checks, no weights built) and the logger."""
+    from imanet_sumo.agents import check_model_options
     from imanet_sumo.tensorboard_log import LOGGERS
     from imanet_sumo.train import TrainConfig
 
@@ -491,7 +491,7 @@ def _check_train(source: str, train: dict[str, Any], agents: Sequence[str]) -> N
         except ValueError as err:
             _fail(source, f"[train] {err}")
         try:
-            build_agent(agent, 1, 2, **options)  # the model's own checks (a small model: milliseconds)
+            check_model_options(agent, **options)
         except (TypeError, ValueError) as err:
             _fail(source, f"[train] {agent}: {err}")
 

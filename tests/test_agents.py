@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from imanet_sumo.agents import AGENTS, AgentState, build_agent, model_options
+from imanet_sumo.agents import AGENTS, AgentState, build_agent, check_model_options, model_options
 from imanet_sumo.agents.base import other_live_mask
 
 D, A, H = 6, 3, 8
@@ -170,6 +170,13 @@ def test_registry_errors_and_options():
             build_agent("tarmac", D, A, **bad)
     with pytest.raises(ValueError, match="attention='soft'.*dot, uniform, qk"):
         build_agent("imanet", D, A, attention="soft")
+    # the same checks without building weights (what a command runs before it starts SUMO)
+    for name, bad, match in (("nc", {"hidden_size": 0}, "hidden_size=0"), ("tarmac", {"comm_rounds": 0}, "comm_rounds=0"),
+                             ("imanet", {"attention": "soft"}, "attention='soft'"), ("nc", {"key_size": 4}, "key_size")):
+        with pytest.raises(ValueError, match=match):
+            check_model_options(name, **bad)
+    for name in AGENTS:
+        check_model_options(name, hidden_size=1 << 20)  # the meta device allocates nothing: not the tens of terabytes of weights it stands for
     model = _model("imanet")
     with pytest.raises(ValueError, match="observation size 7"):
         model(torch.zeros(1, 2, 7), model.initial_state(1, 2), torch.ones(1, 2, dtype=torch.bool))

@@ -65,4 +65,18 @@ def build_agent(name: str, obs_dim: int, n_actions: int, **options: Any) -> Base
     return agent_class(name)(obs_dim, n_actions, **options)
 
 
-__all__ = ["AGENTS", "DEFAULT_REWARD_MODE", "AgentState", "BaseAgent", "agent_class", "build_agent", "model_options"]
+def check_model_options(name: str, **options: Any) -> None:
+    """Raise the ValueError that :func:`build_agent` would for these options, without weights.
+
+    The model is built on PyTorch's ``meta`` device, which allocates nothing, so a
+    command can refuse a bad ``hidden_size`` before it starts an env (SUMO) and the
+    bounds stay written once, in the model's constructor.
+    """
+    import torch
+
+    with torch.device("meta"):
+        build_agent(name, 1, 1, **options)
+
+
+__all__ = ["AGENTS", "DEFAULT_REWARD_MODE", "AgentState", "BaseAgent", "agent_class", "build_agent", "check_model_options",
+           "model_options"]

@@ -104,11 +104,8 @@ def run(args: argparse.Namespace) -> int:
     if args.comm_rounds is not None:
         model["comm_rounds"] = args.comm_rounds
     _check_model_flags(args.agent, model)
-    # Checked here so that an error names the flag as typed (--hidden-size, not hidden_size).
-    for name, value, low in (("--seed", args.seed, 0), ("--hidden-size", args.hidden_size, 1),
-                             ("--comm-rounds", args.comm_rounds, 1)):
-        if value is not None:
-            check_int(name, value, low)
+    if args.seed is not None:
+        check_int("--seed", args.seed, 0)  # as typed; train() names it seed
     options = dict(config=_train_config(given), model_options=model, overrides=parse_overrides(args.overrides),
                    **common)
     if args.seeds is None:
@@ -137,8 +134,11 @@ def _train_config(given: dict):
 
 
 def _check_model_flags(agent: str, model: dict) -> None:
-    """A model option given for an agent without it, named by its flag and the agents that take it."""
-    from imanet_sumo.agents import AGENTS, model_options
+    """A model option given for an agent without it, or out of its range, named by its flag.
+
+    Checked before the env starts (SUMO takes seconds), by the model's own checks.
+    """
+    from imanet_sumo.agents import AGENTS, check_model_options, model_options
     from imanet_sumo.cli import UsageError
 
     taken = model_options(agent)  # an unknown agent: its ValueError lists the agents
@@ -146,6 +146,10 @@ def _check_model_flags(agent: str, model: dict) -> None:
         if key not in taken:
             owners = [name for name in AGENTS if key in model_options(name)]
             raise UsageError(f"{flag(key)} is an option of {', '.join(owners)}, not of {agent}")
+    try:
+        check_model_options(agent, **model)
+    except ValueError as err:
+        raise named_as_flags(err, model) from None
 
 
 def parse_seeds(text: str) -> list[int]:
