@@ -50,6 +50,28 @@ def eval_envs(level: str) -> tuple[str, str, str]:
     return f"grid-junction-{level}", f"sumo-junction-{level}", f"sumo-kinematic-{level}"
 
 
+def trained_level(run_dirs: list[str | Path]) -> str:
+    """The junction level the runs were trained on (what ``compare`` plays by default).
+
+    Raises:
+        ValueError: a run not trained on a junction level, or runs of different levels.
+        FileNotFoundError: a folder that is not a run.
+    """
+    levels: dict[str, list[str]] = {}
+    for run_dir in run_dirs:
+        config = runs.load_config(run_dir)
+        level = config.get("overrides", {}).get("level", env_spec(config["env_id"]).defaults.get("level"))
+        if level is None:
+            raise ValueError(f"{str(run_dir)!r} was trained on {config['env_id']}, which is not a junction level "
+                             f"({', '.join(LEVELS)}): give --level to play a junction anyway")
+        levels.setdefault(level, []).append(str(run_dir))
+    if len(levels) > 1:
+        raise ValueError("the runs were trained on different levels ("
+                         + "; ".join(f"{level}: {', '.join(dirs)}" for level, dirs in levels.items())
+                         + "): give --level, or compare each level's runs on their own")
+    return next(iter(levels))
+
+
 def _runs_on(config: dict[str, Any], env_id: str) -> bool:
     """Whether ``config``'s policy can play ``env_id``: one that observes speeds
     (``obs_speed``) cannot play the grid, which has none."""

@@ -148,6 +148,13 @@ def test_compare_export_and_report_on_a_tiny_run(tiny_sumo_run, tmp_path, capsys
     shutil.copytree(run, other, ignore=shutil.ignore_patterns("eval"))
     assert main(["compare", str(other), str(run), "--episodes", "3", "--out", str(tmp_path / "cmp3")]) == 2
     assert f"{run / 'eval' / 'grid-junction-easy'} holds" in capsys.readouterr().err and not (other / "eval").exists()
+    # without --level compare plays the level the runs were trained on, and says so when there is none
+    config = json.loads((other / "config.json").read_text())
+    for env_id, message in (("grid-junction-medium", "the runs were trained on different levels (medium: "),
+                            ("predator-prey-small", "trained on predator-prey-small, which is not a junction level")):
+        (other / "config.json").write_text(json.dumps({**config, "env_id": env_id}))
+        assert main(["compare", str(other), str(run), "--episodes", "3", "--out", str(tmp_path / "cmp3")]) == 2
+        assert message in capsys.readouterr().err and not (other / "eval").exists()
     # the same episodes again keep what the evaluation had beside them: greedy replay, attention
     assert main(["compare", str(run), "--episodes", "8", "--out", str(tmp_path / "cmp8")]) == 0
     assert (folders[1] / "episodes_greedy.csv").is_file() and (folders[1] / "attention.npz").is_file()

@@ -20,7 +20,8 @@ def add_parser(subparsers) -> None:
         "checkpoint with other episodes or seed is not replaced without --replace.",
     )
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders trained on a junction env")
-    p.add_argument("--level", default="easy", choices=("easy", "medium", "hard"), help="junction level (default: easy)")
+    p.add_argument("--level", default=None, choices=("easy", "medium", "hard"),
+                   help="junction level (default: the level the runs were trained on)")
     p.add_argument("--episodes", type=int, default=100, help="episodes per env (default: 100)")
     p.add_argument("--seed", type=int, default=0, help="env seed of episode 0 on every env (default: 0)")
     p.add_argument("--greedy", action="store_true", help="take the most likely action instead of sampling "
@@ -40,24 +41,26 @@ def run(args: argparse.Namespace) -> int:
     from gridworld.core import check_int
     import pandas as pd
 
-    from imanet_sumo.compare import compare, disagreement_cases, disagreements, format_tables, write_tables
+    from imanet_sumo.compare import (compare, disagreement_cases, disagreements, format_tables, trained_level,
+                                     write_tables)
     from imanet_sumo.evaluate import EvaluationKept
 
     trace = check_int("--trace", args.trace, 0)
+    level = args.level or trained_level(args.runs)
     try:
-        tables = compare(args.runs, args.level, episodes=check_int("--episodes", args.episodes, 1),
+        tables = compare(args.runs, level, episodes=check_int("--episodes", args.episodes, 1),
                          seed=check_int("--seed", args.seed, 0), greedy=args.greedy, checkpoint=args.checkpoint,
                          replace=args.replace)
     except EvaluationKept as err:
         raise EvaluationKept(f"{err}; nothing was evaluated (--replace replaces them)") from None
     if trace:
-        frames = [disagreements(run_dir, args.level, episodes=trace, seed=args.seed, greedy=args.greedy,
+        frames = [disagreements(run_dir, level, episodes=trace, seed=args.seed, greedy=args.greedy,
                                 checkpoint=args.checkpoint).assign(run=label)
                   for run_dir, label in zip(args.runs, tables["side_by_side"].index)]
         found = pd.concat(frames, ignore_index=True)
         tables["disagreements"] = found[["run", *[c for c in found.columns if c != "run"]]]
         tables["cases"] = disagreement_cases(tables["disagreements"])
     print(format_tables(tables))
-    written = write_tables(tables, args.out or f"compare-{args.level}")
+    written = write_tables(tables, args.out or f"compare-{level}")
     print(f"tables written to {written[-1].parent}/")
     return 0
