@@ -358,6 +358,12 @@ def test_cli_train_evaluate_and_refusals(tmp_path, capsys):
     # A finished run resumed without --epochs says so (and trains nothing).
     assert main(["train", "--resume", str(out), "--no-progress"]) == 0
     assert "already trained its 1 epochs, nothing to do; --epochs N" in capsys.readouterr().out
+    assert main(["train", "--resume", str(out), "--epochs", "1", "--no-progress"]) == 0  # the epochs it has
+    printed = capsys.readouterr().out
+    assert "already trained its 1 epochs, nothing to do; --epochs N" in printed
+    success = float(runs.read_progress(out)[0]["success"])
+    assert f"run folder: {out} (1 epochs; training success {success:.1%} in the last epoch, best {success:.1%} " \
+           "at epoch 1)" in printed
     assert (out / "progress.csv").read_text() == before
     assert main(["evaluate", str(out), "--episodes", "2", "--collisions", str(tmp_path / "c.csv")]) == 0
     assert "records no collision events (only the SUMO envs do)" in capsys.readouterr().out

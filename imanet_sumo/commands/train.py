@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
                              "and --no-progress may be given too)")
         if "epochs" in given:
             _train_config({"epochs": given["epochs"]})  # a bad --epochs named as typed
-        finished = [] if "epochs" in given else [f for f in map(_finished, args.resume) if f]
+        finished = [f for f in (_finished(run_dir, given.get("epochs")) for run_dir in args.resume) if f]
         if len(args.resume) == 1:
             try:
                 code = _done([resume(args.resume[0], epochs=given.get("epochs"), **common)])
@@ -170,13 +170,14 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
-def _finished(run_dir: str) -> tuple[str, int] | None:
-    """``(run_dir, epochs)`` where a run has trained all the epochs its config asks for, else None."""
+def _finished(run_dir: str, epochs: int | None = None) -> tuple[str, int] | None:
+    """``(run_dir, epochs)`` where a run's last checkpoint is of all its epochs (``epochs``, or
+    those its config asks for), else None: a resume with nothing to train."""
     from imanet_sumo import runs
 
     try:
-        epochs = int(runs.load_config(run_dir)["train"]["epochs"])
-        return (run_dir, epochs) if len(runs.read_progress(run_dir)) >= epochs else None
+        epochs = epochs or int(runs.load_config(run_dir)["train"]["epochs"])
+        return (run_dir, epochs) if runs.checkpoint_epoch(run_dir, "last") == epochs else None
     except (OSError, ValueError, KeyError, TypeError):
         return None  # resume says what is wrong with the folder
 
@@ -208,10 +209,26 @@ def _note_stale_evaluations(run_dir: str) -> None:
                       "evaluates it again")
 
 
+def _outcome(run_dir) -> str:
+    """`` (N epochs; training success ...)``: what the run reached, by its progress.csv and the
+    epoch of checkpoints/best.pt."""
+    from imanet_sumo import runs
+
+    rows = runs.read_progress(run_dir)
+    if not rows:
+        return ""
+    best = runs.checkpoint_epoch(run_dir, "best")
+    text = f" ({len(rows)} epochs; training success {float(rows[-1]['success']):.1%} in the last epoch"
+    at_best = [row for row in rows if row.get("epoch") == str(best)]
+    if at_best:
+        text += f", best {float(at_best[0]['success']):.1%} at epoch {best}"
+    return text + ")"
+
+
 def _done(run_dirs, failed=None) -> int:
     """Print each run folder (and each failure); exit status 1 if any run failed."""
     for run_dir in run_dirs:
-        print(f"run folder: {run_dir}")
+        print(f"run folder: {run_dir}{_outcome(run_dir)}")
     for run_dir, message in (failed or {}).items():
         print(f"failed: {run_dir}: {named_as_flags(ValueError(message), _train_names())}")
     return 1 if failed else 0
