@@ -345,11 +345,13 @@ def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, e
         ValueError: bad extension, ``run_dir`` holding several runs, a run
             without SUMO evaluations, or ``eval_env`` not among them.
     """
+    from imanet_sumo.runs import load_config
+
+    if not Path(run_dir).is_dir():
+        load_config(run_dir)  # names what it is instead: missing or a file (read_runs speaks of folders of runs)
     infos = read_runs([run_dir])
     if not infos:
-        from imanet_sumo.runs import load_config
-
-        load_config(run_dir)  # names what the folder is instead: missing, a file, no config.json
+        load_config(run_dir)  # names what the folder is instead: no config.json
         raise FileNotFoundError(f"{str(run_dir)!r} holds no run that can be read (a failed.json, or a config.json "
                                 "that is not a run's: see the warning above)")
     if len(infos) > 1:  # the stats pair each run's events with its own episodes

@@ -147,10 +147,11 @@ def check_int(name: str, value: Any, low: int, high: int | None = None) -> int:
 
 def check_float(name: str, value: Any, low: float, high: float) -> float:
     """Return ``value`` as float, or raise a ValueError that names it and the range."""
+    allowed = f"[{low:g}, {high:g}]"  # 1e+12, not 1000000000000.0
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name}={value!r}: must be a number in [{low}, {high}]")
+        raise ValueError(f"{name}={value!r}: must be a number in {allowed}")
     if not (low <= float(value) <= high) or math.isnan(float(value)):
-        raise ValueError(f"{name}={value!r}: must be in [{low}, {high}]")
+        raise ValueError(f"{name}={value!r}: must be in {allowed}")
     return float(value)
 
 
