@@ -9,6 +9,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from imanet_sumo import runs
 from imanet_sumo.cli import main
 
 
@@ -68,6 +69,9 @@ def test_set_takes_the_spellings_envs_prints():
      "--curriculum-p-arrive=0.02: give --curriculum-end too"),
     (["train", "--env", "grid-junction-easy", "--agent", "nc", "--comm-rounds", "0"],
      "--comm-rounds is an option of tarmac, not of nc"),
+    (["train", "--env", "grid-junction-easy", "--agent", "tarmac", "--value-size", "0"], "--value-size=0: must be"),
+    (["train", "--env", "grid-junction-easy", "--agent", "imanet", "--key-size", "8"],
+     "--key-size is an option of tarmac, not of imanet"),
     (["train", "--env", "sumo-junction-easy", "--agent", "tarmac", "--comm-rounds", "0"],
      "--comm-rounds=0: must be an integer >= 1"),
     (["train", "--env", "sumo-junction-easy", "--agent", "imanet", "--hidden-size", "-3"], "--hidden-size=-3: must be"),
@@ -293,3 +297,14 @@ def test_demo_runs_end_to_end_at_a_small_size(tmp_path, capsys):
     assert (out / "report" / "index.md").is_file() and (out / "collisions.csv").is_file()
     # a rerun reuses the finished training
     assert main(["demo", "--epochs", "1", "--episodes", "4", "--out", str(out)]) == 0
+
+
+def test_train_takes_tarmacs_model_flags(tmp_path):
+    out = tmp_path / "run"
+    assert main(["train", "--env", "grid-junction-easy", "--agent", "tarmac", "--epochs", "1", "--updates-per-epoch",
+                 "1", "--batch-size", "20", "--hidden-size", "8", "--comm-rounds", "2", "--key-size", "4",
+                 "--value-size", "6", "--no-progress", "--out", str(out)]) == 0
+    model = json.loads((out / "config.json").read_text())["model"]
+    assert model == {"hidden_size": 8, "comm_rounds": 2, "key_size": 4, "value_size": 6}
+    weights = runs.load_checkpoint(out, "last")["model"]
+    assert weights["key.weight"].shape == (4, 8) and weights["value.weight"].shape == (6, 8)

@@ -42,6 +42,10 @@ def add_parser(subparsers) -> None:
                    "(learned query and key maps that start as the identity)")
     p.add_argument("--comm-rounds", type=int, default=None, help="TarMAC only: communication rounds per step "
                    "(default: 1)")
+    p.add_argument("--key-size", type=int, default=None, help="TarMAC only: width d_k of its signatures and "
+                   "queries (default: 16)")
+    p.add_argument("--value-size", type=int, default=None, help="TarMAC only: width d_v of its messages "
+                   "(default: 32)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--logger", choices=LOGGERS, default="csv", help="csv: progress.csv only (default); "
                    "tensorboard: also each epoch's row as TensorBoard scalars in RUN_DIR/tensorboard/ "
@@ -101,8 +105,9 @@ def run(args: argparse.Namespace) -> int:
         model["scale_scores"] = True
     if args.attention is not None:
         model["attention"] = args.attention
-    if args.comm_rounds is not None:
-        model["comm_rounds"] = args.comm_rounds
+    for key in ("comm_rounds", "key_size", "value_size"):
+        if getattr(args, key) is not None:
+            model[key] = getattr(args, key)
     _check_model_flags(args.agent, model)
     if args.seed is not None:
         check_int("--seed", args.seed, 0)  # as typed; train() names it seed
