@@ -54,13 +54,15 @@ def trained_level(run_dirs: list[str | Path]) -> str:
     """The junction level the runs were trained on (what ``compare`` plays by default).
 
     Raises:
-        ValueError: a run not trained on a junction level, or runs of different levels.
+        ValueError: a run not trained on a junction level (or trained on a network of
+            its own), or runs of different levels.
         FileNotFoundError: a folder that is not a run.
     """
     levels: dict[str, list[str]] = {}
     for run_dir in run_dirs:
-        config = runs.load_config(run_dir)
-        level = config.get("overrides", {}).get("level", env_spec(config["env_id"]).defaults.get("level"))
+        config = _check_run(Path(run_dir))
+        # the env id's level, not a level override: evaluation plays the run's overrides on every env
+        level = env_spec(config["env_id"]).defaults.get("level")
         if level is None:
             raise ValueError(f"{str(run_dir)!r} was trained on {config['env_id']}, which is not a junction level "
                              f"({', '.join(LEVELS)}): give --level to play a junction anyway")

@@ -39,7 +39,7 @@ import torch
 from gridworld.core import BatchCore, check_float, check_int
 from imanet_sumo import returns as R
 from imanet_sumo import runs
-from imanet_sumo.agents import DEFAULT_REWARD_MODE, BaseAgent, agent_class, build_agent
+from imanet_sumo.agents import DEFAULT_REWARD_MODE, BaseAgent, build_agent, check_model_options
 from imanet_sumo.agents.stacked import (load_member_optimizer_states, member_optimizer_state, member_state,
                                       num_stacked, stack_agents)
 from imanet_sumo.registry import env_spec, make_batch_env
@@ -603,7 +603,7 @@ def train_runs(
     config = config or TrainConfig()
     overrides = dict(overrides or {})
     model_options = dict(model_options or {})
-    agent_class(agent)
+    check_model_options(agent, **model_options)  # before SUMO starts
     spec = env_spec(env_id)
     overrides = spec.resolved(overrides)
     task = spec.config(**overrides)

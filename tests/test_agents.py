@@ -175,8 +175,11 @@ def test_registry_errors_and_options():
                              ("imanet", {"attention": "soft"}, "attention='soft'"), ("nc", {"key_size": 4}, "key_size")):
         with pytest.raises(ValueError, match=match):
             check_model_options(name, **bad)
+    rng = torch.get_rng_state()
     for name in AGENTS:
-        check_model_options(name, hidden_size=1 << 20)  # the meta device allocates nothing: not the tens of terabytes of weights it stands for
+        check_model_options(name, hidden_size=1 << 20)  # on meta: not the terabytes of weights it stands for
+    assert torch.equal(torch.get_rng_state(), rng)  # a later build's weights are those it would have had
+    check_model_options("imanet", attention="qk")  # its maps start as the identity: copied on meta too
     model = _model("imanet")
     with pytest.raises(ValueError, match="observation size 7"):
         model(torch.zeros(1, 2, 7), model.initial_state(1, 2), torch.ones(1, 2, dtype=torch.bool))

@@ -163,6 +163,14 @@ def test_compare_export_and_report_on_a_tiny_run(tiny_sumo_run, tmp_path, capsys
         (other / "config.json").write_text(json.dumps({**config, "env_id": env_id}))
         assert main(["compare", str(other), str(run), "--episodes", "3", "--out", str(tmp_path / "cmp3")]) == 2
         assert message in capsys.readouterr().err and not (other / "eval").exists()
+    from imanet_sumo.compare import trained_level
+
+    # the env id's level, not a level override (evaluation plays the overrides on every env); no network of its own
+    (other / "config.json").write_text(json.dumps({**config, "overrides": {**config["overrides"], "level": "medium"}}))
+    assert trained_level([other, run]) == "easy"
+    (other / "config.json").write_text(json.dumps({**config, "env_id": "sumo-intersection"}))
+    with pytest.raises(ValueError, match="was trained on sumo-intersection"):
+        trained_level([other])
     # the same episodes again keep what the evaluation had beside them: greedy replay, attention
     assert main(["compare", str(run), "--episodes", "8", "--out", str(tmp_path / "cmp8")]) == 0
     assert (folders[1] / "episodes_greedy.csv").is_file() and (folders[1] / "attention.npz").is_file()

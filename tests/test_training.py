@@ -341,6 +341,8 @@ def test_cli_train_evaluate_and_refusals(tmp_path, capsys):
     assert (out / "progress.csv").read_text() == before
     assert main(["train", "--resume", str(out), "--agent", "imanet", "--lr", "0.01"]) == 2
     assert "so --agent, --lr cannot be given" in capsys.readouterr().err
+    assert main(["train", "--resume", str(out), "--hidden-size", "7", "--key-size", "3"]) == 2  # the model too
+    assert "so --hidden-size, --key-size cannot be given" in capsys.readouterr().err
     assert main(["evaluate", str(tmp_path / "nosuch"), "--episodes", "4"]) == 2
     assert "nosuch' does not exist" in capsys.readouterr().err
     (tmp_path / "afile").write_text("mine")
@@ -364,6 +366,17 @@ def test_cli_train_evaluate_and_refusals(tmp_path, capsys):
     success = float(runs.read_progress(out)[0]["success"])
     assert f"run folder: {out} (1 epochs; training success {success:.1%} in the last epoch, best {success:.1%} " \
            "at epoch 1)" in printed
+    # a progress row beyond the last checkpoint (a stop between the two writes) is not a finished epoch:
+    # the resume redoes it instead of calling the run done
+    ahead = tmp_path / "ahead"
+    shutil.copytree(out, ahead)
+    config = json.loads((ahead / "config.json").read_text())
+    (ahead / "config.json").write_text(json.dumps({**config, "train": {**config["train"], "epochs": 2}}))
+    with open(ahead / "progress.csv", "a", encoding="utf-8") as fh:
+        fh.write(before.splitlines()[-1].replace("1,", "2,", 1) + "\n")
+    assert main(["train", "--resume", str(ahead), "--no-progress"]) == 0
+    assert "nothing to do" not in capsys.readouterr().out
+    assert runs.checkpoint_epoch(ahead, "last") == 2 and len(runs.read_progress(ahead)) == 2
     assert (out / "progress.csv").read_text() == before
     assert main(["evaluate", str(out), "--episodes", "2", "--collisions", str(tmp_path / "c.csv")]) == 0
     assert "records no collision events (only the SUMO envs do)" in capsys.readouterr().out

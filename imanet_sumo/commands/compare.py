@@ -20,7 +20,9 @@ def add_parser(subparsers) -> None:
         "checkpoint with other episodes or seed is not replaced without --replace.",
     )
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders trained on a junction env")
-    p.add_argument("--level", default=None, choices=("easy", "medium", "hard"),
+    from gridworld.junction_layout import LEVELS
+
+    p.add_argument("--level", default=None, choices=tuple(LEVELS),
                    help="junction level (default: the level the runs were trained on)")
     p.add_argument("--episodes", type=int, default=100, help="episodes per env (default: 100)")
     p.add_argument("--seed", type=int, default=0, help="env seed of episode 0 on every env (default: 0)")

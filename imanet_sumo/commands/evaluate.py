@@ -15,8 +15,9 @@ def add_parser(subparsers) -> None:
         help="evaluate a trained run: episodes.csv, summary.json and a printed summary",
         description="Play episodes with the policy of RUN_DIR and write RUN_DIR/eval/ENV_ID/ "
         "(RUN_DIR/eval-last/ENV_ID/ with --checkpoint last, so both can be kept): "
-        "episodes.csv (one row per episode, sampled actions), episodes_greedy.csv (the same episodes "
-        "replayed with the most likely action), summary.json (mean and std of both), collisions.csv "
+        "episodes.csv (one row per episode), episodes_greedy.csv (the same episodes replayed with the "
+        "most likely action; not with --greedy, which writes eval/ENV_ID+greedy/, nor with "
+        "--no-greedy-replay), summary.json (mean and std), collisions.csv "
         "and conflicts.csv (SSM near misses) on the SUMO envs, attention.npz for IMANet and TarMAC. "
         "Another env id with the "
         "same observation size is allowed (grid policy on a SUMO junction).",

@@ -35,7 +35,7 @@ def add_parser(subparsers) -> None:
                    "folder that holds AGENT/seed-SEED for each seed, or a path with {seed} in it, e.g. runs/x/seed-{seed}")
     p.add_argument("--resume", metavar="RUN_DIR", nargs="+", help="continue these stopped runs with their saved "
                    "configs (of the training options only --epochs may change them); runs that differ only in the seed are stacked")
-    p.add_argument("--hidden-size", type=int, default=128, help="encoder and LSTM width H (default: 128)")
+    p.add_argument("--hidden-size", type=int, default=None, help="encoder and LSTM width H (default: 128)")
     p.add_argument("--scale-scores", action="store_true", help="IMANet only: divide attention scores by sqrt(H)")
     p.add_argument("--attention", choices=ATTENTIONS, default=None, help="IMANet only: dot (the paper's inner "
                    "product of hidden states, default), uniform (the same weight for every other live agent) or qk "
@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     if args.resume:
         extra = [flag(k) for k in sorted(given) if k != "epochs"]
         named = {"--env": args.env_id, "--agent": args.agent, "--out": args.out, "--set": args.overrides,
-                 "--seed": args.seed, "--seeds": args.seeds}
+                 "--seed": args.seed, "--seeds": args.seeds, **{flag(key): value for key, value in _model(args).items()}}
         extra += [name for name, value in named.items() if value is not None and value != []]
         if extra:
             raise UsageError(f"--resume continues a run with its saved config, so {', '.join(sorted(extra))} "
@@ -100,14 +100,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--env and --agent are required (or --resume RUN_DIR)")
     from gridworld.core import check_int
 
-    model = {"hidden_size": args.hidden_size}
-    if args.scale_scores:
-        model["scale_scores"] = True
-    if args.attention is not None:
-        model["attention"] = args.attention
-    for key in ("comm_rounds", "key_size", "value_size"):
-        if getattr(args, key) is not None:
-            model[key] = getattr(args, key)
+    model = _model(args)
     _check_model_flags(args.agent, model)
     if args.seed is not None:
         check_int("--seed", args.seed, 0)  # as typed; train() names it seed
@@ -119,6 +112,13 @@ def run(args: argparse.Namespace) -> int:
         return _done([train(args.env_id, args.agent, seed=seed, out=out, **options)])
     result = train_seeds(args.env_id, args.agent, args.seeds, out=args.out, **options)
     return _done(result.run_dirs, result.failed)
+
+
+def _model(args: argparse.Namespace) -> dict:
+    """The model options given on the command line (those left out: the model's defaults)."""
+    model = {key: getattr(args, key) for key in ("hidden_size", "attention", "comm_rounds", "key_size", "value_size")
+             if getattr(args, key) is not None}
+    return {**model, "scale_scores": True} if args.scale_scores else model
 
 
 def _train_names() -> list[str]:
