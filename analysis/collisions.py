@@ -347,8 +347,8 @@ def export_collisions(run_dir: str | os.PathLike, out_file: str | os.PathLike, e
     """
     from imanet_sumo.runs import load_config
 
-    if not Path(run_dir).is_dir():
-        load_config(run_dir)  # names what it is instead: missing or a file (read_runs speaks of folders of runs)
+    if not Path(run_dir).exists():  # (a run's config.json is taken as its run)
+        load_config(run_dir)  # says it does not exist and what to give (read_runs speaks of folders of runs)
     infos = read_runs([run_dir])
     if not infos:
         load_config(run_dir)  # names what the folder is instead: no config.json

@@ -220,13 +220,14 @@ def _outcome(run_dir) -> str:
     from imanet_sumo import runs
 
     rows = runs.read_progress(run_dir)
-    if not rows:
-        return ""
     best = runs.checkpoint_epoch(run_dir, "best")
-    text = f" ({len(rows)} epochs; training success {float(rows[-1]['success']):.1%} in the last epoch"
     at_best = [row for row in rows if row.get("epoch") == str(best)]
-    if at_best:
-        text += f", best {float(at_best[0]['success']):.1%} at epoch {best}"
+    try:  # a line for the user only: a progress.csv edited by hand leaves it out rather than fail a finished run
+        text = f" ({len(rows)} epochs; training success {float(rows[-1]['success']):.1%} in the last epoch"
+        if at_best:
+            text += f", best {float(at_best[0]['success']):.1%} at epoch {best}"
+    except (IndexError, KeyError, TypeError, ValueError):
+        return ""
     return text + ")"
 
 

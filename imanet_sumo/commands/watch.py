@@ -30,8 +30,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--checkpoint", choices=("best", "last"), default="best",
                    help="which checkpoint of RUN_DIR to load (default: best)")
     p.add_argument("--sample", action="store_true",
-                   help="sample actions from the policy instead of taking the most likely one (the default "
-                   "here, for a readable replay; evaluate scores sampled actions, as training plays)")
+                   help="sample actions from the policy, as training and evaluate do (default: the most likely "
+                   "action, for a replay that is easy to follow)")
     p.add_argument("--episodes", type=int, default=1, help="episodes to play (default: 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default: 0)")
     p.add_argument("--gui", action="store_true",
