@@ -98,19 +98,18 @@ def run(args: argparse.Namespace) -> int:
         return code
     if not args.env_id or not args.agent:
         raise UsageError("--env and --agent are required (or --resume RUN_DIR)")
-    from gridworld.core import check_int
-
     model = _model(args)
     _check_model_flags(args.agent, model)
-    if args.seed is not None:
-        check_int("--seed", args.seed, 0)  # as typed; train() names it seed
     options = dict(config=_train_config(given), model_options=model, overrides=parse_overrides(args.overrides),
                    **common)
-    if args.seeds is None:
-        seed = args.seed or 0
-        out = args.out.replace("{seed}", str(seed)) if args.out else None  # as with --seeds
-        return _done([train(args.env_id, args.agent, seed=seed, out=out, **options)])
-    result = train_seeds(args.env_id, args.agent, args.seeds, out=args.out, **options)
+    try:  # train() checks the seed and the model options before SUMO starts; named here as typed
+        if args.seeds is None:
+            seed = args.seed or 0
+            out = args.out.replace("{seed}", str(seed)) if args.out else None  # as with --seeds
+            return _done([train(args.env_id, args.agent, seed=seed, out=out, **options)])
+        result = train_seeds(args.env_id, args.agent, args.seeds, out=args.out, **options)
+    except ValueError as err:
+        raise named_as_flags(err, ["seed", *model]) from None
     return _done(result.run_dirs, result.failed)
 
 
@@ -139,11 +138,9 @@ def _train_config(given: dict):
 
 
 def _check_model_flags(agent: str, model: dict) -> None:
-    """A model option given for an agent without it, or out of its range, named by its flag.
-
-    Checked before the env starts (SUMO takes seconds), by the model's own checks.
-    """
-    from imanet_sumo.agents import AGENTS, check_model_options, model_options
+    """A model option given for an agent without it, named by its flag and the agents that take it
+    (its range is the model's own check, which train() runs before the env starts)."""
+    from imanet_sumo.agents import AGENTS, model_options
     from imanet_sumo.cli import UsageError
 
     taken = model_options(agent)  # an unknown agent: its ValueError lists the agents
@@ -151,10 +148,6 @@ def _check_model_flags(agent: str, model: dict) -> None:
         if key not in taken:
             owners = [name for name in AGENTS if key in model_options(name)]
             raise UsageError(f"{flag(key)} is an option of {', '.join(owners)}, not of {agent}")
-    try:
-        check_model_options(agent, **model)
-    except ValueError as err:
-        raise named_as_flags(err, model) from None
 
 
 def parse_seeds(text: str) -> list[int]:
