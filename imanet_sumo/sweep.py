@@ -841,7 +841,7 @@ def sumo_workers(sweep: Sweep, run: RunSpec) -> tuple[int, int]:
         count = getattr(config, "worker_processes", None)
         return 0 if count is None else count(num_envs(config))
 
-    config = train_options(sweep.train, run.agent)[0]
+    config = train_options(sweep.train_of(run.agent), run.agent)[0]
     training = workers(run.env_id, run.overrides, lambda c: num_envs_for(config, c.max_steps))
     defaults = {k: v.default for k, v in inspect.signature(evaluate).parameters.items()}
     options = {**defaults, **(sweep.evaluate or {})}
@@ -873,7 +873,7 @@ def plan_runs(
     return [
         RunPlan(
             run=run, run_dir=out / run.name, log_dir=out / "logs", epochs=sweep.epochs,
-            train=dict(sweep.train), evaluate=None if sweep.evaluate is None else dict(sweep.evaluate),
+            train=sweep.train_of(run.agent), evaluate=None if sweep.evaluate is None else dict(sweep.evaluate),
             eval_envs=sweep.eval_envs_of(run), eval_checkpoints=sweep.eval_checkpoints, threads=threads,
             train_workers=workers[0], eval_workers=workers[1], retry_failed=retry_failed, job=job,
         )

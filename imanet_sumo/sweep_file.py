@@ -17,6 +17,9 @@ A sweep file names what to cross and how to train::
     epochs = 1000      # required: a run is finished when it has trained them all
     threads = 1        # torch threads per run; default: cores // workers
 
+    [train.imanet]     # optional, one per agent: model options for that agent's runs only,
+    attention = "qk"   # over [train]'s (an option the other agents lack goes here)
+
     [evaluate]         # optional: evaluate each run after training
     episodes = 100     # imanet_sumo.evaluate.OPTIONS (evaluate's keywords), plus
     envs = ["grid-junction-easy"]   # the env ids to evaluate on (default: the run's), each
@@ -100,7 +103,9 @@ class Sweep:
         out: the output folder; each run is a folder below it.
         agents, envs, seeds: the lists crossed.
         overrides: the env override sets crossed (``[{}]`` for none).
-        train: the ``imanet-sumo train`` options, ``epochs`` among them.
+        train: the ``imanet-sumo train`` options of every run, ``epochs`` among them.
+        agent_train: agent -> the model options of that agent's runs only (its
+            ``[train.AGENT]`` table), over ``train``'s; see :meth:`train_of`.
         evaluate: the ``imanet-sumo evaluate`` options, or None for no evaluation.
         eval_envs: env ids to evaluate on; empty means each run's own env.
         eval_checkpoints: the checkpoints each is evaluated of, one evaluation each
@@ -124,6 +129,11 @@ class Sweep:
     source: Path | None = None
     order: str = "envs"
     stack_seeds: bool = True
+    agent_train: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+
+    def train_of(self, agent: str) -> dict[str, Any]:
+        """The ``[train]`` options of ``agent``'s runs: the shared ones and its own table."""
+        return {**self.train, **self.agent_train.get(agent, {})}
 
     @property
     def epochs(self) -> int:
@@ -324,6 +334,9 @@ def load_sweep(
         merged = dict(data)
         merged.update({k: v for k, v in extra.items() if k not in ("train", "evaluate", "out")})
         merged["train"] = {**data["train"], **extra.get("train", {})}
+        for key, table in extra.get("train", {}).items():  # [quick]'s agent table adds to the file's
+            if isinstance(table, dict) and isinstance(data["train"].get(key), dict):
+                merged["train"][key] = {**data["train"][key], **table}
         if "evaluate" in extra:
             base = dict(data.get("evaluate", {}))
             for one, other in (("checkpoint", "checkpoints"), ("checkpoints", "checkpoint")):
@@ -361,6 +374,8 @@ def load_sweep(
     if not isinstance(train, dict):
         _fail(source, "train must be a table of `imanet-sumo train` options")
     train = {k.replace("-", "_"): v for k, v in train.items()}
+    agent_train = {key: {k.replace("-", "_"): v for k, v in train.pop(key).items()}
+                   for key in [k for k, v in train.items() if isinstance(v, dict)]}
     epochs = train.get("epochs")
     if not isinstance(epochs, int) or isinstance(epochs, bool) or epochs < 1:
         _fail(source, f"train.epochs = {epochs!r}: required, an integer >= 1")
@@ -380,7 +395,7 @@ def load_sweep(
                       "(checkpoints = [\"best\", \"last\"] evaluates both)")
             eval_checkpoints = _str_list(source, evaluate.pop("checkpoints"), "evaluate.checkpoints",
                                          tuple(runs.EVAL_DIRS))
-    _check_train(source, train, agents)
+    _check_train(source, train, agents, agent_train)
     if evaluate is not None:
         _check_evaluate(source, evaluate)
     _check_eval_shapes(source, envs, sets, eval_envs)
@@ -393,7 +408,7 @@ def load_sweep(
     return Sweep(
         name=name, out=Path(out_dir), agents=agents, envs=envs, seeds=seeds, overrides=sets,
         train=train, evaluate=evaluate, eval_envs=eval_envs, eval_checkpoints=eval_checkpoints, source=path,
-        order=order, stack_seeds=stack_seeds,
+        order=order, stack_seeds=stack_seeds, agent_train=agent_train,
     )
 
 
@@ -454,14 +469,16 @@ def _agent_model_options(train: dict[str, Any], agent: str) -> dict[str, Any]:
             continue
         defaults = [fields[key][1] for fields in map(_model_fields, AGENTS) if key in fields]
         if defaults and any(value != d for d in defaults):
+            owners = [a for a in AGENTS if key in _model_fields(a)]
             raise ValueError(f"{key}: agent {agent!r} has no such option (it takes: {', '.join(taken)}); "
-                             "give it a sweep file of its own")
+                             f"set it in the table of the agent that takes it ([train.{owners[0]}])")
     return options
 
 
-def _check_train(source: str, train: dict[str, Any], agents: Sequence[str]) -> None:
-    """[train] through the trainer's own types: TrainConfig (fields and ranges), each agent's
-    model options (the model's own checks, no weights built) and the logger."""
+def _check_train(source: str, train: dict[str, Any], agents: Sequence[str],
+                 agent_train: dict[str, dict[str, Any]]) -> None:
+    """[train] and its agent tables through the trainer's own types: TrainConfig (fields and
+    ranges), each agent's model options (the model's own checks, no weights built) and the logger."""
     from imanet_sumo.agents import check_model_options
     from imanet_sumo.tensorboard_log import LOGGERS
     from imanet_sumo.train import TrainConfig
@@ -485,6 +502,16 @@ def _check_train(source: str, train: dict[str, Any], agents: Sequence[str]) -> N
         TrainConfig(**{k: v for k, v in train.items() if k in config_fields})
     except (TypeError, ValueError) as err:
         _fail(source, f"[train] {err}")
+    for agent, table in agent_train.items():
+        if agent not in agents:
+            _fail(source, f"[train.{agent}]: {agent!r} is not an agent of this sweep (agents: {', '.join(agents)}); "
+                  "a table in [train] holds the model options of one agent's runs")
+        own = _model_fields(agent)
+        for key, value in table.items():
+            if key not in own:
+                _fail(source, f"[train.{agent}] {key}: not a model option of {agent} (it takes: {', '.join(own)}); "
+                      "options of the whole training go in [train]")
+            _check_type(source, f"train.{agent}", key, value, own[key][0])
     for agent in agents:
         try:
             options = _agent_model_options(train, agent)
@@ -494,6 +521,11 @@ def _check_train(source: str, train: dict[str, Any], agents: Sequence[str]) -> N
             check_model_options(agent, **options)
         except (TypeError, ValueError) as err:
             _fail(source, f"[train] {agent}: {err}")
+        if agent in agent_train:
+            try:
+                check_model_options(agent, **{**options, **agent_train[agent]})
+            except (TypeError, ValueError) as err:
+                _fail(source, f"[train.{agent}] {err}")
 
 
 def _check_evaluate(source: str, evaluate: dict[str, Any]) -> None:

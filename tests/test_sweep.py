@@ -407,6 +407,11 @@ BAD = [  # (text replaced in TINY, replacement, what the error must say)
     ("batch_size = 40", "batch_size = 40\nno_normalize_advantages = true",
      "[train] no_normalize_advantages: write normalize_advantages = false"),
     ("batch_size = 40", "batch_size = 40\nscale_scores = true", "[train] scale_scores: agent 'nc' has no such"),
+    ("episodes = 6", "episodes = 6\n[train.tarmac]\ncomm_rounds = 2",
+     "[train.tarmac]: 'tarmac' is not an agent of this sweep (agents: nc, imanet)"),
+    ("episodes = 6", "episodes = 6\n[train.imanet]\nlr = 0.1", "[train.imanet] lr: not a model option of imanet"),
+    ("episodes = 6", "episodes = 6\n[train.imanet]\nattention = 'cosine'", "[train.imanet] attention='cosine'"),
+    ("episodes = 6", "episodes = 6\n[train.nc]\nhidden_size = 'big'", "[train.nc] hidden_size = 'big': must be an integer"),
     ("episodes = 6", "episods = 6", "[evaluate] unknown option 'episods'"),
     ("episodes = 6", "episodes = 6\ncheckpoints = ['best', 'worst']",
      "evaluate.checkpoints: unknown evaluate.checkpoint 'worst'; allowed: best, last"),
@@ -451,6 +456,21 @@ def test_a_model_option_at_its_default_is_left_out_for_agents_without_it(tmp_pat
     spec = sf.load_sweep(write_sweep(tmp_path, TINY.replace("batch_size = 40", "batch_size = 40\nscale_scores = false")))
     assert sf.train_options(spec.train, "nc")[1] == {"hidden_size": 16}
     assert sf.train_options(spec.train, "imanet")[1] == {"hidden_size": 16, "scale_scores": False}
+
+
+def test_an_agent_table_sets_model_options_for_that_agents_runs_only(tmp_path):
+    # scale_scores = true in [train] would be refused for NC; in IMANet's own table it is IMANet's alone
+    text = TINY.replace("episodes = 6", "episodes = 6\n[train.imanet]\nscale-scores = true\nhidden_size = 24\n"
+                        "[quick]\ntrain = { epochs = 1, imanet = { attention = 'qk' } }")
+    spec = sf.load_sweep(write_sweep(tmp_path, text))
+    assert spec.agent_train == {"imanet": {"scale_scores": True, "hidden_size": 24}}
+    assert sf.train_options(spec.train_of("nc"), "nc")[1] == {"hidden_size": 16}
+    assert sf.train_options(spec.train_of("imanet"), "imanet")[1] == {"hidden_size": 24, "scale_scores": True}
+    plans = {p.run.name: p for p in sw.plan_runs(spec, threads=1)}
+    assert plans["predator-prey-small/imanet/seed-0"].train["scale_scores"] is True
+    assert "scale_scores" not in plans["predator-prey-small/nc/seed-0"].train
+    quick = sf.load_sweep(write_sweep(tmp_path, text), quick=True)  # [quick]'s table adds to the file's
+    assert quick.agent_train == {"imanet": {"scale_scores": True, "hidden_size": 24, "attention": "qk"}}
 
 
 def test_out_may_come_from_the_command_line_and_quick_is_checked_with_it(tmp_path):
@@ -651,6 +671,8 @@ def test_cli_dry_run_and_errors(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "tiny: 4 runs into" in printed and "2 workers, 1 thread each, 4 epochs" in printed
     assert all(f"new      {n}" in printed for n in NAMES)
+    assert "  train: epochs=4, updates_per_epoch=2, batch_size=40, hidden_size=16, threads=1\n" in printed
+    assert "  evaluate on each run's own env (best): episodes=6\n" in printed
     assert not (tmp_path / "out").exists()  # a dry run writes nothing
 
     bad = write_sweep(tmp_path, TINY.replace('"imanet"]', '"imanat"]'), name="bad.toml")

@@ -28,7 +28,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", default=None, help="output folder (default: the file's 'out')")
     p.add_argument("--quick", action="store_true", help="the file's [quick] scale, for a smoke run")
     p.add_argument("--retry-failed", action="store_true", help="run the runs that failed before again")
-    p.add_argument("--dry-run", action="store_true", help="list the runs and what each would do, run nothing")
+    p.add_argument("--dry-run", action="store_true", help="list the settings and the runs and what each would do, run nothing")
     p.set_defaults(func=run)
 
 
@@ -64,6 +64,10 @@ def _count(n: int, noun: str) -> str:
     return f"{n} {noun}{'s' * (n != 1)}"
 
 
+def _settings(table: dict) -> str:
+    return ", ".join(f"{key}={value!r}" for key, value in table.items())
+
+
 def _dry_run(spec, args) -> int:
     from imanet_sumo import sweep as sw
 
@@ -74,6 +78,13 @@ def _dry_run(spec, args) -> int:
           f"{_count(threads, 'thread')} each, {_count(spec.epochs, 'epoch')})")
     if spec.stack_seeds:
         print("  the seeds of each env x overrides x agent cell train in one process, stacked")
+    print(f"  train: {_settings(spec.train)}")
+    for agent, table in spec.agent_train.items():
+        print(f"  train.{agent}: {_settings(table)}")
+    if spec.evaluate is not None:
+        where = ", ".join(spec.eval_envs) or "each run's own env"
+        which = ", ".join(spec.eval_checkpoints) or spec.evaluate.get("checkpoint", "best")
+        print(f"  evaluate on {where} ({which}): {_settings(spec.evaluate) or 'the defaults'}")
     for run in runs:
         run_dir = spec.out / run.name
         state = sw.run_state(run_dir, spec.epochs, spec.eval_envs_of(run), spec.evaluate, spec.eval_checkpoints)
