@@ -10,7 +10,7 @@ def add_parser(subparsers) -> None:
         "export-collisions",
         help="export the collision events and SSM conflicts of a run's SUMO evaluations (Parquet or CSV)",
         description="Gather the collision events of RUN_DIR's SUMO evaluations (eval/*/collisions.csv, "
-        "written by 'imanet-sumo evaluate' on a sumo-junction or sumo-kinematic env) into one table: "
+        "written by 'imanet-sumo evaluate' on any SUMO env) into one table: "
         "episode, step, SUMO time, junction or lane, position, the two cars, their routes and speeds, "
         "SUMO's collision type; and their near misses (eval/*/conflicts.csv: SSM conflicts with "
         "minimum TTC, PET, maximum DRAC, junction, position) into a second table beside it, "

@@ -19,7 +19,7 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("sweep_file", metavar="SWEEP.toml", help="the sweep file")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="local: a process pool on this machine; ray: one Ray task per run (default: local)")
+                   help="local: a process pool on this machine; ray: one Ray task per group of runs (default: local)")
     p.add_argument("--workers", type=int, default=None,
                    help="runs side by side (default: one per CPU core; on a Ray cluster, as many as it takes); "
                    "each run gets cores/workers threads unless the file sets train.threads")
