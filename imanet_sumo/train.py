@@ -535,6 +535,17 @@ def train(
                       overrides=overrides, progress=progress, on_epoch=hook, logger=logger).run_dirs[0]
 
 
+def check_curriculum_env(env_id: str, task: Any, curriculum_p_arrive: float) -> None:
+    """Refuse an arrival curriculum that ``env_id``'s ``task`` (its env config) cannot ramp: one
+    without an arrival probability, or a start at or above the env's own."""
+    if not hasattr(task, "p_arrive"):
+        raise ValueError(f"curriculum_p_arrive={curriculum_p_arrive}: {env_id} has no arrival "
+                         "probability (p_arrive) to ramp; the arrival curriculum is for the Traffic Junction envs")
+    if curriculum_p_arrive >= task.p_arrive:
+        raise ValueError(f"curriculum_p_arrive={curriculum_p_arrive}: must be below {env_id}'s own "
+                         f"p_arrive ({task.p_arrive}), which the curriculum ramps up to")
+
+
 def train_seeds(
     env_id: str,
     agent: str,
@@ -609,12 +620,7 @@ def train_runs(
     task = spec.config(**overrides)
     max_steps = task.max_steps
     if config.curriculum:
-        if not hasattr(task, "p_arrive"):
-            raise ValueError(f"curriculum_p_arrive={config.curriculum_p_arrive}: {env_id} has no arrival "
-                             "probability (p_arrive) to ramp; the arrival curriculum is for the Traffic Junction envs")
-        if config.curriculum_p_arrive >= task.p_arrive:
-            raise ValueError(f"curriculum_p_arrive={config.curriculum_p_arrive}: must be below {env_id}'s own "
-                             f"p_arrive ({task.p_arrive}), which the curriculum ramps up to")
+        check_curriculum_env(env_id, task, config.curriculum_p_arrive)
     if len({d.resolve() for d in run_dirs}) != len(run_dirs):
         raise ValueError("two seeds would train into one run folder")
     check_device(config.device)  # before anything is written

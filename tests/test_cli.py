@@ -67,6 +67,11 @@ def test_set_takes_the_spellings_envs_prints():
     (["train", "--env", "grid-junction-easy", "--agent", "nc", "--threads", "0"], "--threads=0: must be"),
     (["train", "--env", "grid-junction-easy", "--agent", "nc", "--curriculum-p-arrive", "0.02"],
      "--curriculum-p-arrive=0.02: give --curriculum-end too"),
+    # an env without an arrival probability is named first, before the ramp's own flags
+    (["train", "--env", "predator-prey-small", "--agent", "nc", "--curriculum-p-arrive", "0.02"],
+     "--curriculum-p-arrive=0.02: predator-prey-small has no arrival probability (p_arrive) to ramp"),
+    (["train", "--env", "grid-junction-hard", "--agent", "nc", "--curriculum-p-arrive", "0.05"],
+     "--curriculum-p-arrive=0.05: must be below grid-junction-hard's own p_arrive (0.05)"),
     (["train", "--env", "grid-junction-easy", "--agent", "nc", "--comm-rounds", "0"],
      "--comm-rounds is an option of tarmac, not of nc"),
     (["train", "--env", "grid-junction-easy", "--agent", "tarmac", "--value-size", "0"], "--value-size=0: must be"),

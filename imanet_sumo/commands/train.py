@@ -100,8 +100,10 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--env and --agent are required (or --resume RUN_DIR)")
     model = _model(args)
     _check_model_flags(args.agent, model)
-    options = dict(config=_train_config(given), model_options=model, overrides=parse_overrides(args.overrides),
-                   **common)
+    overrides = parse_overrides(args.overrides)
+    if given.get("curriculum_p_arrive"):  # whether the env can ramp one, before how the ramp is given
+        _check_curriculum_env(args.env_id, overrides, given["curriculum_p_arrive"])
+    options = dict(config=_train_config(given), model_options=model, overrides=overrides, **common)
     try:  # train() checks the seed and the model options before SUMO starts; named here as typed
         if args.seeds is None:
             seed = args.seed or 0
@@ -133,6 +135,20 @@ def _train_config(given: dict):
 
     try:
         return TrainConfig(**given)
+    except ValueError as err:
+        raise named_as_flags(err, _train_names()) from None
+
+
+def _check_curriculum_env(env_id: str, overrides: dict, p_arrive: float) -> None:
+    """train()'s check that the env has an arrival probability to ramp, run before TrainConfig's own
+    checks of the ramp, so that a curriculum on Predator-Prey is refused first for that."""
+    from imanet_sumo.registry import env_spec
+    from imanet_sumo.train import check_curriculum_env
+
+    spec = env_spec(env_id)  # a bad env or --set is named as train() would
+    task = spec.config(**spec.resolved(overrides))
+    try:
+        check_curriculum_env(env_id, task, p_arrive)
     except ValueError as err:
         raise named_as_flags(err, _train_names()) from None
 
