@@ -43,7 +43,8 @@ So are the ``[quick]`` table (without ``--quick`` too), repeated values, and eac
 ``[evaluate] envs`` entry against the trained envs: one that cannot play the
 policy (another action count, or on grid envs another observation size) is refused,
 and so are ``[overrides]`` naming a network file that is not there (``*_file``) or a
-``net_dir`` without the level's network files.
+``net_dir`` without the level's network files, and an arrival curriculum on an env
+that has no arrivals to ramp.
 
 Running the loaded :class:`Sweep` is :mod:`imanet_sumo.sweep`.
 """
@@ -279,6 +280,22 @@ def _check_overrides(source: str, envs: Sequence[str], sets: Sequence[dict]) -> 
                 _check_net_dir(source, env_id, ov)
 
 
+def _check_curriculum(source: str, envs: Sequence[str], sets: Sequence[dict], p_arrive: float) -> None:
+    """An arrival curriculum on an env without arrivals (or starting at its own rate) fails each
+    run at its start; say so now."""
+    from imanet_sumo.registry import env_spec
+    from imanet_sumo.train import check_curriculum_env
+
+    for env_id in envs:
+        for ov in sets:
+            try:
+                check_curriculum_env(env_id, env_spec(env_id).config(**ov), p_arrive)
+            except ImportError:
+                return  # as in _check_overrides: the run names the missing extra
+            except ValueError as err:
+                _fail(source, f"[train] {err}" + (f" (with overrides {ov})" if ov else ""))
+
+
 def _check_net_dir(source: str, env_id: str, overrides: dict) -> None:
     """A ``net_dir`` missing the level's files fails every run after its start; say so now."""
     from imanet_sumo.registry import env_spec
@@ -396,6 +413,8 @@ def load_sweep(
             eval_checkpoints = _str_list(source, evaluate.pop("checkpoints"), "evaluate.checkpoints",
                                          tuple(runs.EVAL_DIRS))
     _check_train(source, train, agents, agent_train)
+    if train.get("curriculum_p_arrive"):
+        _check_curriculum(source, envs, sets, train["curriculum_p_arrive"])
     if evaluate is not None:
         _check_evaluate(source, evaluate)
     _check_eval_shapes(source, envs, sets, eval_envs)

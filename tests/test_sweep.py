@@ -407,6 +407,8 @@ BAD = [  # (text replaced in TINY, replacement, what the error must say)
     ("batch_size = 40", "batch_size = 40\nno_normalize_advantages = true",
      "[train] no_normalize_advantages: write normalize_advantages = false"),
     ("batch_size = 40", "batch_size = 40\nscale_scores = true", "[train] scale_scores: agent 'nc' has no such"),
+    ("batch_size = 40", "batch_size = 40\ncurriculum_p_arrive = 0.02\ncurriculum_end = 3",
+     "[train] curriculum_p_arrive=0.02: predator-prey-small has no arrival probability (p_arrive) to ramp"),
     ("episodes = 6", "episodes = 6\n[train.tarmac]\ncomm_rounds = 2",
      "[train.tarmac]: 'tarmac' is not an agent of this sweep (agents: nc, imanet)"),
     ("episodes = 6", "episodes = 6\n[train.imanet]\nlr = 0.1", "[train.imanet] lr: not a model option of imanet"),
