@@ -68,7 +68,7 @@ def short_run(env_id: str, agent: str, sweep: sf.Sweep, updates: int, tmp: Path)
     (SUMO start, building the network copies) do not count as training speed.
     """
     out = tmp / "throughput" / env_id / agent
-    train = {**sweep.train, "epochs": 2, "updates_per_epoch": updates, "threads": 1}
+    train = {**sweep.train_of(agent), "epochs": 2, "updates_per_epoch": updates, "threads": 1}
     # one run of a sweep, in a process of its own as there
     run = sf.RunSpec(env_id, agent, 0, {}, "seed-0")
     outcome = sw.execute_run(sw.RunPlan(run, out / "seed-0", tmp / "logs" / env_id / agent, 2, train, None, (),

@@ -43,7 +43,8 @@ ENVS = ("grid-junction-easy", "grid-junction-hard", "predator-prey-large", "sumo
 class Case:
     """K seeds of one agent on one env, stacked, with their optimizer: one update at a time."""
 
-    def __init__(self, env_id: str, agent: str, stack: int, config: TrainConfig, device: str = "cpu"):
+    def __init__(self, env_id: str, agent: str, stack: int, config: TrainConfig, device: str = "cpu",
+                 model_options: dict | None = None):
         probe = make_batch_env(env_id, num_envs=1)
         max_steps = probe.max_steps
         probe.close()
@@ -52,7 +53,7 @@ class Case:
         models = []
         for seed in range(stack):
             torch.manual_seed(seed)
-            models.append(build_agent(agent, self.env.obs_dim, self.env.n_actions))
+            models.append(build_agent(agent, self.env.obs_dim, self.env.n_actions, **(model_options or {})))
         self.model = stack_agents(models).to(device)
         self.optimizer = torch.optim.RMSprop(self.model.parameters(), lr=config.lr, alpha=config.rmsprop_alpha,
                                              eps=config.rmsprop_eps)
@@ -118,7 +119,7 @@ def matmul_gflops(env_id: str, agent: str, config: TrainConfig) -> tuple[float, 
 
 def estimate(files: list[str], updates: int, cores: int) -> None:
     """Time each cell of the sweep files (solo and stacked) and print the cost of the files at full length."""
-    from imanet_sumo.sweep_file import load_sweep
+    from imanet_sumo.sweep_file import load_sweep, train_options
 
     print(f"{'sweep':<24}{'env':<24}{'agent':<9}{'K':>3}{'steps/run':>11}{'solo/s':>9}{'stack/s':>9}"
           f"{'solo h':>9}{'stack h':>9}")
@@ -134,8 +135,9 @@ def estimate(files: list[str], updates: int, cores: int) -> None:
         for env_id in sweep.envs:
             for agent in sweep.agents:
                 rates, per_update = {}, 0.0
+                model = train_options(sweep.train_of(agent), agent)[1]  # e.g. TarMAC's comm_rounds
                 for stack in (1, k):
-                    case = Case(env_id, agent, stack, config)
+                    case = Case(env_id, agent, stack, config, model_options=model)
                     try:
                         case.run_update(timed=False)
                         for _ in range(updates):

@@ -62,7 +62,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from imanet_sumo import runs
-from imanet_sumo.sweep_file import RunSpec, Sweep, train_options
+from imanet_sumo.sweep_file import RunSpec, Sweep, agent_model_options, train_options
 
 BACKENDS = ("local", "ray")
 RAY_INSTALL_HINT = "pip install 'imanet-sumo[ray]'"
@@ -195,7 +195,8 @@ def check_run_folder(run_dir: Path, run: RunSpec, train: dict[str, Any] | None =
 
     Besides env, agent, seed and overrides, every ``train`` option the sweep file
     sets (but ``epochs``, which a resume may raise) must match the saved training
-    and model settings, so that a rerun never mixes runs of two settings.
+    settings, and the agent's whole model (what the file leaves out at the
+    model's defaults) the saved model, so that a rerun never mixes runs of two settings.
     """
     try:
         config = json.loads((run_dir / "config.json").read_text())
@@ -212,13 +213,24 @@ def check_run_folder(run_dir: Path, run: RunSpec, train: dict[str, Any] | None =
             f"{run_dir} holds another run ({found}), not {expected}; "
             "move it away or give the sweep another output folder"
         )
-    saved = {**runs.TRAIN_OPTIONAL, **config.get("model", {}), **config.get("train", {})}  # absent: off
-    for key, value in (train or {}).items():
-        if key == "epochs" or key not in saved or (key, value) in (("reward_mode", "auto"), ("num_envs", 0)):
+    if train is None:
+        return
+    from imanet_sumo.agents import model_options
+
+    defaults = model_options(run.agent)  # a saved model leaves some options out at their defaults
+    saved = {**runs.TRAIN_OPTIONAL, **config.get("train", {})}  # absent: off
+    saved_model = {**defaults, **config.get("model", {})}
+    wanted_model = {**defaults, **agent_model_options(train, run.agent)}
+    for key, value in [*train.items(), *wanted_model.items()]:
+        if key in defaults:
+            had, given = saved_model[key], "" if key in train else " (the default)"
+        elif key == "epochs" or key not in saved or (key, value) in (("reward_mode", "auto"), ("num_envs", 0)):
             continue
-        if saved[key] != value:
+        else:
+            had, given = saved[key], ""
+        if had != value:
             raise ValueError(
-                f"{run_dir} was trained with {key}={saved[key]!r}, the sweep file now says {value!r}; "
+                f"{run_dir} was trained with {key}={had!r}, the sweep file now says {value!r}{given}; "
                 "give the sweep another output folder (or move the run away)"
             )
 
@@ -235,8 +247,9 @@ class RunPlan:
         run_dir: its absolute folder.
         log_dir: where its processes' stdout/stderr go.
         epochs: epochs it must reach.
-        train: the sweep file's ``[train]`` table (also checked against a folder's
-            saved config before it is resumed or skipped).
+        train: the run's ``[train]`` options, its agent's table included
+            (:meth:`Sweep.train_of`; also checked against a folder's saved config
+            before it is resumed or skipped).
         evaluate: :func:`imanet_sumo.evaluate.evaluate` keywords, None for no evaluation.
         eval_envs: env ids to evaluate on.
         eval_checkpoints: the checkpoints evaluated on each (:func:`evaluation_options`).

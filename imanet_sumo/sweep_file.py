@@ -29,7 +29,8 @@ A sweep file names what to cross and how to train::
 
     [quick]            # what --quick changes, for a smoke run
     seeds = [0]
-    train = { epochs = 2 }
+    train = { epochs = 2 }   # an agent's table here (imanet = { ... }) adds to the file's;
+                             # an agent table's value wins over [train]'s for that agent
 
 Runs start in the order env x override set x agent x seed (``order = "envs"``),
 or seed x env x override set x agent (``order = "seeds"``): then a sweep stopped
@@ -268,7 +269,7 @@ def _check_overrides(source: str, envs: Sequence[str], sets: Sequence[dict]) -> 
             except ImportError:
                 # the env's module needs an extra that is missing here; the run will
                 # fail with the trainer's own message and be recorded in failed.json
-                return
+                break
             except (ValueError, TypeError) as err:
                 _fail(source, f"overrides {ov} on {env_id}: {err}")
             for key, path in resolved.items():
@@ -291,7 +292,7 @@ def _check_curriculum(source: str, envs: Sequence[str], sets: Sequence[dict], p_
             try:
                 check_curriculum_env(env_id, env_spec(env_id).config(**ov), p_arrive)
             except ImportError:
-                return  # as in _check_overrides: the run names the missing extra
+                break  # as in _check_overrides: the run names the missing extra
             except ValueError as err:
                 _fail(source, f"[train] {err}" + (f" (with overrides {ov})" if ov else ""))
 
@@ -340,6 +341,7 @@ def load_sweep(
     for key in ("agents", "envs", "seeds", "train"):
         if key not in data:
             _fail(source, f"missing key {key!r}")
+    file_agents = data["agents"]  # an agent table may name one that [quick] leaves out
     if quick:
         extra = data.get("quick")
         if not isinstance(extra, dict):
@@ -393,6 +395,11 @@ def load_sweep(
     train = {k.replace("-", "_"): v for k, v in train.items()}
     agent_train = {key: {k.replace("-", "_"): v for k, v in train.pop(key).items()}
                    for key in [k for k, v in train.items() if isinstance(v, dict)]}
+    for key in agent_train:
+        if key not in agents and not (isinstance(file_agents, list) and key in file_agents):
+            _fail(source, f"[train.{key}]: {key!r} is not an agent of this sweep (agents: {', '.join(agents)}); "
+                  "a table in [train] holds the model options of one agent's runs")
+    agent_train = {key: table for key, table in agent_train.items() if key in agents}
     epochs = train.get("epochs")
     if not isinstance(epochs, int) or isinstance(epochs, bool) or epochs < 1:
         _fail(source, f"train.epochs = {epochs!r}: required, an integer >= 1")
@@ -412,9 +419,10 @@ def load_sweep(
                       "(checkpoints = [\"best\", \"last\"] evaluates both)")
             eval_checkpoints = _str_list(source, evaluate.pop("checkpoints"), "evaluate.checkpoints",
                                          tuple(runs.EVAL_DIRS))
+    p_arrive = train.get("curriculum_p_arrive")
+    if isinstance(p_arrive, (int, float)) and not isinstance(p_arrive, bool) and 0 < p_arrive <= 1:
+        _check_curriculum(source, envs, sets, p_arrive)  # the env first, then the ramp (as `train` does)
     _check_train(source, train, agents, agent_train)
-    if train.get("curriculum_p_arrive"):
-        _check_curriculum(source, envs, sets, train["curriculum_p_arrive"])
     if evaluate is not None:
         _check_evaluate(source, evaluate)
     _check_eval_shapes(source, envs, sets, eval_envs)
@@ -474,7 +482,7 @@ def _model_fields(agent: str) -> dict[str, tuple[Any, Any]]:
     return {name: (hints.get(name, Any), default) for name, default in model_options(agent).items()}
 
 
-def _agent_model_options(train: dict[str, Any], agent: str) -> dict[str, Any]:
+def agent_model_options(train: dict[str, Any], agent: str) -> dict[str, Any]:
     """The model options of ``train`` that ``agent`` takes. One it does not take is left out
     when its value is the default of the agents that do (``scale_scores = false`` with NC
     beside IMANet: the same as not giving it); any other value is a ValueError."""
@@ -490,7 +498,7 @@ def _agent_model_options(train: dict[str, Any], agent: str) -> dict[str, Any]:
         if defaults and any(value != d for d in defaults):
             owners = [a for a in AGENTS if key in _model_fields(a)]
             raise ValueError(f"{key}: agent {agent!r} has no such option (it takes: {', '.join(taken)}); "
-                             f"set it in the table of the agent that takes it ([train.{owners[0]}])")
+                             f"set it in a [train.AGENT] table of the agent that takes it ({', '.join(owners)})")
     return options
 
 
@@ -522,9 +530,6 @@ def _check_train(source: str, train: dict[str, Any], agents: Sequence[str],
     except (TypeError, ValueError) as err:
         _fail(source, f"[train] {err}")
     for agent, table in agent_train.items():
-        if agent not in agents:
-            _fail(source, f"[train.{agent}]: {agent!r} is not an agent of this sweep (agents: {', '.join(agents)}); "
-                  "a table in [train] holds the model options of one agent's runs")
         own = _model_fields(agent)
         for key, value in table.items():
             if key not in own:
@@ -533,7 +538,7 @@ def _check_train(source: str, train: dict[str, Any], agents: Sequence[str],
             _check_type(source, f"train.{agent}", key, value, own[key][0])
     for agent in agents:
         try:
-            options = _agent_model_options(train, agent)
+            options = agent_model_options(train, agent)
         except ValueError as err:
             _fail(source, f"[train] {err}")
         try:
@@ -579,4 +584,4 @@ def train_options(options: dict[str, Any], agent: str) -> tuple[Any, dict[str, A
 
     names = {f.name for f in dataclasses.fields(TrainConfig)}
     config = TrainConfig(**{k: v for k, v in options.items() if k in names})
-    return config, _agent_model_options(options, agent), options.get("logger", "csv")
+    return config, agent_model_options(options, agent), options.get("logger", "csv")

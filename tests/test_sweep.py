@@ -644,6 +644,32 @@ def test_a_folder_of_another_run_is_never_touched(tmp_path):
         sw.check_run_folder(run_dir, run, {"batch_size": 40, "curriculum_p_arrive": 0.02})
 
 
+def test_an_agent_tables_options_are_checked_against_the_saved_model_defaults_included(tmp_path, capsys):
+    from imanet_sumo.cli import main
+
+    text = TINY.replace("episodes = 6", "episodes = 6\n[train.imanet]\nattention = 'qk'\n[quick]\nagents = ['nc']")
+    path = write_sweep(tmp_path, text)
+    assert sf.load_sweep(path, quick=True).agent_train == {}  # a table of an agent [quick] leaves out
+    spec = sf.load_sweep(path)
+    run = next(r for r in spec.runs() if r.agent == "imanet")
+    run_dir = spec.out / run.name
+    run_dir.mkdir(parents=True)
+    saved = {"env_id": run.env_id, "agent": "imanet", "seed": run.seed, "overrides": {},
+             "train": {"batch_size": 40}, "model": {"hidden_size": 16}}  # dot attention: left out, the default
+    (run_dir / "config.json").write_text(json.dumps(saved))
+    with pytest.raises(ValueError, match="trained with attention='dot', the sweep file now says 'qk'"):
+        sw.check_run_folder(run_dir, run, spec.train_of("imanet"))
+    assert main(["sweep", str(path), "--dry-run"]) == 0  # the dry run says so too, rather than "resume"
+    printed = capsys.readouterr().out
+    assert "  train.imanet: attention='qk'\n" in printed
+    assert f"  refused  {run.name}: {run_dir} was trained with attention='dot'" in printed
+    # the other way round: a table taken away leaves the model's default, which the saved run is not at
+    (run_dir / "config.json").write_text(json.dumps({**saved, "model": {"hidden_size": 16, "attention": "qk"}}))
+    sw.check_run_folder(run_dir, run, spec.train_of("imanet"))
+    with pytest.raises(ValueError, match="trained with attention='qk', the sweep file now says 'dot' \\(the default\\)"):
+        sw.check_run_folder(run_dir, run, spec.train)
+
+
 @pytest.mark.parametrize("name", ["paper-predator-prey", "paper-density", "paper-traffic-junction"])
 def test_shipped_paper_sweeps(name):
     path = REPO / "sweeps" / f"{name}.toml"

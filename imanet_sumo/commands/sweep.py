@@ -87,6 +87,11 @@ def _dry_run(spec, args) -> int:
         print(f"  evaluate on {where} ({which}): {_settings(spec.evaluate) or 'the defaults'}")
     for run in runs:
         run_dir = spec.out / run.name
+        try:  # what the sweep would refuse before it resumes or skips the folder
+            sw.check_run_folder(run_dir, run, spec.train_of(run.agent))
+        except ValueError as err:
+            print(f"  {'refused':8s} {run.name}: {err}")
+            continue
         state = sw.run_state(run_dir, spec.epochs, spec.eval_envs_of(run), spec.evaluate, spec.eval_checkpoints)
         if state == "failed" and args.retry_failed:
             state = "retry"
