@@ -399,7 +399,6 @@ def load_sweep(
         if key not in agents and not (isinstance(file_agents, list) and key in file_agents):
             _fail(source, f"[train.{key}]: {key!r} is not an agent of this sweep (agents: {', '.join(agents)}); "
                   "a table in [train] holds the model options of one agent's runs")
-    agent_train = {key: table for key, table in agent_train.items() if key in agents}
     epochs = train.get("epochs")
     if not isinstance(epochs, int) or isinstance(epochs, bool) or epochs < 1:
         _fail(source, f"train.epochs = {epochs!r}: required, an integer >= 1")
@@ -423,6 +422,7 @@ def load_sweep(
     if isinstance(p_arrive, (int, float)) and not isinstance(p_arrive, bool) and 0 < p_arrive <= 1:
         _check_curriculum(source, envs, sets, p_arrive)  # the env first, then the ramp (as `train` does)
     _check_train(source, train, agents, agent_train)
+    agent_train = {key: table for key, table in agent_train.items() if key in agents}  # checked, then kept if run
     if evaluate is not None:
         _check_evaluate(source, evaluate)
     _check_eval_shapes(source, envs, sets, eval_envs)
@@ -536,6 +536,11 @@ def _check_train(source: str, train: dict[str, Any], agents: Sequence[str],
                 _fail(source, f"[train.{agent}] {key}: not a model option of {agent} (it takes: {', '.join(own)}); "
                       "options of the whole training go in [train]")
             _check_type(source, f"train.{agent}", key, value, own[key][0])
+        if agent not in agents:  # left out by [quick]: its own values still get the model's checks
+            try:
+                check_model_options(agent, **table)
+            except (TypeError, ValueError) as err:
+                _fail(source, f"[train.{agent}] {err}")
     for agent in agents:
         try:
             options = agent_model_options(train, agent)

@@ -12,6 +12,7 @@ import csv
 import dataclasses
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -650,6 +651,13 @@ def test_an_agent_tables_options_are_checked_against_the_saved_model_defaults_in
     text = TINY.replace("episodes = 6", "episodes = 6\n[train.imanet]\nattention = 'qk'\n[quick]\nagents = ['nc']")
     path = write_sweep(tmp_path, text)
     assert sf.load_sweep(path, quick=True).agent_train == {}  # a table of an agent [quick] leaves out
+    for bad, message in (("lr = 1", "[train.imanet] lr: not a model option of imanet"),
+                         ("hidden_size = 0", "[train.imanet] hidden_size=0: must be")):
+        # ... is still checked, with or without --quick
+        dropped = write_sweep(tmp_path, text + f"\ntrain = {{ imanet = {{ {bad} }} }}\n", "dropped.toml")
+        for quick in (False, True):
+            with pytest.raises(ValueError, match=re.escape(message)):
+                sf.load_sweep(dropped, quick=quick)
     spec = sf.load_sweep(path)
     run = next(r for r in spec.runs() if r.agent == "imanet")
     run_dir = spec.out / run.name

@@ -52,7 +52,8 @@ def run(args: argparse.Namespace) -> int:
         undo()
     for outcome in result.outcomes:
         if outcome.status in ("failed", "skipped-failed"):
-            print(f"failed: {outcome.name}: {outcome.error} (see {spec.out / outcome.name / 'failed.json'})")
+            record = spec.out / outcome.name / "failed.json"  # none for a folder refused before it ran
+            print(f"failed: {outcome.name}: {outcome.error}" + (f" (see {record})" if record.exists() else ""))
     print(f"{spec.name}: {result.summary()}; index: {spec.out / 'runs.csv'}")
     print(sw.aggregate(spec, result.run_dirs))
     if result.run_dirs:
