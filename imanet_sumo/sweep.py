@@ -896,7 +896,8 @@ def plan_runs(
 
 
 def write_index(sweep: Sweep, outcomes: Sequence[RunOutcome]) -> Path:
-    """Write ``OUT/runs.csv``: every run, its settings, its status and its last epoch."""
+    """Write ``OUT/runs.csv``: every run, its settings, its status and its last training epoch
+    (``train_success``, ``train_steps``, ``train_reward``: progress.csv's last row, not an evaluation)."""
     by_name = {o.name: o for o in outcomes}
     rows = []
     for run in sweep.runs():
@@ -904,11 +905,11 @@ def write_index(sweep: Sweep, outcomes: Sequence[RunOutcome]) -> Path:
         row = {"run": run.name, "env_id": run.env_id, "agent": run.agent, "seed": run.seed,
                "overrides": json.dumps(run.overrides, sort_keys=True),
                "status": by_name[run.name].status if run.name in by_name else "not-run",
-               "epochs": progress_epochs(run_dir), "success": "", "steps": "", "reward": "",
+               "epochs": progress_epochs(run_dir), "train_success": "", "train_steps": "", "train_reward": "",
                "error": by_name[run.name].error if run.name in by_name else ""}
         progress = runs.read_progress(run_dir)
         if progress:
-            row.update({k: progress[-1].get(k, "") for k in ("success", "steps", "reward")})
+            row.update({f"train_{k}": progress[-1].get(k, "") for k in ("success", "steps", "reward")})
         rows.append(row)
     path = sweep.out / "runs.csv"
     buf = io.StringIO()

@@ -104,6 +104,7 @@ def test_local_sweep_finishes_every_run_and_aggregates(reference):
     with open(spec.out / "runs.csv", newline="") as fh:
         index = list(csv.DictReader(fh))
     assert [r["run"] for r in index] == NAMES and {r["status"] for r in index} == {"done"}
+    assert {r["train_success"] for r in index} != {""}  # the last training epoch's, named as such
     tables = sw.aggregate(spec, result.run_dirs)
     assert "Table 3" in tables and "Table 4" in tables and "Table 1" not in tables
     assert (spec.out / "report" / "index.md").is_file()

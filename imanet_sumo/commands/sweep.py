@@ -14,7 +14,8 @@ def add_parser(subparsers) -> None:
         "sweep's output folder. A rerun skips finished runs, resumes interrupted ones from their "
         "last checkpoint and skips failed ones (failed.json) unless --retry-failed. "
         "Ctrl-C / SIGTERM stops the running runs, losing at most their unfinished epoch. "
-        "At the end it writes OUT/runs.csv (every run's status) and OUT/report/ (imanet-sumo report of its runs). "
+        "At the end it writes OUT/runs.csv (every run's status and its last training epoch's success, steps and "
+        "reward) and OUT/report/ (imanet-sumo report of its runs). "
         "The file format is described in imanet_sumo/sweep_file.py; sweeps/ has the paper's.",
     )
     p.add_argument("sweep_file", metavar="SWEEP.toml", help="the sweep file")
