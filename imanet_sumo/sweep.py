@@ -221,13 +221,13 @@ def check_run_folder(run_dir: Path, run: RunSpec, train: dict[str, Any] | None =
     saved = {**runs.TRAIN_OPTIONAL, **config.get("train", {})}  # absent: off
     saved_model = {**defaults, **config.get("model", {})}
     wanted_model = {**defaults, **agent_model_options(train, run.agent)}
-    for key, value in [*train.items(), *wanted_model.items()]:
-        if key in defaults:
-            had, given = saved_model[key], "" if key in train else " (the default)"
-        elif key == "epochs" or key not in saved or (key, value) in (("reward_mode", "auto"), ("num_envs", 0)):
-            continue
-        else:
-            had, given = saved[key], ""
+    # (option, saved value, the file's value, how the file gives it): training settings, then the model
+    checks = [(key, saved[key], value, "") for key, value in train.items()
+              if key not in defaults and key != "epochs" and key in saved
+              and (key, value) not in (("reward_mode", "auto"), ("num_envs", 0))]
+    checks += [(key, saved_model[key], value, "" if key in train else " (the default)")
+               for key, value in wanted_model.items()]
+    for key, had, value, given in checks:
         if had != value:
             raise ValueError(
                 f"{run_dir} was trained with {key}={had!r}, the sweep file now says {value!r}{given}; "
