@@ -11,7 +11,8 @@ caption counts them). An agent whose runs differ in their settings gets one row
 per setting, labelled e.g. "CommNet (reward_mode=team)", so that different
 experiments are never averaged into one cell. Success rates are shown
 in percent, as in the paper. Each caption says which basis gave the cells and how
-many seeds and epochs they rest on; a cell with no runs shows "—".
+many seeds and epochs they rest on; a cell with no runs shows "—". The later
+baselines (IC3Net, TarMAC) get rows below the paper's agents where they have runs.
 """
 
 from __future__ import annotations
@@ -44,8 +45,9 @@ class TableSpec:
         groups: column groups as ``(label, env family)``; the env id of a cell is
             ``f"{family}-{scenario}"``.
         scenarios: ``(scenario, header label)`` in column order, in every group.
-        agents: rows, as agent keys of the run configs (``nc``, ``commnet``...);
-            an agent with runs of several settings gets a row per setting.
+        agents: the paper's rows, as agent keys of the run configs (``nc``, ``commnet``...);
+            every other agent of ``AGENT_INFO`` gets a row below them where it has runs,
+            and an agent with runs of several settings gets a row per setting.
         paper: the paper's ``(mean, std)`` per ``(agent, scenario)``, in the units
             shown (percent for success); it sits in the first group only.
         decimals: digits of the mean and of the std.
@@ -365,13 +367,16 @@ def paper_table(final: pd.DataFrame, key: str, k: int = 10, ddof: int = 1) -> Pa
     spec = TABLES[key]
     scale = 100.0 if spec.metric == "success" else 1.0
     env_ids = {f"{fam}-{s}" for _, fam in spec.groups for s, _ in spec.scenarios}
-    mine = final[final["env_id"].isin(env_ids) & final["agent"].str.lower().isin(spec.agents)]
+    known = (*spec.agents, *(a for a in AGENT_INFO if a not in spec.agents))
+    mine = final[final["env_id"].isin(env_ids) & final["agent"].str.lower().isin(known)]
     left_out = int((mine["overrides"] != "{}").sum())
     used = mine[mine["overrides"] == "{}"]
 
     agent_of = used["agent"].str.lower()
+    # The paper's agents always have a row; a later baseline (IC3Net, TarMAC) only where it has runs.
+    agents = [a for a in known if a in spec.agents or (agent_of == a).any()]
     # One row per setting an agent was run with (never averaged across); "" when it has no runs.
-    table_rows = [(agent, setting) for agent in spec.agents
+    table_rows = [(agent, setting) for agent in agents
                   for setting in (sorted(used.loc[agent_of == agent, "setting"].unique()) or [""])]
 
     rows = []
@@ -409,6 +414,9 @@ def paper_table(final: pd.DataFrame, key: str, k: int = 10, ddof: int = 1) -> Pa
     else:
         mine_text = "Ours: no runs yet."
     caption = f"{mine_text} Paper: its Table {key[-1]}. {MISSING} = no runs / no number."
+    later = [display_name(a) for a in agents if a not in spec.agents]
+    if later:
+        caption += f" {' and '.join(later)}: not in the paper's table."
     if any(setting for _, setting in table_rows):
         caption += " Runs of one agent with different trainer settings are separate rows."
     if left_out:

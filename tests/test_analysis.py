@@ -497,6 +497,23 @@ def test_table5_grid_and_sumo_groups(tmp_path):
     assert "grid difficult (hard) (paper)" in files["md"].read_text()
 
 
+def test_a_later_baseline_gets_a_row_only_where_it_has_runs(tmp_path):
+    make_run(tmp_path, "i0", "grid-junction-hard", "imanet", 0, [(0.6, 40, -3.0)])
+    make_run(tmp_path, "t0", "grid-junction-hard", "tarmac", 0, [(0.8, 40, -2.0)])
+    make_run(tmp_path, "t1", "grid-junction-hard", "tarmac", 1, [(0.6, 40, -2.0)])
+    make_run(tmp_path, "c0", "grid-junction-hard", "ic3net", 0, [(0.5, 40, -2.0)], overrides={"n_max": 3})
+    final = final_metrics(load_runs(tmp_path))
+    table = paper_table(final, "table5")
+    wide = table.wide()
+    assert wide.index.tolist() == ["CommNet", "NC", "IMANet", "TarMAC"]  # IC3Net has overridden runs only
+    assert wide.loc["TarMAC", ("grid", "hard", "ours")] == "70.0 ± 14.1"
+    assert wide.loc["TarMAC", ("grid", "hard", "paper")] == "—"
+    assert "TarMAC: not in the paper's table" in table.caption
+    assert "1 run(s) with env overrides left out" in table.caption
+    t3 = paper_table(final, "table3").wide()  # no Predator-Prey runs: the paper's rows only
+    assert t3.index.tolist() == ["CommNet", "NC", "IMANet"]
+
+
 def test_paper_tables_hold_the_papers_numbers():
     assert set(TABLES) == {"table1", "table3", "table4", "table5"}
     assert TABLES["table1"].paper[("imanet", "sparse")] == (90.3, 0.8)
