@@ -23,7 +23,8 @@ is on, so a run without one is labelled as if they did not vary). The label
 thus depends on the set of runs loaded together: a run alone is always ``""``.
 The ``train`` column holds all of a run's trainer settings (canonical JSON, the
 ignored keys left out), for what must be equal whatever varies
-(:mod:`analysis.paired`).
+(:mod:`analysis.paired`); the ``model`` column its model options (canonical JSON,
+an option an older config leaves out at its agent's default).
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ FAMILIES = ("predator-prey", "grid-junction", "sumo-junction", "sumo-kinematic",
 NETWORK_FAMILY = "sumo-intersection"
 #: columns describing a run, first in every frame this module returns.
 RUN_COLUMNS = ("run", "run_name", "env_id", "family", "level", "scenario", "agent", "setting", "seed", "overrides",
-               "train")
+               "train", "model")
 #: config["train"] keys that are not part of a run's setting: threads changes speed, not
 #: results; num_envs is derived from batch_size and the env's T_max, so it differs between
 #: envs of one sweep without being a choice; the device changes rounding, not the experiment.
@@ -274,6 +275,8 @@ def _run_columns(info: RunInfo) -> dict[str, Any]:
         # the trainer settings that make an experiment (canonical JSON): runs pair only when it is the same
         "train": json.dumps({k: v for k, v in info.train.items() if k not in SETTING_IGNORED}, sort_keys=True,
                             default=str),
+        # the agent's model options, its defaults for those an older config leaves out (canonical JSON)
+        "model": json.dumps(_model_options(info), sort_keys=True, default=str),
     }
     for key, value in sorted(info.overrides.items()):
         # An override named like a run column keeps both, the override prefixed.
@@ -298,13 +301,17 @@ def _prepend(frame: pd.DataFrame, cols: dict[str, Any]) -> pd.DataFrame:
     return pd.concat([head, frame], axis=1)
 
 
-def _settings(info: RunInfo) -> dict[str, Any]:
+def _model_options(info: RunInfo) -> dict[str, Any]:
     from imanet_sumo.agent_info import AGENT_INFO
 
+    known = AGENT_INFO[info.agent].model_defaults if info.agent in AGENT_INFO else {}
+    return {**known, **info.model}  # an option the config leaves out has its default value
+
+
+def _settings(info: RunInfo) -> dict[str, Any]:
     # a trainer option a config leaves out where it is off (the curriculum) has its off value
     settings = {k: v for k, v in {**TRAIN_OPTIONAL, **info.train}.items() if k not in SETTING_IGNORED}
-    known = AGENT_INFO[info.agent].model_defaults if info.agent in AGENT_INFO else {}
-    model = {**known, **info.model}  # an option the config leaves out has its default value
+    model = _model_options(info)
     settings.update({(f"model.{k}" if k in settings else k): v for k, v in model.items()})
     return settings
 
@@ -385,7 +392,8 @@ def load_runs(paths) -> pd.DataFrame:
         is the overrides as canonical JSON, for grouping; ``setting`` the trainer
         and model settings that vary among the agent's runs, see the module
         docstring; ``train`` all of the run's trainer settings but those of
-        :data:`SETTING_IGNORED`, canonical JSON), one column per env
+        :data:`SETTING_IGNORED`, canonical JSON; ``model`` its model options,
+        canonical JSON), one column per env
         override (named like the override; ``override_<name>`` if that name is
         taken), then the ``progress.csv`` columns. Sorted by run and epoch. Runs that
         are broken or half-written (config.json missing or invalid, progress.csv

@@ -155,7 +155,7 @@ def final_metrics(
             without such episodes are then left out).
 
     Returns:
-        Columns ``run, env_id, family, scenario, agent, setting, seed, overrides, train, success,
+        Columns ``run, env_id, family, scenario, agent, setting, seed, overrides, train, model, success,
         steps, reward, basis`` (``"eval"`` or ``"progress"``), ``n`` (episodes or
         epochs averaged; 0, with NaN values, for a run on the progress basis that has
         not yet reached its ``curriculum_end``) and ``epochs`` (epochs the run trained).
@@ -166,7 +166,7 @@ def final_metrics(
     k = _check_k(k)
     if basis not in BASES:
         raise ValueError(f"basis={basis!r}: must be one of {', '.join(BASES)}")
-    keys = ["run", "env_id", "family", "scenario", "agent", "setting", "seed", "overrides", "train"]
+    keys = ["run", "env_id", "family", "scenario", "agent", "setting", "seed", "overrides", "train", "model"]
     metrics = ["success", "steps", "reward"]
     columns = [*keys, *metrics, "basis", "n", "epochs"]
     if runs.empty:
@@ -178,7 +178,7 @@ def final_metrics(
         own_eval = {run: frame for run, frame in own.groupby("run", sort=False)}
     for run, frame in runs.groupby("run", sort=True):
         frame = frame.sort_values("epoch")
-        row = {key: frame[key].iloc[0] if key in frame else None for key in keys}  # "train": newer frames only
+        row = {key: frame[key].iloc[0] if key in frame else None for key in keys}  # "train", "model": newer frames only
         row["epochs"] = int(frame["epoch"].max())
         ev = own_eval.get(run)
         if ev is not None:

@@ -317,6 +317,10 @@ def load_sweep(
 ) -> Sweep:
     """Read and validate a sweep file.
 
+    The file is checked as it is and, when it has a ``[quick]`` table, with that
+    table applied too, whichever is asked for: a typo in ``[quick]`` fails now,
+    not at the first smoke run, and an error says which of the two it was found in.
+
     Args:
         path: the TOML file.
         quick: apply its ``[quick]`` table (a smoke-run scale). Without ``out`` in
@@ -328,7 +332,20 @@ def load_sweep(
         ValueError: naming the bad key or value and what is allowed.
         FileNotFoundError: if the file does not exist.
     """
-    path = Path(path)
+    full, has_quick = _read_sweep(Path(path), False, out)
+    if not has_quick:
+        if quick:
+            _fail(str(path), "--quick needs a [quick] table in the sweep file")
+        return full
+    try:
+        small, _ = _read_sweep(Path(path), True, out)
+    except ValueError as err:
+        raise ValueError(f"{err} (in the [quick] table, which --quick applies)") from None
+    return small if quick else full
+
+
+def _read_sweep(path: Path, quick: bool, out: str | os.PathLike | None) -> tuple[Sweep, bool]:
+    """:func:`load_sweep`'s work for one of the file's two forms; also whether it has a ``[quick]`` table."""
     source = str(path)
     if not path.is_file():
         raise FileNotFoundError(f"sweep file {source} " + ("is a folder" if path.is_dir() else "does not exist"))
@@ -342,10 +359,11 @@ def load_sweep(
         if key not in data:
             _fail(source, f"missing key {key!r}")
     file_agents = data["agents"]  # an agent table may name one that [quick] leaves out
+    has_quick = "quick" in data
     if quick:
         extra = data.get("quick")
         if not isinstance(extra, dict):
-            _fail(source, "--quick needs a [quick] table in the sweep file")
+            _fail(source, "quick must be a table (what --quick changes)")
         _check_keys(source, extra, _QUICK_KEYS, "[quick]")
         for key in ("train", "evaluate"):
             if key in extra and not isinstance(extra[key], dict):
@@ -426,17 +444,11 @@ def load_sweep(
     if evaluate is not None:
         _check_evaluate(source, evaluate)
     _check_eval_shapes(source, envs, sets, eval_envs)
-    if not quick and "quick" in data:
-        # A typo in [quick] must fail now, not at the first smoke run.
-        try:
-            load_sweep(path, quick=True, out=out)
-        except ValueError as err:
-            raise ValueError(f"{err} (in the [quick] table, which --quick applies)") from None
     return Sweep(
         name=name, out=Path(out_dir), agents=agents, envs=envs, seeds=seeds, overrides=sets,
         train=train, evaluate=evaluate, eval_envs=eval_envs, eval_checkpoints=eval_checkpoints, source=path,
         order=order, stack_seeds=stack_seeds, agent_train=agent_train,
-    )
+    ), has_quick
 
 
 # ------------------------------------------------- [train] and [evaluate] options

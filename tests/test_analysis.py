@@ -363,8 +363,13 @@ def test_setting_with_a_key_missing_from_an_old_config(tmp_path):
     assert labels == {"new": "entropy_coef=0.02, scale_scores=True",
                       "old": "entropy_coef=None, scale_scores=None",
                       "older": "entropy_coef=0.1, scale_scores=True"}
-    table = paper_table(final_metrics(load_runs(tmp_path)), "table5").wide()
+    final = final_metrics(load_runs(tmp_path))
+    table = paper_table(final, "table5").wide()
     assert len(table.loc[table.index.str.startswith("IMANet")]) == 3  # three settings, three rows
+    # final.csv's model column: each run's model options, the agent's defaults filled in
+    models = dict(zip(final["run"].map(lambda r: Path(r).name), final["model"]))
+    assert models == {"new": '{"attention": "dot", "scale_scores": true}', "old": '{"attention": "dot"}',
+                      "older": '{"attention": "dot", "scale_scores": true}'}
 
 
 def test_a_curriculum_left_out_of_a_config_reads_as_off(tmp_path):

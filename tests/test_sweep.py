@@ -484,6 +484,13 @@ def test_out_may_come_from_the_command_line_and_quick_is_checked_with_it(tmp_pat
     assert sf.load_sweep(write_sweep(tmp_path, text), quick=True, out=tmp_path / "q").train["epochs"] == 1
     with pytest.raises(ValueError, match=r"\(in the \[quick\] table, which --quick applies\)"):
         sf.load_sweep(write_sweep(tmp_path, TINY + "\n[quick]\nagents = ['bigbrain']\n"))
+    # under --quick, an error says which table the bad value is in: [train] as the file has it, or [quick]
+    bad_train = TINY.replace("epochs = ", "lr = -1.0\nepochs = ", 1) + "\n[quick]\ntrain = { epochs = 1 }\n"
+    with pytest.raises(ValueError, match="lr") as err:
+        sf.load_sweep(write_sweep(tmp_path, bad_train, "bad_train.toml"), quick=True)
+    assert "[quick]" not in str(err.value)
+    with pytest.raises(ValueError, match=r"lr.*\(in the \[quick\] table, which --quick applies\)"):
+        sf.load_sweep(write_sweep(tmp_path, TINY + "\n[quick]\ntrain = { lr = -1.0 }\n", "bad_quick.toml"), quick=True)
     with pytest.raises(FileNotFoundError, match="sweep file .*nope.toml does not exist"):
         sf.load_sweep(tmp_path / "nope.toml")
 
