@@ -61,20 +61,20 @@ def time_small_sweep(workers: int, tmp: Path) -> float:
     return wall
 
 
-def short_run(env_id: str, agent: str, sweep: sf.Sweep, updates: int, tmp: Path) -> tuple[float, float]:
+def short_run(env_id: str, entry: str, sweep: sf.Sweep, updates: int, tmp: Path) -> tuple[float, float]:
     """(env steps per second, env steps per update) of a short run as ``sweep`` trains it.
 
     Two epochs are trained and only the second one is timed, so one-off costs
     (SUMO start, building the network copies) do not count as training speed.
     """
-    out = tmp / "throughput" / env_id / agent
-    train = {**sweep.train_of(agent), "epochs": 2, "updates_per_epoch": updates, "threads": 1}
+    out = tmp / "throughput" / env_id / entry
+    train = {**sweep.train_of(entry), "epochs": 2, "updates_per_epoch": updates, "threads": 1}
     # one run of a sweep, in a process of its own as there
-    run = sf.RunSpec(env_id, agent, 0, {}, "seed-0")
-    outcome = sw.execute_run(sw.RunPlan(run, out / "seed-0", tmp / "logs" / env_id / agent, 2, train, None, (),
+    run = sf.RunSpec(env_id, sweep.agent_of(entry), 0, {}, "seed-0")
+    outcome = sw.execute_run(sw.RunPlan(run, out / "seed-0", tmp / "logs" / env_id / entry, 2, train, None, (),
                                         threads=1))
     if outcome.status != "done":
-        raise SystemExit(f"the short run of {env_id}/{agent} failed: {outcome.error}")
+        raise SystemExit(f"the short run of {env_id}/{entry} failed: {outcome.error}")
     out = out / "seed-0"
     with open(out / "progress.csv", newline="") as fh:
         first, second = list(csv.DictReader(fh))[-2:]

@@ -133,9 +133,10 @@ def estimate(files: list[str], updates: int, cores: int) -> None:
         config = TrainConfig(**options)
         k = len(sweep.seeds)
         for env_id in sweep.envs:
-            for agent in sweep.agents:
+            for entry in sweep.agents:
+                agent = sweep.agent_of(entry)
                 rates, per_update = {}, 0.0
-                model = train_options(sweep.train_of(agent), agent)[1]  # e.g. TarMAC's comm_rounds
+                model = train_options(sweep.train_of(entry), agent)[1]  # e.g. TarMAC's comm_rounds
                 for stack in (1, k):
                     case = Case(env_id, agent, stack, config, model_options=model)
                     try:
@@ -151,7 +152,7 @@ def estimate(files: list[str], updates: int, cores: int) -> None:
                 totals["solo"] += solo_h
                 totals["stack"] += stack_h
                 cells.append(stack_h)
-                print(f"{sweep.name:<24}{env_id:<24}{agent:<9}{k:>3}{steps:>11.3g}{rates[1]:>9.0f}{rates[k]:>9.0f}"
+                print(f"{sweep.name:<24}{env_id:<24}{entry:<9}{k:>3}{steps:>11.3g}{rates[1]:>9.0f}{rates[k]:>9.0f}"
                       f"{solo_h:>9.2f}{stack_h:>9.2f}", flush=True)
     # cells to the least loaded core, longest first: what a pool of `cores` workers does at best
     load = [0.0] * cores

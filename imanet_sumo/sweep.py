@@ -854,7 +854,7 @@ def sumo_workers(sweep: Sweep, run: RunSpec) -> tuple[int, int]:
         count = getattr(config, "worker_processes", None)
         return 0 if count is None else count(num_envs(config))
 
-    config = train_options(sweep.train_of(run.agent), run.agent)[0]
+    config = train_options(sweep.train_of(run.entry), run.agent)[0]
     training = workers(run.env_id, run.overrides, lambda c: num_envs_for(config, c.max_steps))
     defaults = {k: v.default for k, v in inspect.signature(evaluate).parameters.items()}
     options = {**defaults, **(sweep.evaluate or {})}
@@ -886,7 +886,7 @@ def plan_runs(
     return [
         RunPlan(
             run=run, run_dir=out / run.name, log_dir=out / "logs", epochs=sweep.epochs,
-            train=sweep.train_of(run.agent), evaluate=None if sweep.evaluate is None else dict(sweep.evaluate),
+            train=sweep.train_of(run.entry), evaluate=None if sweep.evaluate is None else dict(sweep.evaluate),
             eval_envs=sweep.eval_envs_of(run), eval_checkpoints=sweep.eval_checkpoints, threads=threads,
             train_workers=workers[0], eval_workers=workers[1], retry_failed=retry_failed, job=job,
         )
@@ -902,7 +902,7 @@ def write_index(sweep: Sweep, outcomes: Sequence[RunOutcome]) -> Path:
     rows = []
     for run in sweep.runs():
         run_dir = sweep.out / run.name
-        row = {"run": run.name, "env_id": run.env_id, "agent": run.agent, "seed": run.seed,
+        row = {"run": run.name, "env_id": run.env_id, "agent": run.entry, "seed": run.seed,
                "overrides": json.dumps(run.overrides, sort_keys=True),
                "status": by_name[run.name].status if run.name in by_name else "not-run",
                "epochs": progress_epochs(run_dir), "train_success": "", "train_steps": "", "train_reward": "",

@@ -20,6 +20,10 @@ A sweep file names what to cross and how to train::
     [train.imanet]     # optional, one per agent: model options for that agent's runs only,
     attention = "qk"   # over [train]'s (an option the other agents lack goes here)
 
+    [train.tarmac-2]   # a variant: a table with `agent` names a second setting of that
+    agent = "tarmac"   # agent, listed in `agents` by the table's name; its runs go to
+    comm_rounds = 2    # <env>/tarmac-2/seed-S, beside tarmac's own
+
     [evaluate]         # optional: evaluate each run after training
     episodes = 100     # imanet_sumo.evaluate.OPTIONS (evaluate's keywords), plus
     envs = ["grid-junction-easy"]   # the env ids to evaluate on (default: the run's), each
@@ -83,10 +87,12 @@ class RunSpec:
 
     Attributes:
         env_id: the env id it trains on.
-        agent: the agent name.
+        agent: the agent name (the model it trains).
         seed: the training seed.
         overrides: env parameters passed as ``--set KEY=VALUE``.
         name: its folder relative to the sweep's output folder.
+        variant: the sweep's name of the agent's variant it is a run of (its
+            ``[train.NAME]`` table with ``agent = ...``), "" for the agent itself.
     """
 
     env_id: str
@@ -94,6 +100,12 @@ class RunSpec:
     seed: int
     overrides: dict[str, Any]
     name: str
+    variant: str = ""
+
+    @property
+    def entry(self) -> str:
+        """Its name in the sweep's ``agents``: the variant's, else the agent's."""
+        return self.variant or self.agent
 
 
 @dataclass(frozen=True)
@@ -103,11 +115,13 @@ class Sweep:
     Attributes:
         name: the sweep's name (progress bar, messages).
         out: the output folder; each run is a folder below it.
-        agents, envs, seeds: the lists crossed.
+        agents, envs, seeds: the lists crossed; an entry of ``agents`` is an agent's
+            name or a variant's (see ``variants``).
         overrides: the env override sets crossed (``[{}]`` for none).
         train: the ``imanet-sumo train`` options of every run, ``epochs`` among them.
-        agent_train: agent -> the model options of that agent's runs only (its
-            ``[train.AGENT]`` table), over ``train``'s; see :meth:`train_of`.
+        agent_train: entry of ``agents`` -> the model options of its runs only (its
+            ``[train.NAME]`` table), over ``train``'s; see :meth:`train_of`.
+        variants: variant name -> the agent it trains (a table with ``agent = ...``).
         evaluate: the ``imanet-sumo evaluate`` options, or None for no evaluation.
         eval_envs: env ids to evaluate on; empty means each run's own env.
         eval_checkpoints: the checkpoints each is evaluated of, one evaluation each
@@ -132,10 +146,16 @@ class Sweep:
     order: str = "envs"
     stack_seeds: bool = True
     agent_train: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    variants: dict[str, str] = dataclasses.field(default_factory=dict)
 
-    def train_of(self, agent: str) -> dict[str, Any]:
-        """The ``[train]`` options of ``agent``'s runs: the shared ones and its own table."""
-        return {**self.train, **self.agent_train.get(agent, {})}
+    def train_of(self, entry: str) -> dict[str, Any]:
+        """The ``[train]`` options of the runs of ``entry`` (an agent or a variant of
+        ``agents``): the shared ones and its own table."""
+        return {**self.train, **self.agent_train.get(entry, {})}
+
+    def agent_of(self, entry: str) -> str:
+        """The agent an entry of ``agents`` trains: a variant's agent, else the entry itself."""
+        return self.variants.get(entry, entry)
 
     @property
     def epochs(self) -> int:
@@ -149,8 +169,9 @@ class Sweep:
             combos = [(e, o, a, s) for s, e, o, a in itertools.product(self.seeds, self.envs, self.overrides, self.agents)]
         else:
             combos = list(itertools.product(self.envs, self.overrides, self.agents, self.seeds))
-        return [RunSpec(env_id, agent, seed, dict(ov), run_name(env_id, agent, seed, ov))
-                for env_id, ov, agent, seed in combos]
+        return [RunSpec(env_id, self.agent_of(entry), seed, dict(ov), run_name(env_id, entry, seed, ov),
+                        entry if entry in self.variants else "")
+                for env_id, ov, entry, seed in combos]
 
     def eval_envs_of(self, run: RunSpec) -> tuple[str, ...]:
         """The env ids ``run`` is evaluated on (none if evaluation is off)."""
@@ -395,7 +416,17 @@ def _read_sweep(path: Path, quick: bool, out: str | os.PathLike | None) -> tuple
     out_dir = data.get("out") if out is None else os.fspath(out)
     if not isinstance(out_dir, str) or not out_dir:
         _fail(source, f"out = {out_dir!r}: must be a folder path")
-    agents = _str_list(source, data["agents"], "agents", known_agents())
+    raw_train = data["train"]
+    if not isinstance(raw_train, dict):
+        _fail(source, "train must be a table of `imanet-sumo train` options")
+    # options take dashes or underscores; a table's name (an agent's or a variant's, which
+    # names the runs' folder) stays as written
+    train = {k.replace("-", "_"): v for k, v in raw_train.items() if not isinstance(v, dict)}
+    agent_train = {key: {k.replace("-", "_"): v for k, v in table.items()}
+                   for key, table in raw_train.items() if isinstance(table, dict)}
+    variants = _variants(source, agent_train)
+    registered = known_agents()
+    agents = _str_list(source, data["agents"], "agents", None if registered is None else (*registered, *variants))
     envs = _str_list(source, data["envs"], "envs", ENV_IDS)
     seeds = _seeds(source, data["seeds"])
     order = data.get("order", "envs")
@@ -407,16 +438,10 @@ def _read_sweep(path: Path, quick: bool, out: str | os.PathLike | None) -> tuple
     sets = _override_sets(source, data.get("overrides", {}))
     _check_overrides(source, envs, sets)
 
-    train = data["train"]
-    if not isinstance(train, dict):
-        _fail(source, "train must be a table of `imanet-sumo train` options")
-    train = {k.replace("-", "_"): v for k, v in train.items()}
-    agent_train = {key: {k.replace("-", "_"): v for k, v in train.pop(key).items()}
-                   for key in [k for k, v in train.items() if isinstance(v, dict)]}
     for key in agent_train:
         if key not in agents and not (isinstance(file_agents, list) and key in file_agents):
             _fail(source, f"[train.{key}]: {key!r} is not an agent of this sweep (agents: {', '.join(agents)}); "
-                  "a table in [train] holds the model options of one agent's runs")
+                  "a table in [train] holds the model options of one agent's runs (with agent = ..., of a variant's)")
     epochs = train.get("epochs")
     if not isinstance(epochs, int) or isinstance(epochs, bool) or epochs < 1:
         _fail(source, f"train.epochs = {epochs!r}: required, an integer >= 1")
@@ -439,16 +464,39 @@ def _read_sweep(path: Path, quick: bool, out: str | os.PathLike | None) -> tuple
     p_arrive = train.get("curriculum_p_arrive")
     if isinstance(p_arrive, (int, float)) and not isinstance(p_arrive, bool) and 0 < p_arrive <= 1:
         _check_curriculum(source, envs, sets, p_arrive)  # the env first, then the ramp (as `train` does)
-    _check_train(source, train, agents, agent_train)
+    _check_train(source, train, agents, agent_train, variants)
     agent_train = {key: table for key, table in agent_train.items() if key in agents}  # checked, then kept if run
+    variants = {key: agent for key, agent in variants.items() if key in agents}
     if evaluate is not None:
         _check_evaluate(source, evaluate)
     _check_eval_shapes(source, envs, sets, eval_envs)
     return Sweep(
         name=name, out=Path(out_dir), agents=agents, envs=envs, seeds=seeds, overrides=sets,
         train=train, evaluate=evaluate, eval_envs=eval_envs, eval_checkpoints=eval_checkpoints, source=path,
-        order=order, stack_seeds=stack_seeds, agent_train=agent_train,
+        order=order, stack_seeds=stack_seeds, agent_train=agent_train, variants=variants,
     ), has_quick
+
+
+def _variants(source: str, agent_train: dict[str, dict[str, Any]]) -> dict[str, str]:
+    """The variants among the ``[train.NAME]`` tables (those with ``agent = ...``, which
+    this takes out of the table): name -> agent."""
+    registered = known_agents()
+    variants = {}
+    for name, table in agent_train.items():
+        if "agent" not in table:
+            continue
+        agent = table.pop("agent")
+        if not isinstance(agent, str) or (registered is not None and agent not in registered):
+            _fail(source, f"[train.{name}] agent = {agent!r}: must name an agent"
+                  + (f" ({', '.join(registered)})" if registered is not None else ""))
+        if registered is not None and name in registered:
+            _fail(source, f"[train.{name}] agent = {agent!r}: a table named after an agent holds that agent's "
+                  "options; give a variant a name of its own (e.g. [train.tarmac-2])")
+        if not name or any(not (c.isalnum() or c in "-_.") for c in name) or name.startswith("."):
+            _fail(source, f"[train.{name}]: a variant's name names its runs' folder; use letters, digits, "
+                  "'-', '_' and '.'")
+        variants[name] = agent
+    return variants
 
 
 # ------------------------------------------------- [train] and [evaluate] options
@@ -514,15 +562,17 @@ def agent_model_options(train: dict[str, Any], agent: str) -> dict[str, Any]:
     return options
 
 
-def _check_train(source: str, train: dict[str, Any], agents: Sequence[str],
-                 agent_train: dict[str, dict[str, Any]]) -> None:
-    """[train] and its agent tables through the trainer's own types: TrainConfig (fields and
-    ranges), each agent's model options (the model's own checks, no weights built) and the logger."""
+def _check_train(source: str, train: dict[str, Any], entries: Sequence[str],
+                 agent_train: dict[str, dict[str, Any]], variants: dict[str, str]) -> None:
+    """[train] and its agent and variant tables through the trainer's own types: TrainConfig
+    (fields and ranges), each agent's model options (the model's own checks, no weights
+    built) and the logger. ``entries`` are those of ``agents`` (agents and variants)."""
     from imanet_sumo.agents import check_model_options
     from imanet_sumo.tensorboard_log import LOGGERS
     from imanet_sumo.train import TrainConfig
 
     config_fields = typing.get_type_hints(TrainConfig)
+    agents = [variants.get(entry, entry) for entry in entries]
     model_fields: dict[str, Any] = {}
     for agent in agents:
         model_fields.update({k: kind for k, (kind, _) in _model_fields(agent).items()})
@@ -541,19 +591,20 @@ def _check_train(source: str, train: dict[str, Any], agents: Sequence[str],
         TrainConfig(**{k: v for k, v in train.items() if k in config_fields})
     except (TypeError, ValueError) as err:
         _fail(source, f"[train] {err}")
-    for agent, table in agent_train.items():
+    for entry, table in agent_train.items():
+        agent = variants.get(entry, entry)
         own = _model_fields(agent)
         for key, value in table.items():
             if key not in own:
-                _fail(source, f"[train.{agent}] {key}: not a model option of {agent} (it takes: {', '.join(own)}); "
+                _fail(source, f"[train.{entry}] {key}: not a model option of {agent} (it takes: {', '.join(own)}); "
                       "options of the whole training go in [train]")
-            _check_type(source, f"train.{agent}", key, value, own[key][0])
-        if agent not in agents:  # left out by [quick]: its own values still get the model's checks
+            _check_type(source, f"train.{entry}", key, value, own[key][0])
+        if entry not in entries:  # left out by [quick]: its own values still get the model's checks
             try:
                 check_model_options(agent, **table)
             except (TypeError, ValueError) as err:
-                _fail(source, f"[train.{agent}] {err}")
-    for agent in agents:
+                _fail(source, f"[train.{entry}] {err}")
+    for entry, agent in zip(entries, agents):
         try:
             options = agent_model_options(train, agent)
         except ValueError as err:
@@ -562,11 +613,11 @@ def _check_train(source: str, train: dict[str, Any], agents: Sequence[str],
             check_model_options(agent, **options)
         except (TypeError, ValueError) as err:
             _fail(source, f"[train] {agent}: {err}")
-        if agent in agent_train:
+        if entry in agent_train:
             try:
-                check_model_options(agent, **{**options, **agent_train[agent]})
+                check_model_options(agent, **{**options, **agent_train[entry]})
             except (TypeError, ValueError) as err:
-                _fail(source, f"[train.{agent}] {err}")
+                _fail(source, f"[train.{entry}] {err}")
 
 
 def _check_evaluate(source: str, evaluate: dict[str, Any]) -> None:

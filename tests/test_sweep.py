@@ -477,6 +477,58 @@ def test_an_agent_table_sets_model_options_for_that_agents_runs_only(tmp_path):
     assert quick.agent_train == {"imanet": {"scale_scores": True, "hidden_size": 24, "attention": "qk"}}
 
 
+VARIANTS = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["tarmac", "tarmac-2"]').replace(
+    f"epochs = {EPOCHS}", "epochs = 1").replace("episodes = 6", "episodes = 6\n[train.tarmac-2]\nagent = 'tarmac'\ncomm-rounds = 2\n")
+
+
+def test_a_variant_table_trains_a_second_setting_of_one_agent_beside_it(tmp_path, capsys):
+    from analysis.runs import load_runs
+    from imanet_sumo.cli import main
+
+    spec = sf.load_sweep(write_sweep(tmp_path, VARIANTS))
+    assert spec.agents == ("tarmac", "tarmac-2") and spec.variants == {"tarmac-2": "tarmac"}
+    assert spec.agent_train == {"tarmac-2": {"comm_rounds": 2}}  # `agent` is the variant's, not a model option
+    runs_ = {r.name: r for r in spec.runs()}
+    variant = runs_["predator-prey-small/tarmac-2/seed-0"]
+    assert (variant.agent, variant.variant, variant.entry) == ("tarmac", "tarmac-2", "tarmac-2")
+    assert runs_["predator-prey-small/tarmac/seed-0"].entry == "tarmac"
+    assert sf.train_options(spec.train_of("tarmac-2"), "tarmac")[1]["comm_rounds"] == 2
+    assert "comm_rounds" not in spec.train_of("tarmac")
+    assert main(["sweep", str(spec.source), "--dry-run"]) == 0
+    assert "  train.tarmac-2 (a variant of tarmac): comm_rounds=2\n" in capsys.readouterr().out
+
+    result = sw.run_sweep(spec, workers=2, progress=False)
+    assert result.counts == {"done": 4}, result.summary()
+    for name, rounds in (("tarmac", 1), ("tarmac-2", 2)):
+        config = json.loads((spec.out / f"predator-prey-small/{name}/seed-1/config.json").read_text())
+        assert (config["agent"], config["model"]["comm_rounds"]) == ("tarmac", rounds)
+    labels = load_runs(spec.out).groupby("run_name")["setting"].unique().map(sorted).to_dict()
+    assert labels == {"seed-0": ["comm_rounds=1", "comm_rounds=2"], "seed-1": ["comm_rounds=1", "comm_rounds=2"]}
+    with open(spec.out / "runs.csv", newline="") as fh:
+        assert {r["agent"] for r in csv.DictReader(fh)} == {"tarmac", "tarmac-2"}
+    assert sw.run_sweep(spec, workers=1, progress=False).counts == {"skipped": 4}
+    # the variant's folder is refused to the agent itself (another model), and the other way round
+    swapped = sf.load_sweep(write_sweep(tmp_path, VARIANTS.replace("comm-rounds = 2", "comm-rounds = 1"), "swapped.toml"),
+                            out=spec.out)
+    with pytest.raises(ValueError, match="trained with comm_rounds=2, the sweep file now says 1"):
+        sw.check_run_folder(spec.out / variant.name, variant, swapped.train_of("tarmac-2"))
+
+
+@pytest.mark.parametrize("table, message", [
+    ("[train.tarmac]\nagent = 'tarmac'", "a table named after an agent holds that agent's options"),
+    ("[train.tarmac-2]\nagent = 'bigbrain'", "[train.tarmac-2] agent = 'bigbrain': must name an agent (nc,"),
+    ('[train."a/b"]\nagent = \'tarmac\'', "a variant's name names its runs' folder"),
+    ("[train.tarmac-2]\nagent = 'tarmac'\ncomm_rounds = 0", "[train.tarmac-2] comm_rounds=0"),
+    ("[train.tarmac-2]\nagent = 'tarmac'\nattention = 'qk'", "[train.tarmac-2] attention: not a model option of tarmac"),
+    ("[train.tarmac-3]\nagent = 'tarmac'", "'tarmac-3' is not an agent of this sweep"),
+])
+def test_a_bad_variant_table_is_refused_when_the_file_loads(tmp_path, table, message):
+    agents = '["tarmac", "tarmac-2"]' if "[train.tarmac-2]" in table else '["tarmac"]'
+    text = TINY.replace('agents = ["nc", "imanet"]', f"agents = {agents}")
+    with pytest.raises(ValueError, match=re.escape(message)):
+        sf.load_sweep(write_sweep(tmp_path, text.replace("episodes = 6", f"episodes = 6\n{table}\n")))
+
+
 def test_out_may_come_from_the_command_line_and_quick_is_checked_with_it(tmp_path):
     text = TINY.replace('out = "OUT"', "", 1) + "\n[quick]\ntrain = { epochs = 1 }\n"
     spec = sf.load_sweep(write_sweep(tmp_path, text), out=tmp_path / "given")

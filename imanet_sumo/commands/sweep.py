@@ -81,8 +81,9 @@ def _dry_run(spec, args) -> int:
     if spec.stack_seeds:
         print("  the seeds of each env x overrides x agent cell train in one process, stacked")
     print(f"  train: {_settings(spec.train)}")
-    for agent, table in spec.agent_train.items():
-        print(f"  train.{agent}: {_settings(table)}")
+    for entry, table in spec.agent_train.items():
+        variant = f" (a variant of {spec.variants[entry]})" if entry in spec.variants else ""
+        print(f"  train.{entry}{variant}: {_settings(table)}")
     if spec.evaluate is not None:
         where = ", ".join(spec.eval_envs) or "each run's own env"
         which = ", ".join(spec.eval_checkpoints) or spec.evaluate.get("checkpoint", "best")
@@ -90,7 +91,7 @@ def _dry_run(spec, args) -> int:
     for run in runs:
         run_dir = spec.out / run.name
         try:  # what the sweep would refuse before it resumes or skips the folder
-            sw.check_run_folder(run_dir, run, spec.train_of(run.agent))
+            sw.check_run_folder(run_dir, run, spec.train_of(run.entry))
         except ValueError as err:
             print(f"  {'refused':8s} {run.name}: {err}")
             continue
