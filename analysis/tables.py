@@ -11,8 +11,9 @@ caption counts them). An agent whose runs differ in their settings gets one row
 per setting, labelled e.g. "CommNet (reward_mode=team)", so that different
 experiments are never averaged into one cell. Success rates are shown
 in percent, as in the paper. Each caption says which basis gave the cells and how
-many seeds and epochs they rest on; a cell with no runs shows "—". The later
-baselines (IC3Net, TarMAC) get rows below the paper's agents where they have runs.
+many seeds and epochs they rest on; a cell with no runs shows "—". Agents the
+paper's table lacks (IC3Net, TarMAC; CommNet in Table 1) get rows below its agents
+where they have runs.
 """
 
 from __future__ import annotations
@@ -244,7 +245,8 @@ class PaperTable:
         return cols
 
     def rows(self) -> list[tuple[str, str]]:
-        """``(agent, setting)`` of each row, in order (agents as in the spec, settings sorted)."""
+        """``(agent, setting)`` of each row, in order (the spec's agents, then the others with runs;
+        settings sorted)."""
         return list(self.cells[["agent", "setting"]].drop_duplicates().itertuples(index=False, name=None))
 
     def _cell(self, agent: str, setting: str, column: tuple[str, str, str]) -> str:
@@ -373,7 +375,7 @@ def paper_table(final: pd.DataFrame, key: str, k: int = 10, ddof: int = 1) -> Pa
     used = mine[mine["overrides"] == "{}"]
 
     agent_of = used["agent"].str.lower()
-    # The paper's agents always have a row; a later baseline (IC3Net, TarMAC) only where it has runs.
+    # The paper's agents always have a row; any other agent (IC3Net, TarMAC; CommNet in Table 1) where it has runs.
     agents = [a for a in known if a in spec.agents or (agent_of == a).any()]
     # One row per setting an agent was run with (never averaged across); "" when it has no runs.
     table_rows = [(agent, setting) for agent in agents

@@ -1,8 +1,9 @@
 """Running a sweep: many training runs (agents x envs x seeds x overrides) from one
 TOML file, whose format and checks are :mod:`imanet_sumo.sweep_file`.
 
-Each run has its own folder ``OUT/<env>[+<overrides>]/<agent>/seed-<s>``. The seeds
-of one cell (env, override set, agent) train in one process, stacked into one model
+Each run has its own folder ``OUT/<env>[+<overrides>]/<agent>/seed-<s>`` (a variant's
+name in place of the agent's for a variant's runs). The seeds
+of one cell (env, override set, agent or variant) train in one process, stacked into one model
 (:func:`imanet_sumo.train.train_runs`, ``stack_seeds = true``, the default): each
 run is exactly the run its seed gives alone, in less CPU time
 (benchmarks/train_throughput.py); a seed whose numbers or checkpoint fail fails
@@ -247,7 +248,7 @@ class RunPlan:
         run_dir: its absolute folder.
         log_dir: where its processes' stdout/stderr go.
         epochs: epochs it must reach.
-        train: the run's ``[train]`` options, its agent's table included
+        train: the run's ``[train]`` options, its agent's (or variant's) table included
             (:meth:`Sweep.train_of`; also checked against a folder's saved config
             before it is resumed or skipped).
         evaluate: :func:`imanet_sumo.evaluate.evaluate` keywords, None for no evaluation.
@@ -621,7 +622,7 @@ def _evaluate(plan: RunPlan, stop, start: float, action: str) -> RunOutcome:
 
 
 def group_plans(plans: Sequence[RunPlan], stack: bool, workers: int = 1) -> list[list[RunPlan]]:
-    """The plans of each cell (env, override set, agent) together, in order of first appearance;
+    """The plans of each cell (env, override set, agent or variant) together, in order of first appearance;
     one plan per group when ``stack`` is off.
 
     With fewer cells than ``workers``, the largest groups are halved (seeds in
@@ -902,7 +903,7 @@ def write_index(sweep: Sweep, outcomes: Sequence[RunOutcome]) -> Path:
     rows = []
     for run in sweep.runs():
         run_dir = sweep.out / run.name
-        row = {"run": run.name, "env_id": run.env_id, "agent": run.entry, "seed": run.seed,
+        row = {"run": run.name, "env_id": run.env_id, "agent": run.agent, "variant": run.variant, "seed": run.seed,
                "overrides": json.dumps(run.overrides, sort_keys=True),
                "status": by_name[run.name].status if run.name in by_name else "not-run",
                "epochs": progress_epochs(run_dir), "train_success": "", "train_steps": "", "train_reward": "",

@@ -22,7 +22,8 @@ A sweep file names what to cross and how to train::
 
     [train.tarmac-2]   # a variant: a table with `agent` names a second setting of that
     agent = "tarmac"   # agent, listed in `agents` by the table's name; its runs go to
-    comm_rounds = 2    # <env>/tarmac-2/seed-S, beside tarmac's own
+    comm_rounds = 2    # <env>/tarmac-2/seed-S, beside tarmac's own. It builds on [train]
+                       # only, not on [train.tarmac]
 
     [evaluate]         # optional: evaluate each run after training
     episodes = 100     # imanet_sumo.evaluate.OPTIONS (evaluate's keywords), plus
@@ -33,8 +34,8 @@ A sweep file names what to cross and how to train::
 
     [quick]            # what --quick changes, for a smoke run
     seeds = [0]
-    train = { epochs = 2 }   # an agent's table here (imanet = { ... }) adds to the file's;
-                             # an agent table's value wins over [train]'s for that agent
+    train = { epochs = 2 }   # an agent's or variant's table here (imanet = { ... }) adds to
+                             # the file's; its value wins over [train]'s for that agent
 
 Runs start in the order env x override set x agent x seed (``order = "envs"``),
 or seed x env x override set x agent (``order = "seeds"``): then a sweep stopped
@@ -180,9 +181,10 @@ class Sweep:
         return self.eval_envs or (run.env_id,)
 
 
-def run_name(env_id: str, agent: str, seed: int, overrides: dict[str, Any]) -> str:
-    """The folder of a run relative to the sweep's output: ``env[+tag]/agent/seed-S``."""
-    return f"{env_id}{runs.override_tag(overrides)}/{runs.agent_seed_folder(agent, seed)}"
+def run_name(env_id: str, entry: str, seed: int, overrides: dict[str, Any]) -> str:
+    """The folder of a run relative to the sweep's output: ``env[+tag]/entry/seed-S``, where
+    ``entry`` is the agent's name or a variant's."""
+    return f"{env_id}{runs.override_tag(overrides)}/{runs.agent_seed_folder(entry, seed)}"
 
 
 def known_agents() -> tuple[str, ...] | None:
@@ -341,6 +343,7 @@ def load_sweep(
     The file is checked as it is and, when it has a ``[quick]`` table, with that
     table applied too, whichever is asked for: a typo in ``[quick]`` fails now,
     not at the first smoke run, and an error says which of the two it was found in.
+    So ``--quick`` needs the file to be valid as it is as well (but its ``out``).
 
     Args:
         path: the TOML file.
@@ -353,7 +356,8 @@ def load_sweep(
         ValueError: naming the bad key or value and what is allowed.
         FileNotFoundError: if the file does not exist.
     """
-    full, has_quick = _read_sweep(Path(path), False, out)
+    # under --quick the file as it is is only checked: its own output folder may be left to [quick]
+    full, has_quick = _read_sweep(Path(path), False, out if out is not None or not quick else os.devnull)
     if not has_quick:
         if quick:
             _fail(str(path), "--quick needs a [quick] table in the sweep file")
@@ -394,6 +398,9 @@ def _read_sweep(path: Path, quick: bool, out: str | os.PathLike | None) -> tuple
         merged["train"] = {**data["train"], **extra.get("train", {})}
         for key, table in extra.get("train", {}).items():  # [quick]'s agent table adds to the file's
             if isinstance(table, dict) and isinstance(data["train"].get(key), dict):
+                if table.get("agent", data["train"][key].get("agent")) != data["train"][key].get("agent"):
+                    _fail(source, f"[quick] train.{key}.agent = {table['agent']!r}: a smoke run trains the "
+                          f"agent the file's [train.{key}] names")
                 merged["train"][key] = {**data["train"][key], **table}
         if "evaluate" in extra:
             base = dict(data.get("evaluate", {}))
@@ -489,12 +496,14 @@ def _variants(source: str, agent_train: dict[str, dict[str, Any]]) -> dict[str, 
         if not isinstance(agent, str) or (registered is not None and agent not in registered):
             _fail(source, f"[train.{name}] agent = {agent!r}: must name an agent"
                   + (f" ({', '.join(registered)})" if registered is not None else ""))
-        if registered is not None and name in registered:
+        if registered is not None and name.lower() in (a.lower() for a in registered):
             _fail(source, f"[train.{name}] agent = {agent!r}: a table named after an agent holds that agent's "
                   "options; give a variant a name of its own (e.g. [train.tarmac-2])")
         if not name or any(not (c.isalnum() or c in "-_.") for c in name) or name.startswith("."):
             _fail(source, f"[train.{name}]: a variant's name names its runs' folder; use letters, digits, "
                   "'-', '_' and '.'")
+        if name.lower() in (v.lower() for v in variants):  # one folder on a case-blind file system
+            _fail(source, f"[train.{name}]: another variant's name differs from it only in case")
         variants[name] = agent
     return variants
 

@@ -505,7 +505,7 @@ def test_a_variant_table_trains_a_second_setting_of_one_agent_beside_it(tmp_path
     labels = load_runs(spec.out).groupby("run_name")["setting"].unique().map(sorted).to_dict()
     assert labels == {"seed-0": ["comm_rounds=1", "comm_rounds=2"], "seed-1": ["comm_rounds=1", "comm_rounds=2"]}
     with open(spec.out / "runs.csv", newline="") as fh:
-        assert {r["agent"] for r in csv.DictReader(fh)} == {"tarmac", "tarmac-2"}
+        assert {(r["agent"], r["variant"]) for r in csv.DictReader(fh)} == {("tarmac", ""), ("tarmac", "tarmac-2")}
     assert sw.run_sweep(spec, workers=1, progress=False).counts == {"skipped": 4}
     # the variant's folder is refused to the agent itself (another model), and the other way round
     swapped = sf.load_sweep(write_sweep(tmp_path, VARIANTS.replace("comm-rounds = 2", "comm-rounds = 1"), "swapped.toml"),
@@ -521,6 +521,10 @@ def test_a_variant_table_trains_a_second_setting_of_one_agent_beside_it(tmp_path
     ("[train.tarmac-2]\nagent = 'tarmac'\ncomm_rounds = 0", "[train.tarmac-2] comm_rounds=0"),
     ("[train.tarmac-2]\nagent = 'tarmac'\nattention = 'qk'", "[train.tarmac-2] attention: not a model option of tarmac"),
     ("[train.tarmac-3]\nagent = 'tarmac'", "'tarmac-3' is not an agent of this sweep"),
+    ("[train.TarMAC]\nagent = 'tarmac'", "a table named after an agent holds that agent's options"),
+    ("[train.tarmac-2]\nagent = 'tarmac'\n[train.TARMAC-2]\nagent = 'tarmac'", "differs from it only in case"),
+    ("[train.tarmac-2]\nagent = 'tarmac'\n[quick]\ntrain = { tarmac-2 = { agent = 'imanet' } }",
+     "[quick] train.tarmac-2.agent = 'imanet': a smoke run trains the agent the file's [train.tarmac-2] names"),
 ])
 def test_a_bad_variant_table_is_refused_when_the_file_loads(tmp_path, table, message):
     agents = '["tarmac", "tarmac-2"]' if "[train.tarmac-2]" in table else '["tarmac"]'
@@ -530,6 +534,8 @@ def test_a_bad_variant_table_is_refused_when_the_file_loads(tmp_path, table, mes
 
 
 def test_out_may_come_from_the_command_line_and_quick_is_checked_with_it(tmp_path):
+    only_quick = TINY.replace('out = "OUT"', "", 1) + "\n[quick]\nout = 'Q'\n"  # out for the smoke run only
+    assert sf.load_sweep(write_sweep(tmp_path, only_quick, "only_quick.toml"), quick=True).out == Path("Q")
     text = TINY.replace('out = "OUT"', "", 1) + "\n[quick]\ntrain = { epochs = 1 }\n"
     spec = sf.load_sweep(write_sweep(tmp_path, text), out=tmp_path / "given")
     assert spec.out == tmp_path / "given"
