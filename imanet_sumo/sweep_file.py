@@ -398,7 +398,7 @@ def _read_sweep(path: Path, quick: bool, out: str | os.PathLike | None) -> tuple
         merged["train"] = {**data["train"], **extra.get("train", {})}
         for key, table in extra.get("train", {}).items():  # [quick]'s agent table adds to the file's
             if isinstance(table, dict) and isinstance(data["train"].get(key), dict):
-                if table.get("agent", data["train"][key].get("agent")) != data["train"][key].get("agent"):
+                if "agent" in table and table["agent"] != data["train"][key].get("agent"):
                     _fail(source, f"[quick] train.{key}.agent = {table['agent']!r}: a smoke run trains the "
                           f"agent the file's [train.{key}] names")
                 merged["train"][key] = {**data["train"][key], **table}
@@ -431,8 +431,8 @@ def _read_sweep(path: Path, quick: bool, out: str | os.PathLike | None) -> tuple
     train = {k.replace("-", "_"): v for k, v in raw_train.items() if not isinstance(v, dict)}
     agent_train = {key: {k.replace("-", "_"): v for k, v in table.items()}
                    for key, table in raw_train.items() if isinstance(table, dict)}
-    variants = _variants(source, agent_train)
     registered = known_agents()
+    variants = _variants(source, agent_train, registered)
     agents = _str_list(source, data["agents"], "agents", None if registered is None else (*registered, *variants))
     envs = _str_list(source, data["envs"], "envs", ENV_IDS)
     seeds = _seeds(source, data["seeds"])
@@ -484,10 +484,10 @@ def _read_sweep(path: Path, quick: bool, out: str | os.PathLike | None) -> tuple
     ), has_quick
 
 
-def _variants(source: str, agent_train: dict[str, dict[str, Any]]) -> dict[str, str]:
+def _variants(source: str, agent_train: dict[str, dict[str, Any]],
+              registered: tuple[str, ...] | None) -> dict[str, str]:
     """The variants among the ``[train.NAME]`` tables (those with ``agent = ...``, which
-    this takes out of the table): name -> agent."""
-    registered = known_agents()
+    this takes out of the table): name -> agent. ``registered``: :func:`known_agents`."""
     variants = {}
     for name, table in agent_train.items():
         if "agent" not in table:
