@@ -24,7 +24,9 @@ Two backends run the same :func:`execute_group`: a local pool (``concurrent.futu
 threads, each waiting on its group's processes) and Ray (one task per group), so
 both give the same results for the same sweep. A cell's seeds are
 split into several groups when there are fewer cells than workers, so that every
-worker has a share (stacking gives the same runs whatever the grouping). With
+worker has a share (stacking gives the same runs whatever the grouping); on a rerun
+only the runs with work left count, so the unfinished seeds of a cell are split
+again, not left in one group beside finished ones. With
 stacking, ``order`` orders the cells; all seeds of a cell finish together.
 
 The output folder holds the run folders (a failed one also ``failed.json``:
@@ -643,6 +645,24 @@ def group_plans(plans: Sequence[RunPlan], stack: bool, workers: int = 1) -> list
     return groups
 
 
+def work_groups(plans: Sequence[RunPlan], stack: bool, workers: int = 1) -> list[list[RunPlan]]:
+    """:func:`group_plans` for a sweep run: the finished runs (skipped in a moment) in groups
+    of their own, first, and only the runs with work left split to fill the ``workers``,
+    so that a rerun whose cell has some seeds done shares the others out."""
+    pending = [plan for plan in plans if _has_work(plan)]
+    finished = [plan for plan in plans if plan not in pending]
+    return group_plans(finished, stack) + group_plans(pending, stack, workers)
+
+
+def _has_work(plan: RunPlan) -> bool:
+    """Whether running ``plan`` trains or evaluates (not a finished run, nor a failed one it skips)."""
+    try:
+        state = run_state(plan.run_dir, plan.epochs, plan.eval_envs, plan.evaluate, plan.eval_checkpoints)
+    except (ValueError, OSError, RuntimeError):
+        return True  # execute_group reports it
+    return not (state == "done" or state == "failed" and not plan.retry_failed)
+
+
 def group_cpus(group: Sequence[RunPlan]) -> int:
     """The cores a group uses at most: its threads, plus the SUMO worker processes of its
     training (one process and batch core for all its seeds, so they add up) or of one
@@ -676,7 +696,7 @@ Callback = Callable[[RunOutcome], None]
 
 def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callback, stop: threading.Event,
               cores: int | None = None) -> None:
-    """Run the groups of :func:`group_plans` on a local pool of ``workers`` slots.
+    """Run the groups of :func:`work_groups` on a local pool of ``workers`` slots.
 
     Each slot is a thread that starts its group's processes (spawned Python calls)
     and waits on them, so a stop (``stop`` set, e.g. by a signal) reaches every
@@ -743,7 +763,7 @@ def run_ray(
     stop: threading.Event,
     address: str | None = None,
 ) -> None:
-    """Run the groups of :func:`group_plans` as Ray tasks, each declaring the cores it uses
+    """Run the groups of :func:`work_groups` as Ray tasks, each declaring the cores it uses
     (:func:`group_cpus`, at most the largest node's).
 
     Without ``address`` a local Ray instance with ``workers * threads`` CPUs is
@@ -978,7 +998,7 @@ def run_sweep(
         bar.set_postfix(done=counts.get("done", 0), skipped=counts.get("skipped", 0),
                         failed=counts.get("failed", 0) + counts.get("skipped-failed", 0))
 
-    groups = group_plans(plans, sweep.stack_seeds, pool)
+    groups = work_groups(plans, sweep.stack_seeds, pool)
     try:
         if backend == "local":
             run_local(groups, min(pool, max(1, len(groups))), on_done, stop, cores=pool * threads)

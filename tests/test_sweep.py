@@ -184,6 +184,21 @@ def test_groups_are_cells_split_to_fill_the_workers(tmp_path):
         sf.load_sweep(write_sweep(tmp_path, TINY.replace("batch_size = 40", 'batch_size = 40\nseeds = "5-6"'), "b.toml"))
 
 
+def test_a_rerun_splits_only_the_unfinished_seeds_of_a_cell(tmp_path):
+    done = sf.load_sweep(write_sweep(tmp_path, TINY.replace('["nc", "imanet"]', '["nc"]').replace("[0, 1]", "[3, 4]")))
+    assert sw.run_sweep(done, workers=1, progress=False).counts == {"done": 2}
+    spec = sf.load_sweep(write_sweep(tmp_path, TINY.replace('["nc", "imanet"]', '["nc"]').replace(
+        "[0, 1]", "[0, 1, 2, 3, 4]"), "all.toml"))
+    plans = sw.plan_runs(spec, threads=1)
+    seeds = [[p.run.seed for p in g] for g in sw.work_groups(plans, True, 2)]
+    assert seeds == [[3, 4], [0, 1], [2]]  # not [0, 1, 2] on one worker beside the finished [3, 4]
+    assert [[p.run.seed for p in g] for g in sw.group_plans(plans, True, 2)] == [[0, 1, 2], [3, 4]]
+    (spec.out / "predator-prey-small/nc/seed-4/failed.json").write_text("{}")
+    assert [[p.run.seed for p in g] for g in sw.work_groups(plans, True, 2)] == [[3, 4], [0, 1], [2]]
+    retry = sw.plan_runs(spec, threads=1, retry_failed=True)
+    assert [[p.run.seed for p in g] for g in sw.work_groups(retry, True, 2)] == [[3], [0, 1], [2, 4]]
+
+
 def test_stack_seeds_must_be_a_bool(tmp_path):
     with pytest.raises(ValueError, match="stack_seeds = 'yes'"):
         sf.load_sweep(write_sweep(tmp_path, TINY.replace("seeds = [0, 1]", 'seeds = [0, 1]\nstack_seeds = "yes"')))
