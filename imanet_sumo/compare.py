@@ -17,7 +17,10 @@ those files back and builds:
 - ``matrix``: train env x eval env success rate, one row per agent and train env
   (the full 3 x 3 matrix when runs trained on each version are given);
 - ``over_seeds``: the side-by-side columns as mean and std over the seeds of
-  each agent, train env and ``obs_speed`` (std with ddof 1; one seed: NaN).
+  each agent, setting, train env and ``obs_speed`` (std with ddof 1; one seed:
+  NaN). A run's setting is what varies among its agent's runs compared
+  (``comm_rounds=2`` for a TarMAC variant, as in :mod:`analysis.runs`), and
+  is part of its name in every table.
 
 :func:`disagreements` (``compare --trace EPISODES``) replays SUMO episodes one at
 a time and records, for every pair on which SUMO and the grid rule disagree,
@@ -80,8 +83,18 @@ def _runs_on(config: dict[str, Any], env_id: str) -> bool:
     return not (config.get("overrides", {}).get("obs_speed") and env_spec(env_id).family not in SUMO_FAMILIES)
 
 
-def _label(config: dict[str, Any]) -> str:
-    return f"{config['agent']}@{config['env_id']}/seed-{config['seed']}"
+def _label(config: dict[str, Any], setting: str) -> str:
+    agent = f"{config['agent']} ({setting})" if setting else config["agent"]
+    return f"{agent}@{config['env_id']}/seed-{config['seed']}"
+
+
+def _settings(run_dirs: list[Path]) -> dict[Path, str]:
+    """Each run's ``setting`` among the runs compared (:func:`analysis.runs.setting_labels`): the
+    model and trainer options that vary among one agent's runs, such as a TarMAC variant's
+    ``comm_rounds=2``, so that runs of two settings are never averaged as one agent."""
+    from analysis.runs import read_config, setting_labels
+
+    return dict(zip(run_dirs, setting_labels([read_config(d) for d in run_dirs])))
 
 
 def _pairs(frame: pd.DataFrame) -> set[tuple[int, int, int, int]]:
@@ -267,6 +280,7 @@ def compare(
     if not run_dirs:
         raise ValueError("no run folder given")
     configs = {run_dir: _check_run(run_dir) for run_dir in map(Path, run_dirs)}
+    settings = _settings(list(configs))
     targets = {(run_dir, env_id): evaluation_target(run_dir, env_id, checkpoint, greedy)
                for run_dir, config in configs.items() for env_id in env_ids if _runs_on(config, env_id)}
     # what each evaluation there kept beside its episodes is written again: (greedy replay, attention)
@@ -280,7 +294,8 @@ def compare(
             raise EvaluationKept("; ".join(filter(None, lost)))
     side, agree, written = [], [], set()
     for run_dir, config in configs.items():
-        row: dict[str, Any] = {"run": _label(config), "agent": config["agent"], "train_env": config["env_id"],
+        row: dict[str, Any] = {"run": _label(config, settings[run_dir]), "agent": config["agent"],
+                               "setting": settings[run_dir], "train_env": config["env_id"],
                                "obs_speed": bool(config.get("overrides", {}).get("obs_speed", False)),
                                "seed": config["seed"]}
         for env_id in env_ids:
@@ -329,8 +344,8 @@ def _check_run(run_dir: Path) -> dict[str, Any]:
 
 def over_seeds(side_by_side: pd.DataFrame) -> pd.DataFrame:
     """Mean and std (ddof 1) over seeds of every (env, metric) column of ``side_by_side``,
-    per agent, train env and obs_speed; columns ``(env, metric, "mean" | "std")`` and ``seeds``."""
-    keys = ["agent", "train_env", "obs_speed"]
+    per agent, setting, train env and obs_speed; columns ``(env, metric, "mean" | "std")`` and ``seeds``."""
+    keys = ["agent", "setting", "train_env", "obs_speed"]
     values = [c for c in side_by_side.columns if isinstance(c, tuple)]
     groups = side_by_side.groupby(keys, sort=True)
     out = pd.concat({"mean": groups[values].mean(), "std": groups[values].std(ddof=1)}, axis=1)

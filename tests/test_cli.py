@@ -287,18 +287,41 @@ def test_compare_plays_the_runs_own_task_on_every_version(tmp_path, capsys):
     assert not _runs_on(speeds, "grid-junction-easy") and _runs_on(speeds, "sumo-junction-easy")
 
 
-def test_compare_over_seeds_keeps_agents_and_obs_speed_apart():
+def test_compare_over_seeds_keeps_agents_settings_and_obs_speed_apart():
     from imanet_sumo.compare import over_seeds
 
-    rows = [("nc", False, 1.0), ("nc", False, 0.5), ("nc", True, 0.2), ("imanet", False, 0.8)]
-    side = pd.DataFrame([{"run": f"r{i}", "agent": a, "train_env": "sumo-kinematic-easy", "obs_speed": o, "seed": i,
+    rows = [("nc", "", False, 1.0), ("nc", "", False, 0.5), ("nc", "", True, 0.2), ("imanet", "", False, 0.8),
+            ("tarmac", "comm_rounds=1", False, 0.4), ("tarmac", "comm_rounds=2", False, 0.6)]
+    side = pd.DataFrame([{"run": f"r{i}", "agent": a, "setting": s, "train_env": "sumo-kinematic-easy",
+                          "obs_speed": o, "seed": i,
                           ("grid-junction-easy", "success"): v, ("sumo-kinematic-easy", "success"): v / 2}
-                         for i, (a, o, v) in enumerate(rows)]).set_index("run")
+                         for i, (a, s, o, v) in enumerate(rows)]).set_index("run")
     table = over_seeds(side)
-    nc = table.loc[("nc", "sumo-kinematic-easy", False)]
+    nc = table.loc[("nc", "", "sumo-kinematic-easy", False)]
     assert nc[("grid-junction-easy", "success", "mean")] == pytest.approx(0.75)
     assert nc[("sumo-kinematic-easy", "success", "std")] == pytest.approx(0.1767767, abs=1e-6)  # ddof 1
-    assert nc[("seeds", "", "")] == 2 and table.loc[("nc", "sumo-kinematic-easy", True), ("seeds", "", "")] == 1
+    assert nc[("seeds", "", "")] == 2 and table.loc[("nc", "", "sumo-kinematic-easy", True), ("seeds", "", "")] == 1
+    two = table.loc[("tarmac", "comm_rounds=2", "sumo-kinematic-easy", False)]
+    assert two[("grid-junction-easy", "success", "mean")] == pytest.approx(0.6) and two[("seeds", "", "")] == 1
+
+
+def test_compare_names_runs_by_their_setting(tmp_path):
+    from imanet_sumo.compare import _label, _settings
+
+    folders = []
+    for name, rounds in (("tarmac", 1), ("tarmac-2", 2)):
+        run = tmp_path / name / "seed-0"
+        run.mkdir(parents=True)
+        config = {"env_id": "grid-junction-easy", "agent": "tarmac", "seed": 0, "overrides": {},
+                  "train": {"epochs": 1}, "model": {"comm_rounds": rounds}}
+        (run / "config.json").write_text(json.dumps(config))
+        folders.append((run, config))
+    settings = _settings([run for run, _ in folders])
+    labels = [_label(config, settings[run]) for run, config in folders]
+    assert labels == ["tarmac (comm_rounds=1)@grid-junction-easy/seed-0",
+                      "tarmac (comm_rounds=2)@grid-junction-easy/seed-0"]
+    alone = folders[0][0]
+    assert _label(folders[0][1], _settings([alone])[alone]) == "tarmac@grid-junction-easy/seed-0"
 
 
 @pytest.mark.sumo
