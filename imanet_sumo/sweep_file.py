@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 import os
 import tomllib
 import types
@@ -472,6 +473,7 @@ def _read_sweep(path: Path, quick: bool, out: str | os.PathLike | None) -> tuple
     if isinstance(p_arrive, (int, float)) and not isinstance(p_arrive, bool) and 0 < p_arrive <= 1:
         _check_curriculum(source, envs, sets, p_arrive)  # the env first, then the ramp (as `train` does)
     _check_train(source, train, agents, agent_train, variants)
+    _check_repeats(source, train, agents, agent_train, variants)
     agent_train = {key: table for key, table in agent_train.items() if key in agents}  # checked, then kept if run
     variants = {key: agent for key, agent in variants.items() if key in agents}
     if evaluate is not None:
@@ -506,6 +508,24 @@ def _variants(source: str, agent_train: dict[str, dict[str, Any]],
             _fail(source, f"[train.{name}]: another variant's name differs from it only in case")
         variants[name] = agent
     return variants
+
+
+def _check_repeats(source: str, train: dict[str, Any], entries: Sequence[str],
+                   agent_train: dict[str, dict[str, Any]], variants: dict[str, str]) -> None:
+    """Refuse two entries of ``agents`` that train one agent with the same options (a model
+    option left out counts at its default): the variant's runs would repeat the other's,
+    in another folder, at the cost of a whole cell."""
+    seen: dict[str, str] = {}
+    for entry in entries:
+        agent = variants.get(entry, entry)
+        defaults = {name: default for name, (_, default) in _model_fields(agent).items()}
+        options = {**defaults, **train, **agent_train.get(entry, {})}
+        key = json.dumps([agent, options], sort_keys=True, default=str)
+        if key in seen:  # one of the two is a variant (two agents never share a name)
+            variant, other = (entry, seen[key]) if entry in variants else (seen[key], entry)
+            _fail(source, f"[train.{variant}] trains {agent} with the same options as {other!r}: its runs would "
+                  "repeat those in another folder; give the variant an option of its own (e.g. comm_rounds = 2)")
+        seen[key] = entry
 
 
 # ------------------------------------------------- [train] and [evaluate] options

@@ -523,9 +523,9 @@ def test_a_variant_table_trains_a_second_setting_of_one_agent_beside_it(tmp_path
         assert {(r["agent"], r["variant"]) for r in csv.DictReader(fh)} == {("tarmac", ""), ("tarmac", "tarmac-2")}
     assert sw.run_sweep(spec, workers=1, progress=False).counts == {"skipped": 4}
     # the variant's folder is refused to the agent itself (another model), and the other way round
-    swapped = sf.load_sweep(write_sweep(tmp_path, VARIANTS.replace("comm-rounds = 2", "comm-rounds = 1"), "swapped.toml"),
+    swapped = sf.load_sweep(write_sweep(tmp_path, VARIANTS.replace("comm-rounds = 2", "comm-rounds = 3"), "swapped.toml"),
                             out=spec.out)
-    with pytest.raises(ValueError, match="trained with comm_rounds=2, the sweep file now says 1"):
+    with pytest.raises(ValueError, match="trained with comm_rounds=2, the sweep file now says 3"):
         sw.check_run_folder(spec.out / variant.name, variant, swapped.train_of("tarmac-2"))
 
 
@@ -538,8 +538,13 @@ def test_a_variant_table_trains_a_second_setting_of_one_agent_beside_it(tmp_path
     ("[train.tarmac-3]\nagent = 'tarmac'", "'tarmac-3' is not an agent of this sweep"),
     ("[train.TarMAC]\nagent = 'tarmac'", "a table named after an agent holds that agent's options"),
     ("[train.tarmac-2]\nagent = 'tarmac'\n[train.TARMAC-2]\nagent = 'tarmac'", "differs from it only in case"),
-    ("[train.tarmac-2]\nagent = 'tarmac'\n[quick]\ntrain = { tarmac-2 = { agent = 'imanet' } }",
+    ("[train.tarmac-2]\nagent = 'tarmac'\ncomm_rounds = 2\n[quick]\ntrain = { tarmac-2 = { agent = 'imanet' } }",
      "[quick] train.tarmac-2.agent = 'imanet': a smoke run trains the agent the file's [train.tarmac-2] names"),
+    # a variant whose runs would be its agent's again: no options, or its default
+    ("[train.tarmac-2]\nagent = 'tarmac'", "[train.tarmac-2] trains tarmac with the same options as 'tarmac'"),
+    ("[train.tarmac-2]\nagent = 'tarmac'\ncomm_rounds = 1", "[train.tarmac-2] trains tarmac with the same options"),
+    ("[train.tarmac]\ncomm_rounds = 2\n[train.tarmac-2]\nagent = 'tarmac'\ncomm_rounds = 2",
+     "[train.tarmac-2] trains tarmac with the same options as 'tarmac': its runs would repeat those"),
 ])
 def test_a_bad_variant_table_is_refused_when_the_file_loads(tmp_path, table, message):
     agents = '["tarmac", "tarmac-2"]' if "[train.tarmac-2]" in table else '["tarmac"]'
