@@ -17,10 +17,11 @@ those files back and builds:
 - ``matrix``: train env x eval env success rate, one row per agent and train env
   (the full 3 x 3 matrix when runs trained on each version are given);
 - ``over_seeds``: the side-by-side columns as mean and std over the seeds of
-  each agent, setting, train env and ``obs_speed`` (std with ddof 1; one seed:
-  NaN). A run's setting is what varies among its agent's runs compared
-  (``comm_rounds=2`` for a TarMAC variant, as in :mod:`analysis.runs`), and
-  is part of its name in every table.
+  each agent, setting, train env and set of env overrides (such as
+  ``obs_speed``; std with ddof 1; one seed: NaN). A run's setting is what
+  varies among its agent's runs compared (``comm_rounds=2`` for a TarMAC
+  variant, as in :mod:`analysis.runs`); with its overrides it is part of the
+  run's name in the tables.
 
 :func:`disagreements` (``compare --trace EPISODES``) replays SUMO episodes one at
 a time and records, for every pair on which SUMO and the grid rule disagree,
@@ -84,8 +85,10 @@ def _runs_on(config: dict[str, Any], env_id: str) -> bool:
 
 
 def _label(config: dict[str, Any], setting: str) -> str:
+    """``agent (setting)@train_env+overrides/seed-S``: the run's name in every table."""
     agent = f"{config['agent']} ({setting})" if setting else config["agent"]
-    return f"{agent}@{config['env_id']}/seed-{config['seed']}"
+    tag = runs.override_tag(config.get("overrides") or {})
+    return f"{agent}@{config['env_id']}{tag}/seed-{config['seed']}"
 
 
 def _settings(run_dirs: list[Path]) -> dict[Path, str]:
@@ -94,7 +97,13 @@ def _settings(run_dirs: list[Path]) -> dict[Path, str]:
     ``comm_rounds=2``, so that runs of two settings are never averaged as one agent."""
     from analysis.runs import read_config, setting_labels
 
-    return dict(zip(run_dirs, setting_labels([read_config(d) for d in run_dirs])))
+    infos = []
+    for run_dir in run_dirs:
+        try:
+            infos.append(read_config(run_dir))
+        except ValueError as err:
+            raise ValueError(f"{str(run_dir)!r}: {err}") from None
+    return dict(zip(run_dirs, setting_labels(infos)))
 
 
 def _pairs(frame: pd.DataFrame) -> set[tuple[int, int, int, int]]:
@@ -296,6 +305,7 @@ def compare(
     for run_dir, config in configs.items():
         row: dict[str, Any] = {"run": _label(config, settings[run_dir]), "agent": config["agent"],
                                "setting": settings[run_dir], "train_env": config["env_id"],
+                               "overrides": runs.override_tag(config.get("overrides") or {}),
                                "obs_speed": bool(config.get("overrides", {}).get("obs_speed", False)),
                                "seed": config["seed"]}
         for env_id in env_ids:
@@ -344,8 +354,11 @@ def _check_run(run_dir: Path) -> dict[str, Any]:
 
 def over_seeds(side_by_side: pd.DataFrame) -> pd.DataFrame:
     """Mean and std (ddof 1) over seeds of every (env, metric) column of ``side_by_side``,
-    per agent, setting, train env and obs_speed; columns ``(env, metric, "mean" | "std")`` and ``seeds``."""
-    keys = ["agent", "setting", "train_env", "obs_speed"]
+    per agent, setting, train env and env overrides (``obs_speed``, ``p_arrive``: other
+    experiments, as in ``matrix``); columns ``(env, metric, "mean" | "std")`` and ``seeds``.
+    A frame without the ``setting`` or ``overrides`` column has them empty."""
+    keys = ["agent", "setting", "train_env", "overrides"]
+    side_by_side = side_by_side.assign(**{k: "" for k in keys if k not in side_by_side.columns})
     values = [c for c in side_by_side.columns if isinstance(c, tuple)]
     groups = side_by_side.groupby(keys, sort=True)
     out = pd.concat({"mean": groups[values].mean(), "std": groups[values].std(ddof=1)}, axis=1)

@@ -25,8 +25,8 @@ threads, each waiting on its group's processes) and Ray (one task per group), so
 both give the same results for the same sweep. A cell's seeds are
 split into several groups when there are fewer cells than workers, so that every
 worker has a share (stacking gives the same runs whatever the grouping); on a rerun
-only the runs with work left count, so the unfinished seeds of a cell are split
-again, not left in one group beside finished ones. With
+only the cells and runs with work left count, so the unfinished seeds of a cell are
+split again, not left in one group beside finished ones. With
 stacking, ``order`` orders the cells; all seeds of a cell finish together.
 
 The output folder holds the run folders (a failed one also ``failed.json``:
@@ -646,11 +646,13 @@ def group_plans(plans: Sequence[RunPlan], stack: bool, workers: int = 1) -> list
 
 
 def work_groups(plans: Sequence[RunPlan], stack: bool, workers: int = 1) -> list[list[RunPlan]]:
-    """:func:`group_plans` for a sweep run: the finished runs (skipped in a moment) in groups
-    of their own, first, and only the runs with work left split to fill the ``workers``,
-    so that a rerun whose cell has some seeds done shares the others out."""
-    pending = [plan for plan in plans if _has_work(plan)]
-    finished = [plan for plan in plans if plan not in pending]
+    """:func:`group_plans` for a sweep run: the finished runs in groups of their own, first
+    (each is skipped in a moment, so it holds a worker for no longer), and only the runs
+    with work left split to fill the ``workers``, so that a rerun whose cell has some
+    seeds done shares the others out."""
+    work = [_has_work(plan) for plan in plans]
+    finished = [plan for plan, has in zip(plans, work) if not has]
+    pending = [plan for plan, has in zip(plans, work) if has]
     return group_plans(finished, stack) + group_plans(pending, stack, workers)
 
 

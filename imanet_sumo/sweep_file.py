@@ -512,19 +512,20 @@ def _variants(source: str, agent_train: dict[str, dict[str, Any]],
 
 def _check_repeats(source: str, train: dict[str, Any], entries: Sequence[str],
                    agent_train: dict[str, dict[str, Any]], variants: dict[str, str]) -> None:
-    """Refuse two entries of ``agents`` that train one agent with the same options (a model
-    option left out counts at its default): the variant's runs would repeat the other's,
-    in another folder, at the cost of a whole cell."""
+    """Refuse two entries of ``agents`` that train one agent with the same options (its own
+    table's over ``[train]``'s, a model option left out at its default): the variant's runs
+    would repeat the other's, in another folder, at the cost of a whole cell."""
     seen: dict[str, str] = {}
     for entry in entries:
         agent = variants.get(entry, entry)
-        defaults = {name: default for name, (_, default) in _model_fields(agent).items()}
-        options = {**defaults, **train, **agent_train.get(entry, {})}
+        fields = _model_fields(agent)
+        options = {**{name: default for name, (_, default) in fields.items()}, **train, **agent_train.get(entry, {})}
         key = json.dumps([agent, options], sort_keys=True, default=str)
         if key in seen:  # one of the two is a variant (two agents never share a name)
             variant, other = (entry, seen[key]) if entry in variants else (seen[key], entry)
-            _fail(source, f"[train.{variant}] trains {agent} with the same options as {other!r}: its runs would "
-                  "repeat those in another folder; give the variant an option of its own (e.g. comm_rounds = 2)")
+            _fail(source, f"[train.{variant}] trains {agent} with the same model options as {other!r}: its runs "
+                  f"would repeat those in another folder; set one of {agent}'s options ({', '.join(fields)}) "
+                  "to a value of its own there")
         seen[key] = entry
 
 

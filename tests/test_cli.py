@@ -290,19 +290,25 @@ def test_compare_plays_the_runs_own_task_on_every_version(tmp_path, capsys):
 def test_compare_over_seeds_keeps_agents_settings_and_obs_speed_apart():
     from imanet_sumo.compare import over_seeds
 
-    rows = [("nc", "", False, 1.0), ("nc", "", False, 0.5), ("nc", "", True, 0.2), ("imanet", "", False, 0.8),
-            ("tarmac", "comm_rounds=1", False, 0.4), ("tarmac", "comm_rounds=2", False, 0.6)]
+    rows = [("nc", "", "", 1.0), ("nc", "", "", 0.5), ("nc", "", "+obs_speed=true", 0.2), ("imanet", "", "", 0.8),
+            ("tarmac", "comm_rounds=1", "", 0.4), ("tarmac", "comm_rounds=2", "", 0.6),
+            ("nc", "", "+p_arrive=0.1", 0.9)]
     side = pd.DataFrame([{"run": f"r{i}", "agent": a, "setting": s, "train_env": "sumo-kinematic-easy",
-                          "obs_speed": o, "seed": i,
+                          "overrides": o, "obs_speed": "obs_speed" in o, "seed": i,
                           ("grid-junction-easy", "success"): v, ("sumo-kinematic-easy", "success"): v / 2}
                          for i, (a, s, o, v) in enumerate(rows)]).set_index("run")
     table = over_seeds(side)
-    nc = table.loc[("nc", "", "sumo-kinematic-easy", False)]
+    nc = table.loc[("nc", "", "sumo-kinematic-easy", "")]
     assert nc[("grid-junction-easy", "success", "mean")] == pytest.approx(0.75)
     assert nc[("sumo-kinematic-easy", "success", "std")] == pytest.approx(0.1767767, abs=1e-6)  # ddof 1
-    assert nc[("seeds", "", "")] == 2 and table.loc[("nc", "", "sumo-kinematic-easy", True), ("seeds", "", "")] == 1
-    two = table.loc[("tarmac", "comm_rounds=2", "sumo-kinematic-easy", False)]
+    assert nc[("seeds", "", "")] == 2
+    assert table.loc[("nc", "", "sumo-kinematic-easy", "+obs_speed=true"), ("seeds", "", "")] == 1
+    assert table.loc[("nc", "", "sumo-kinematic-easy", "+p_arrive=0.1"), ("seeds", "", "")] == 1
+    two = table.loc[("tarmac", "comm_rounds=2", "sumo-kinematic-easy", "")]
     assert two[("grid-junction-easy", "success", "mean")] == pytest.approx(0.6) and two[("seeds", "", "")] == 1
+    # a frame from before settings and overrides were columns: one group per agent and env
+    old = over_seeds(side.drop(columns=["setting", "overrides"]).iloc[:2])
+    assert old.loc[("nc", "", "sumo-kinematic-easy", ""), ("seeds", "", "")] == 2
 
 
 def test_compare_names_runs_by_their_setting(tmp_path):
@@ -312,16 +318,19 @@ def test_compare_names_runs_by_their_setting(tmp_path):
     for name, rounds in (("tarmac", 1), ("tarmac-2", 2)):
         run = tmp_path / name / "seed-0"
         run.mkdir(parents=True)
-        config = {"env_id": "grid-junction-easy", "agent": "tarmac", "seed": 0, "overrides": {},
+        config = {"env_id": "grid-junction-easy", "agent": "tarmac", "seed": 0, "overrides": {"p_arrive": 0.1},
                   "train": {"epochs": 1}, "model": {"comm_rounds": rounds}}
         (run / "config.json").write_text(json.dumps(config))
         folders.append((run, config))
     settings = _settings([run for run, _ in folders])
     labels = [_label(config, settings[run]) for run, config in folders]
-    assert labels == ["tarmac (comm_rounds=1)@grid-junction-easy/seed-0",
-                      "tarmac (comm_rounds=2)@grid-junction-easy/seed-0"]
+    assert labels == ["tarmac (comm_rounds=1)@grid-junction-easy+p_arrive=0.1/seed-0",
+                      "tarmac (comm_rounds=2)@grid-junction-easy+p_arrive=0.1/seed-0"]
     alone = folders[0][0]
-    assert _label(folders[0][1], _settings([alone])[alone]) == "tarmac@grid-junction-easy/seed-0"
+    assert _label(folders[0][1], _settings([alone])[alone]) == "tarmac@grid-junction-easy+p_arrive=0.1/seed-0"
+    (alone / "config.json").write_text(json.dumps({**folders[0][1], "seed": "zero"}))
+    with pytest.raises(ValueError, match=r"tarmac/seed-0'.*integer 'seed'"):
+        _settings([alone])
 
 
 @pytest.mark.sumo

@@ -184,7 +184,7 @@ def test_groups_are_cells_split_to_fill_the_workers(tmp_path):
         sf.load_sweep(write_sweep(tmp_path, TINY.replace("batch_size = 40", 'batch_size = 40\nseeds = "5-6"'), "b.toml"))
 
 
-def test_a_rerun_splits_only_the_unfinished_seeds_of_a_cell(tmp_path):
+def test_a_rerun_splits_only_the_unfinished_seeds_of_a_cell(tmp_path, monkeypatch):
     done = sf.load_sweep(write_sweep(tmp_path, TINY.replace('["nc", "imanet"]', '["nc"]').replace("[0, 1]", "[3, 4]")))
     assert sw.run_sweep(done, workers=1, progress=False).counts == {"done": 2}
     spec = sf.load_sweep(write_sweep(tmp_path, TINY.replace('["nc", "imanet"]', '["nc"]').replace(
@@ -193,6 +193,11 @@ def test_a_rerun_splits_only_the_unfinished_seeds_of_a_cell(tmp_path):
     seeds = [[p.run.seed for p in g] for g in sw.work_groups(plans, True, 2)]
     assert seeds == [[3, 4], [0, 1], [2]]  # not [0, 1, 2] on one worker beside the finished [3, 4]
     assert [[p.run.seed for p in g] for g in sw.group_plans(plans, True, 2)] == [[0, 1, 2], [3, 4]]
+    given = []  # what run_sweep hands its backend (nothing is run here)
+    monkeypatch.setattr(sw, "run_local", lambda groups, *args, **kwargs: given.extend(groups))
+    sw.run_sweep(spec, workers=2, progress=False)
+    assert [[p.run.seed for p in g] for g in given] == [[3, 4], [0, 1], [2]]
+    monkeypatch.undo()
     (spec.out / "predator-prey-small/nc/seed-4/failed.json").write_text("{}")
     assert [[p.run.seed for p in g] for g in sw.work_groups(plans, True, 2)] == [[3, 4], [0, 1], [2]]
     retry = sw.plan_runs(spec, threads=1, retry_failed=True)
@@ -522,7 +527,13 @@ def test_a_variant_table_trains_a_second_setting_of_one_agent_beside_it(tmp_path
     with open(spec.out / "runs.csv", newline="") as fh:
         assert {(r["agent"], r["variant"]) for r in csv.DictReader(fh)} == {("tarmac", ""), ("tarmac", "tarmac-2")}
     assert sw.run_sweep(spec, workers=1, progress=False).counts == {"skipped": 4}
-    # the variant's folder is refused to the agent itself (another model), and the other way round
+    # the variant's folder is refused to the agent's own options and the other way round,
+    # and to a changed variant table
+    own = runs_["predator-prey-small/tarmac/seed-0"]
+    with pytest.raises(ValueError, match="trained with comm_rounds=2, the sweep file now says 1"):
+        sw.check_run_folder(spec.out / variant.name, variant, spec.train_of("tarmac"))
+    with pytest.raises(ValueError, match="trained with comm_rounds=1, the sweep file now says 2"):
+        sw.check_run_folder(spec.out / own.name, own, spec.train_of("tarmac-2"))
     swapped = sf.load_sweep(write_sweep(tmp_path, VARIANTS.replace("comm-rounds = 2", "comm-rounds = 3"), "swapped.toml"),
                             out=spec.out)
     with pytest.raises(ValueError, match="trained with comm_rounds=2, the sweep file now says 3"):
@@ -541,10 +552,11 @@ def test_a_variant_table_trains_a_second_setting_of_one_agent_beside_it(tmp_path
     ("[train.tarmac-2]\nagent = 'tarmac'\ncomm_rounds = 2\n[quick]\ntrain = { tarmac-2 = { agent = 'imanet' } }",
      "[quick] train.tarmac-2.agent = 'imanet': a smoke run trains the agent the file's [train.tarmac-2] names"),
     # a variant whose runs would be its agent's again: no options, or its default
-    ("[train.tarmac-2]\nagent = 'tarmac'", "[train.tarmac-2] trains tarmac with the same options as 'tarmac'"),
-    ("[train.tarmac-2]\nagent = 'tarmac'\ncomm_rounds = 1", "[train.tarmac-2] trains tarmac with the same options"),
+    ("[train.tarmac-2]\nagent = 'tarmac'", "[train.tarmac-2] trains tarmac with the same model options as 'tarmac'"),
+    ("[train.tarmac-2]\nagent = 'tarmac'\ncomm_rounds = 1", "[train.tarmac-2] trains tarmac with the same model options"),
     ("[train.tarmac]\ncomm_rounds = 2\n[train.tarmac-2]\nagent = 'tarmac'\ncomm_rounds = 2",
-     "[train.tarmac-2] trains tarmac with the same options as 'tarmac': its runs would repeat those"),
+     "[train.tarmac-2] trains tarmac with the same model options as 'tarmac': its runs would repeat those in "
+     "another folder; set one of tarmac's options (hidden_size, comm_rounds"),
 ])
 def test_a_bad_variant_table_is_refused_when_the_file_loads(tmp_path, table, message):
     agents = '["tarmac", "tarmac-2"]' if "[train.tarmac-2]" in table else '["tarmac"]'
