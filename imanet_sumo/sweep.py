@@ -650,13 +650,13 @@ def work_groups(plans: Sequence[RunPlan], stack: bool, workers: int = 1) -> list
     (each is skipped in a moment, so it holds a worker for no longer), and only the runs
     with work left split to fill the ``workers``, so that a rerun whose cell has some
     seeds done shares the others out."""
-    work = [_has_work(plan) for plan in plans]
+    work = [has_work(plan) for plan in plans]
     finished = [plan for plan, has in zip(plans, work) if not has]
     pending = [plan for plan, has in zip(plans, work) if has]
     return group_plans(finished, stack) + group_plans(pending, stack, workers)
 
 
-def _has_work(plan: RunPlan) -> bool:
+def has_work(plan: RunPlan) -> bool:
     """Whether running ``plan`` trains or evaluates (not a finished run, nor a failed one it skips)."""
     try:
         state = run_state(plan.run_dir, plan.epochs, plan.eval_envs, plan.evaluate, plan.eval_checkpoints)

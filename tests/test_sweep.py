@@ -184,7 +184,9 @@ def test_groups_are_cells_split_to_fill_the_workers(tmp_path):
         sf.load_sweep(write_sweep(tmp_path, TINY.replace("batch_size = 40", 'batch_size = 40\nseeds = "5-6"'), "b.toml"))
 
 
-def test_a_rerun_splits_only_the_unfinished_seeds_of_a_cell(tmp_path, monkeypatch):
+def test_a_rerun_splits_only_the_unfinished_seeds_of_a_cell(tmp_path, monkeypatch, capsys):
+    from imanet_sumo.cli import main
+
     done = sf.load_sweep(write_sweep(tmp_path, TINY.replace('["nc", "imanet"]', '["nc"]').replace("[0, 1]", "[3, 4]")))
     assert sw.run_sweep(done, workers=1, progress=False).counts == {"done": 2}
     spec = sf.load_sweep(write_sweep(tmp_path, TINY.replace('["nc", "imanet"]', '["nc"]').replace(
@@ -198,6 +200,10 @@ def test_a_rerun_splits_only_the_unfinished_seeds_of_a_cell(tmp_path, monkeypatc
     sw.run_sweep(spec, workers=2, progress=False)
     assert [[p.run.seed for p in g] for g in given] == [[3, 4], [0, 1], [2]]
     monkeypatch.undo()
+    capsys.readouterr()
+    assert main(["sweep", str(spec.source), "--dry-run", "--workers", "2"]) == 0  # and the dry run shows it
+    assert capsys.readouterr().out.endswith(
+        "  processes, 2 at a time:\n    predator-prey-small/nc: seeds 0, 1\n    predator-prey-small/nc: seed 2\n")
     (spec.out / "predator-prey-small/nc/seed-4/failed.json").write_text("{}")
     assert [[p.run.seed for p in g] for g in sw.work_groups(plans, True, 2)] == [[3, 4], [0, 1], [2]]
     retry = sw.plan_runs(spec, threads=1, retry_failed=True)
@@ -807,6 +813,8 @@ def test_cli_dry_run_and_errors(tmp_path, capsys):
     assert all(f"new      {n}" in printed for n in NAMES)
     assert "  train: epochs=4, updates_per_epoch=2, batch_size=40, hidden_size=16, threads=1\n" in printed
     assert "  evaluate on each run's own env (best): episodes=6\n" in printed
+    assert printed.endswith("  processes, 2 at a time:\n    predator-prey-small/nc: seeds 0, 1\n"
+                            "    predator-prey-small/imanet: seeds 0, 1\n")
     assert not (tmp_path / "out").exists()  # a dry run writes nothing
 
     bad = write_sweep(tmp_path, TINY.replace('"imanet"]', '"imanat"]'), name="bad.toml")

@@ -99,4 +99,13 @@ def _dry_run(spec, args) -> int:
         if state == "failed" and args.retry_failed:
             state = "retry"
         print(f"  {state:8s} {run.name}")
+    if spec.stack_seeds:  # how the runs with work left share the workers (a cell split to fill them)
+        groups = [g for g in sw.work_groups(sw.plan_runs(spec, threads, args.retry_failed), True, workers)
+                  if sw.has_work(g[0])]
+        if groups:
+            print(f"  processes, {min(workers, len(groups))} at a time:")
+        for group in groups:
+            cell = group[0].run.name.rsplit("/", 1)[0]
+            seeds = [str(plan.run.seed) for plan in group]
+            print(f"    {cell}: {'seeds' if len(seeds) > 1 else 'seed'} {', '.join(seeds)}")
     return 0
