@@ -334,7 +334,8 @@ def run_call(call: Call) -> int:
 @dataclass
 class RunOutcome:
     """What became of one run: ``done``, ``skipped``, ``failed``, ``skipped-failed``
-    (an earlier failure, not retried) or ``interrupted``."""
+    (an earlier failure, not retried) or ``interrupted``; ``split`` (handed back to the
+    pool to train in a smaller group, :class:`GroupControl`) never leaves the pool."""
 
     name: str
     status: str
@@ -345,6 +346,26 @@ class RunOutcome:
 
 class _Stopped(Exception):
     """The sweep was told to stop while this run's process was running."""
+
+
+class _Split(Exception):
+    """The pool asked for a stacked group's runs back while they trained (:class:`GroupControl`)."""
+
+
+class GroupControl:
+    """What a running group and the local pool tell each other.
+
+    ``training`` holds the runs the group trains in one process now (empty while it
+    waits, evaluates or trains one run). The pool sets ``split`` when a worker has
+    nothing left to do: the group then stops that process (a stop loses at most the
+    epoch in progress, and a resume gives the run that never stopped) and hands those
+    runs back, as outcomes ``split``, to be trained again in ``parts`` smaller groups.
+    """
+
+    def __init__(self) -> None:
+        self.training: tuple[RunPlan, ...] = ()
+        self.split = threading.Event()
+        self.parts = 2
 
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
@@ -396,11 +417,13 @@ def child_main() -> None:
     sys.exit(code)
 
 
-def _run_process(call: Call, log_base: Path, threads: int, job, stop: threading.Event | None) -> tuple[int, str]:
+def _run_process(call: Call, log_base: Path, threads: int, job, stop: threading.Event | None,
+                 split: threading.Event | None = None) -> tuple[int, str]:
     """Make ``call`` in a process of its own; return (exit code, this attempt's stderr tail).
 
     Polls ``stop``; when it is set, the process's session gets SIGTERM (SIGKILL
-    after a grace period) and :class:`_Stopped` is raised.
+    after a grace period) and :class:`_Stopped` is raised. ``split`` likewise, with
+    :class:`_Split`.
     """
     log_base.parent.mkdir(parents=True, exist_ok=True)
     err_path = log_base.with_name(log_base.name + ".stderr")
@@ -425,6 +448,8 @@ def _run_process(call: Call, log_base: Path, threads: int, job, stop: threading.
                 except subprocess.TimeoutExpired:
                     if stop is not None and stop.is_set():
                         raise _Stopped() from None
+                    if split is not None and split.is_set():
+                        raise _Split() from None
             if rc != 0 and stop is not None and stop.is_set():
                 raise _Stopped()  # it died of the stop, not of itself
         except BaseException:
@@ -476,7 +501,8 @@ def execute_run(plan: RunPlan, stop: threading.Event | None = None) -> RunOutcom
     return execute_group([plan], stop)[0]
 
 
-def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None) -> list[RunOutcome]:
+def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None,
+                  control: GroupControl | None = None) -> list[RunOutcome]:
     """:func:`execute_run` for the runs of one cell (one env, override set and agent; several seeds).
 
     The runs that need training train in one process, stacked (a ``train`` call
@@ -485,7 +511,8 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None)
     group's process fails (a crashed env takes the whole group), the runs it
     left short are trained again one process each, from their checkpoints, so
     that only the run that really fails gets a ``failed.json``. Outcomes come in
-    the order of ``plans``.
+    the order of ``plans``. With ``control``, the pool may ask for the runs of a
+    stacked training back (:class:`GroupControl`).
     """
     start = time.monotonic()
     outcomes: dict[str, RunOutcome] = {}
@@ -534,7 +561,14 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None)
             if not group:
                 continue
             call = _training_call(group)
-            rc, tail = _run_process(call, _log_base(group, "train"), group[0].threads, group[0].job, stop)
+            split = None
+            if control is not None and len(group) > 1:
+                control.training, split = tuple(group), control.split
+            try:
+                rc, tail = _run_process(call, _log_base(group, "train"), group[0].threads, group[0].job, stop, split)
+            finally:
+                if control is not None:
+                    control.training = ()
             short = [plan for plan in group if _trained_epochs(plan) < plan.epochs]
             if rc != 0 and len(group) > 1:
                 for plan in short:  # alone now: a failure names its own run
@@ -550,6 +584,9 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None)
                     _fail_short(plan, call, rc, tail, outcomes, start, actions)
         for plan in sorted(ready, key=plans.index):
             outcomes[plan.run.name] = _evaluate(plan, stop, start, actions[plan.run.name])
+    except _Split:
+        for plan in plans:  # back to the pool, each to go on where it stands
+            outcomes.setdefault(plan.run.name, RunOutcome(plan.run.name, "split", time.monotonic() - start))
     except (_Stopped, KeyboardInterrupt):
         for plan in plans:
             outcomes.setdefault(plan.run.name, RunOutcome(plan.run.name, "interrupted", time.monotonic() - start))
@@ -705,13 +742,19 @@ def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callba
     running process at once. The slots share ``cores`` (default ``workers *
     threads``): a group that declares more than its share (SUMO worker processes)
     waits until they are free.
+
+    When a slot has no group left to take while another trains several seeds
+    stacked, that group hands them back and they go on split into smaller groups,
+    one more than the idle slots (:class:`GroupControl`): five seeds on two
+    workers train as 3 + 2, then the three as 2 + 1 once the two are done. Each
+    run's numbers are the same in any group.
     ``on_done`` gets each run's outcome, also those of runs a stop interrupted.
     """
     capacity = cores or workers * max((g[0].threads for g in groups), default=1)
     free = [capacity]
     cores = threading.Condition()
 
-    def job(group: Sequence[RunPlan]) -> list[RunOutcome]:
+    def job(group: Sequence[RunPlan], control: GroupControl) -> list[RunOutcome]:
         need = min(group_cpus(group), capacity)
         with cores:
             cores.wait_for(lambda: free[0] >= need or stop.is_set())
@@ -719,20 +762,38 @@ def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callba
                 return [RunOutcome(plan.run.name, "interrupted") for plan in group]
             free[0] -= need
         try:
-            return execute_group(group, stop)
+            return execute_group(group, stop, control)
         finally:
             with cores:
                 free[0] += need
                 cores.notify_all()
 
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="sweep-run")
-    pending = {pool.submit(job, group) for group in groups}
+    pending: dict = {}  # future: (group, control)
+
+    def submit(group: Sequence[RunPlan]) -> None:
+        control = GroupControl()
+        pending[pool.submit(job, group, control)] = (group, control)
+
+    def deliver(fut) -> None:
+        group, control = pending.pop(fut)
+        back = []
+        for plan, outcome in zip(group, fut.result()):
+            if outcome.status == "split":
+                back.append(plan)
+            else:
+                on_done(outcome)
+        for part in group_plans(back, True, control.parts) if back else ():
+            submit(part)
+
+    for group in groups:
+        submit(group)
     try:
         while pending:
-            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            finished, _ = wait(list(pending), timeout=0.5, return_when=FIRST_COMPLETED)
             for fut in finished:
-                for outcome in fut.result():
-                    on_done(outcome)
+                deliver(fut)
+            ask_for_a_split(list(pending.values()), workers)
     finally:
         # on the way out by an exception (a signal): running runs kill their processes
         stop.set()
@@ -742,7 +803,21 @@ def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callba
         for fut in pending:
             if fut.done() and not fut.cancelled():
                 for outcome in fut.result():
-                    on_done(outcome)
+                    # a group handed back as the stop came is left to do, as the stopped ones are
+                    on_done(outcome if outcome.status != "split" else RunOutcome(outcome.name, "interrupted"))
+
+
+def ask_for_a_split(running: Sequence[tuple[Sequence[RunPlan], GroupControl]], workers: int) -> None:
+    """With fewer groups than ``workers`` (a slot idle) and none already handing its runs
+    back, ask the group that trains the most seeds stacked for them (:class:`GroupControl`)."""
+    idle = workers - len(running)
+    if idle < 1 or any(control.split.is_set() for _group, control in running):
+        return
+    stacked = [control for _group, control in running if len(control.training) > 1]
+    if stacked:
+        control = max(stacked, key=lambda c: len(c.training))
+        control.parts = min(len(control.training), idle + 1)
+        control.split.set()
 
 
 def _import_ray():

@@ -748,12 +748,45 @@ def _resume_groups(
             _report(f"{path}: not resumed: {err}")
             continue
         shared = {k: v for k, v in member.run_config.items() if k not in ("seed", "package_version")}
-        groups.setdefault(json.dumps([shared, member.start], sort_keys=True, default=str), []).append(member)
+        groups.setdefault(json.dumps(shared, sort_keys=True, default=str), []).append(member)
     for group in groups.values():
-        config = _config_of(group[0].run_config)
-        _setup_torch(group[0].seed, config.threads, config.device)
-        failed.update(_run_group(group, config, progress=progress, on_epoch=on_epoch))
+        failed.update(_catch_up(group, epochs, progress, on_epoch))
     return GroupResult([p for p in paths if p not in failed], failed)
+
+
+def _catch_up(
+    members: list[_Member], epochs: int | None, progress: bool,
+    on_epoch: Callable[[Path, int, dict], None] | None,
+) -> dict[Path, str]:
+    """Train runs that can stack but stopped at different epochs: the ones furthest behind
+    alone up to the next one's epoch, then together with it, and so on to the end; return
+    the ones that failed.
+
+    Stacking only shares the work (each seed's numbers are its solo run's), and a run
+    resumed at an epoch is the run that never stopped, so this gives every run its own
+    result, in the time of the last one's epochs rather than of all of them one after another.
+    """
+    failed: dict[Path, str] = {}
+    config = _config_of(members[0].run_config)
+    while members:
+        start = min(m.start for m in members)
+        behind = [m for m in members if m.start == start]
+        ahead = [m for m in members if m.start > start]
+        until = min((m.start for m in ahead), default=config.epochs)
+        _setup_torch(behind[0].seed, config.threads, config.device)
+        failed.update(_run_group(behind, config, until=until, progress=progress, on_epoch=on_epoch))
+        if not ahead:
+            break
+        members = ahead
+        for member in behind:
+            if member.run_dir in failed:
+                continue
+            try:  # on from the checkpoint just written, as a resume of the run would go on
+                members.append(_resume_member(member.run_dir, runs.load_config(member.run_dir), epochs))
+            except (ValueError, RuntimeError, OSError, EOFError) as err:
+                failed[member.run_dir] = str(err)
+                _report(f"{member.run_dir}: not resumed: {err}")
+    return failed
 
 
 def _config_of(run_config: dict[str, Any]) -> TrainConfig:
@@ -850,9 +883,10 @@ def _group_env(members: list[_Member]) -> BatchCore:
 
 def _run_group(
     members: list[_Member], config: TrainConfig, *, progress: bool,
-    on_epoch: Callable[[Path, int, dict], None] | None, env: BatchCore | None = None,
+    on_epoch: Callable[[Path, int, dict], None] | None, env: BatchCore | None = None, until: int | None = None,
 ) -> dict[Path, str]:
-    """Train the members (same config, same epoch) to ``config.epochs``; return the ones that failed.
+    """Train the members (same config, same epoch) to ``config.epochs`` (or to epoch ``until``
+    on the way there); return the ones that failed.
 
     After each epoch every member's progress row and checkpoints are written as
     a solo run writes them. A member that fails is dropped, and the epoch is
@@ -880,9 +914,10 @@ def _run_group(
         started = time.perf_counter()
         label = f"{first['agent']} {first['env_id']}" + (f" seeds {','.join(str(m.seed) for m in members)}"
                                                         if len(members) > 1 else "")
+        end = config.epochs if until is None else until
         bar = tqdm(total=config.epochs, initial=epoch, disable=not progress, unit="epoch", desc=label,
                    dynamic_ncols=True)
-        while epoch < config.epochs and members:
+        while epoch < end and members:
             seeds = [m.seed for m in members]
             episodes: list[list[dict]] = [[] for _ in members]
             stats: list[list[dict]] = [[] for _ in members]

@@ -42,3 +42,22 @@ def meet_the_other_seed(call: Call) -> int:
     if not others:
         raise RuntimeError("the other seed's process never started beside this one")
     return run_call(call)
+
+
+def slow_stacked_training(call: Call) -> int:
+    """A training process of several seeds takes 5 s more an epoch (the rows wait), so that a
+    worker with a single seed is done long before it and goes idle."""
+    if call.kind != "evaluate" and len(call.seeds) > 1:
+        import time
+
+        from imanet_sumo import runs
+
+        append = runs.append_progress
+
+        def slow_append(run_dir, row):
+            append(run_dir, row)
+            if str(run_dir).endswith(f"seed-{call.seeds[0]}"):
+                time.sleep(5)
+
+        runs.append_progress = slow_append
+    return run_call(call)

@@ -132,7 +132,7 @@ def test_each_seed_of_a_group_is_its_solo_run(tmp_path, agent, env_id, config):
 def test_a_resumed_group_ends_as_the_solo_runs(tmp_path):
     first = TrainConfig(**{**SMALL.__dict__, "epochs": 1})
     group = train_seeds("grid-junction-easy", "imanet", [0, 1], out=tmp_path / "g", config=first, progress=False)
-    # A third run, one epoch behind the others, resumes in a group of its own.
+    # A third run, trained on its own to the same epoch, joins their group.
     late = train_seeds("grid-junction-easy", "imanet", [2], out=tmp_path / "g", config=first, progress=False)
     beyond = {**runs.read_progress(group.run_dirs[0])[0], "epoch": 2}
     runs.append_progress(group.run_dirs[0], beyond)  # a row that last.pt does not cover
@@ -140,6 +140,32 @@ def test_a_resumed_group_ends_as_the_solo_runs(tmp_path):
     assert result.failed == {}
     for seed in (0, 2):
         solo = train("grid-junction-easy", "imanet", seed=seed, out=tmp_path / f"s{seed}", config=SMALL, progress=False)
+        _assert_same_run(tmp_path / "g" / "imanet" / f"seed-{seed}", solo)
+
+
+def test_runs_stopped_at_different_epochs_catch_up_and_then_stack(tmp_path, monkeypatch):
+    from imanet_sumo import train as trainer
+
+    ahead = train_seeds("grid-junction-easy", "imanet", [1], out=tmp_path / "g", progress=False,
+                        config=TrainConfig(**{**SMALL.__dict__, "epochs": 2}))
+    behind = train_seeds("grid-junction-easy", "imanet", [0, 2], out=tmp_path / "g", progress=False,
+                         config=TrainConfig(**{**SMALL.__dict__, "epochs": 1}))
+    calls = []
+    run_group = trainer._run_group
+
+    def recorded(members, config, **kwargs):
+        calls.append(([m.seed for m in members], [m.start for m in members], kwargs.get("until")))
+        return run_group(members, config, **kwargs)
+
+    monkeypatch.setattr(trainer, "_run_group", recorded)
+    result = resume_seeds([*ahead.run_dirs, *behind.run_dirs], epochs=4, progress=False)
+    assert result.failed == {}
+    # seeds 0 and 2 alone to seed 1's epoch, then all three as one group: not one group after another
+    assert calls == [([0, 2], [1, 1], 2), ([1, 0, 2], [2, 2, 2], 4)]
+    monkeypatch.setattr(trainer, "_run_group", run_group)
+    for seed in (0, 1):
+        solo = train("grid-junction-easy", "imanet", seed=seed, out=tmp_path / f"s{seed}", progress=False,
+                     config=TrainConfig(**{**SMALL.__dict__, "epochs": 4}))
         _assert_same_run(tmp_path / "g" / "imanet" / f"seed-{seed}", solo)
 
 

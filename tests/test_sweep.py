@@ -18,6 +18,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -203,11 +204,48 @@ def test_a_rerun_splits_only_the_unfinished_seeds_of_a_cell(tmp_path, monkeypatc
     capsys.readouterr()
     assert main(["sweep", str(spec.source), "--dry-run", "--workers", "2"]) == 0  # and the dry run shows it
     assert capsys.readouterr().out.endswith(
-        "  processes, 2 at a time:\n    predator-prey-small/nc: seeds 0, 1\n    predator-prey-small/nc: seed 2\n")
+        "  processes, 2 at a time (a stacked one splits when a worker goes idle):\n    predator-prey-small/nc: seeds 0, 1\n    predator-prey-small/nc: seed 2\n")
     (spec.out / "predator-prey-small/nc/seed-4/failed.json").write_text("{}")
     assert [[p.run.seed for p in g] for g in sw.work_groups(plans, True, 2)] == [[3, 4], [0, 1], [2]]
     retry = sw.plan_runs(spec, threads=1, retry_failed=True)
     assert [[p.run.seed for p in g] for g in sw.work_groups(retry, True, 2)] == [[3], [0, 1], [2, 4]]
+
+
+def test_an_idle_worker_takes_seeds_from_a_stacked_group(tmp_path, monkeypatch):
+    spec = sf.load_sweep(write_sweep(tmp_path, TINY.replace("seeds = [0, 1]", "seeds = [0, 1, 2]")))
+    nc, imanet = ([p for p in sw.plan_runs(spec, threads=1) if p.run.agent == agent] for agent in ("nc", "imanet"))
+    calls = []
+
+    def execute(group, stop, control):  # nc's stacked groups train until asked for their seeds
+        calls.append(tuple(p.run.seed for p in group) if group[0].run.agent == "nc" else "imanet")
+        if len(group) > 1 and group[0].run.agent == "nc":
+            control.training = tuple(group)
+            if control.split.wait(30):
+                return [sw.RunOutcome(p.run.name, "split") for p in group]
+        return [sw.RunOutcome(p.run.name, "done") for p in group]
+
+    monkeypatch.setattr(sw, "execute_group", execute)
+    outcomes = []
+    sw.run_local([nc, imanet[:1]], 2, outcomes.append, threading.Event())
+    # 3 seeds and 1: once the 1 is done the 3 go on as 2 + 1, and once that 1 is done the 2 as 1 + 1
+    assert sorted(calls, key=str) == sorted([(0, 1, 2), "imanet", (0, 1), (2,), (0,), (1,)], key=str)
+    assert calls[:2] in ([(0, 1, 2), "imanet"], ["imanet", (0, 1, 2)])
+    assert sorted((o.name, o.status) for o in outcomes) == sorted(
+        [(p.run.name, "done") for p in nc] + [(imanet[0].run.name, "done")])
+
+
+def test_a_sweep_splits_a_stacked_group_when_a_worker_goes_idle(reference, tmp_path):
+    ref_spec, _ = reference
+    spec = sf.load_sweep(write_sweep(tmp_path, NC_THREE_SEEDS))
+    result = sw.run_sweep(spec, workers=2, job=sweep_jobs.slow_stacked_training, progress=False)
+    assert result.counts == {"done": 3}, result.summary()
+    logs = spec.out / "logs" / "predator-prey-small" / "nc"
+    assert "train_runs(" in (logs / "seeds-0-1.train.stdout").read_text()  # 0 and 1 started stacked
+    for seed in (0, 1):  # and went on alone once seed 2 was done
+        assert "resume_seeds(" in (logs / f"seed-{seed}.train.stdout").read_text()
+        name = f"predator-prey-small/nc/seed-{seed}"
+        assert results(spec.out, name) == results(ref_spec.out, name), name
+    assert not list(spec.out.rglob("failed.json"))
 
 
 def test_stack_seeds_must_be_a_bool(tmp_path):
@@ -813,7 +851,7 @@ def test_cli_dry_run_and_errors(tmp_path, capsys):
     assert all(f"new      {n}" in printed for n in NAMES)
     assert "  train: epochs=4, updates_per_epoch=2, batch_size=40, hidden_size=16, threads=1\n" in printed
     assert "  evaluate on each run's own env (best): episodes=6\n" in printed
-    assert printed.endswith("  processes, 2 at a time:\n    predator-prey-small/nc: seeds 0, 1\n"
+    assert printed.endswith("  processes, 2 at a time (a stacked one splits when a worker goes idle):\n    predator-prey-small/nc: seeds 0, 1\n"
                             "    predator-prey-small/imanet: seeds 0, 1\n")
     assert not (tmp_path / "out").exists()  # a dry run writes nothing
 

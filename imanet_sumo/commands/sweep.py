@@ -14,6 +14,8 @@ def add_parser(subparsers) -> None:
         "sweep's output folder. A rerun skips finished runs, resumes interrupted ones from their "
         "last checkpoint and skips failed ones (failed.json) unless --retry-failed. "
         "Ctrl-C / SIGTERM stops the running runs, losing at most their unfinished epoch. "
+        "On the local backend a worker left with nothing to do takes seeds from a stacked group "
+        "still training (which goes on from its checkpoints, split one more way). "
         "At the end it writes OUT/runs.csv (every run's status and its last training epoch's success, steps and "
         "reward) and OUT/report/ (imanet-sumo report of its runs). "
         "The file format is described in imanet_sumo/sweep_file.py; sweeps/ has the paper's.",
@@ -103,7 +105,8 @@ def _dry_run(spec, args) -> int:
         groups = [g for g in sw.work_groups(sw.plan_runs(spec, threads, args.retry_failed), True, workers)
                   if sw.has_work(g[0])]
         if groups:
-            print(f"  processes, {min(workers, len(groups))} at a time:")
+            later = " (a stacked one splits when a worker goes idle)" if args.backend == "local" else ""
+            print(f"  processes, {min(workers, len(groups))} at a time{later}:")
         for group in groups:
             cell = group[0].run.name.rsplit("/", 1)[0]
             seeds = [str(plan.run.seed) for plan in group]
