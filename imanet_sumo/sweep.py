@@ -355,17 +355,40 @@ class _Split(Exception):
 class GroupControl:
     """What a running group and the local pool tell each other.
 
-    ``training`` holds the runs the group trains in one process now (empty while it
-    waits, evaluates or trains one run). The pool sets ``split`` when a worker has
-    nothing left to do: the group then stops that process (a stop loses at most the
-    epoch in progress, and a resume gives the run that never stopped) and hands those
-    runs back, as outcomes ``split``, to be trained again in ``parts`` smaller groups.
+    ``training`` holds the runs the group trains stacked in one process now (empty
+    while it waits, evaluates or trains one run). When a worker has nothing left to
+    do, the pool asks for them (:meth:`request_split`): the group stops that process
+    (which loses at most the epoch in progress; a resume gives the run that never
+    stopped) and hands its runs without an outcome back, as outcomes ``split``; the
+    pool trains ``parts`` on in groups of their own and the rest in one more.
     """
 
     def __init__(self) -> None:
         self.training: tuple[RunPlan, ...] = ()
         self.split = threading.Event()
-        self.parts = 2
+        self.parts: list[list[RunPlan]] = []
+        self._lock = threading.Lock()
+
+    def start_training(self, group: Sequence[RunPlan]) -> threading.Event:
+        with self._lock:
+            self.training = tuple(group)
+            return self.split
+
+    def end_training(self) -> None:
+        """The process is over: a request that came as it ended normally is void (one that
+        stopped it has raised :class:`_Split` by now)."""
+        with self._lock:
+            self.training = ()
+            self.split.clear()
+
+    def request_split(self, parts: list[list[RunPlan]], training: tuple[RunPlan, ...]) -> bool:
+        """Ask for ``training``'s runs back, to go on as ``parts``; False if that training has ended."""
+        with self._lock:
+            if self.training != training or self.split.is_set():
+                return False
+            self.parts = parts
+            self.split.set()
+            return True
 
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
@@ -561,14 +584,12 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None,
             if not group:
                 continue
             call = _training_call(group)
-            split = None
-            if control is not None and len(group) > 1:
-                control.training, split = tuple(group), control.split
+            split = control.start_training(group) if control is not None and len(group) > 1 else None
             try:
                 rc, tail = _run_process(call, _log_base(group, "train"), group[0].threads, group[0].job, stop, split)
             finally:
-                if control is not None:
-                    control.training = ()
+                if split is not None:
+                    control.end_training()
             short = [plan for plan in group if _trained_epochs(plan) < plan.epochs]
             if rc != 0 and len(group) > 1:
                 for plan in short:  # alone now: a failure names its own run
@@ -744,10 +765,11 @@ def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callba
     waits until they are free.
 
     When a slot has no group left to take while another trains several seeds
-    stacked, that group hands them back and they go on split into smaller groups,
-    one more than the idle slots (:class:`GroupControl`): five seeds on two
-    workers train as 3 + 2, then the three as 2 + 1 once the two are done. Each
-    run's numbers are the same in any group.
+    stacked with two epochs or more to go, that group hands them back and they go
+    on split into smaller groups, up to one more than the idle slots, as many as
+    fit the free cores (:func:`ask_for_a_split`): five seeds on two workers train
+    as 3 + 2, then the three as 2 + 1 once the two are done, and so on. Each run's
+    numbers are the same in any group.
     ``on_done`` gets each run's outcome, also those of runs a stop interrupted.
     """
     capacity = cores or workers * max((g[0].threads for g in groups), default=1)
@@ -776,15 +798,20 @@ def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callba
         pending[pool.submit(job, group, control)] = (group, control)
 
     def deliver(fut) -> None:
-        group, control = pending.pop(fut)
+        group, control = pending[fut]
         back = []
         for plan, outcome in zip(group, fut.result()):
             if outcome.status == "split":
                 back.append(plan)
             else:
                 on_done(outcome)
-        for part in group_plans(back, True, control.parts) if back else ():
-            submit(part)
+        if back:
+            parts = [[p for p in part if p in back] for part in control.parts]
+            rest = [p for p in back if not any(p in part for part in parts)]  # to evaluate, or not started
+            for part in [*parts, rest]:
+                if part:
+                    submit(part)
+        del pending[fut]  # only now: a stop in between finds the runs in a group still
 
     for group in groups:
         submit(group)
@@ -793,31 +820,50 @@ def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callba
             finished, _ = wait(list(pending), timeout=0.5, return_when=FIRST_COMPLETED)
             for fut in finished:
                 deliver(fut)
-            ask_for_a_split(list(pending.values()), workers)
+            with cores:
+                free_cores = free[0]
+            ask_for_a_split(list(pending.values()), workers, free_cores, capacity)
     finally:
         # on the way out by an exception (a signal): running runs kill their processes
         stop.set()
         with cores:
             cores.notify_all()
         pool.shutdown(wait=True, cancel_futures=True)
-        for fut in pending:
+        for fut, (group, _control) in pending.items():
             if fut.done() and not fut.cancelled():
                 for outcome in fut.result():
                     # a group handed back as the stop came is left to do, as the stopped ones are
                     on_done(outcome if outcome.status != "split" else RunOutcome(outcome.name, "interrupted"))
+            else:  # a group still queued (or a part of a split)
+                for plan in group:
+                    on_done(RunOutcome(plan.run.name, "interrupted"))
 
 
-def ask_for_a_split(running: Sequence[tuple[Sequence[RunPlan], GroupControl]], workers: int) -> None:
-    """With fewer groups than ``workers`` (a slot idle) and none already handing its runs
-    back, ask the group that trains the most seeds stacked for them (:class:`GroupControl`)."""
+def ask_for_a_split(running: Sequence[tuple[Sequence[RunPlan], GroupControl]], workers: int,
+                    free_cores: int, capacity: int) -> bool:
+    """With fewer groups than ``workers`` (a slot idle) and none already handing its runs back,
+    ask the group that trains the most seeds stacked for them; True if one was asked.
+
+    It is asked only with 2 epochs or more to go (a stop loses the epoch in progress and
+    a restart costs its setup), and split into as many parts (at most one more than the
+    idle slots) as fit the cores it frees and the free ones together (groups with SUMO
+    worker processes declare more than a thread each); fewer than 2 is no split.
+    """
     idle = workers - len(running)
     if idle < 1 or any(control.split.is_set() for _group, control in running):
-        return
-    stacked = [control for _group, control in running if len(control.training) > 1]
-    if stacked:
-        control = max(stacked, key=lambda c: len(c.training))
-        control.parts = min(len(control.training), idle + 1)
-        control.split.set()
+        return False
+    stacked = [(control, control.training) for _group, control in running]  # read once: the slot may clear it
+    stacked = [(control, training) for control, training in stacked if len(training) > 1
+               and min(p.epochs - progress_epochs(p.run_dir) for p in training) >= 2]
+    if not stacked:
+        return False
+    control, training = max(stacked, key=lambda item: len(item[1]))
+    cores = free_cores + min(group_cpus(training), capacity)
+    for count in range(min(len(training), idle + 1), 1, -1):
+        parts = group_plans(training, True, count)
+        if sum(min(group_cpus(part), capacity) for part in parts) <= cores:
+            return control.request_split(parts, training)
+    return False
 
 
 def _import_ray():

@@ -703,9 +703,11 @@ def resume_seeds(
 ) -> GroupResult:
     """Continue several stopped runs, stacking those that can share a model (:func:`train_seeds`).
 
-    Runs with the same config apart from the seed, at the same epoch, form one
-    group; groups run one after another. A run whose checkpoint cannot be read
-    is reported in the result (with one run, it is raised) and the others go on.
+    Runs with the same config apart from the seed form one group; groups run one
+    after another. In a group, the runs furthest behind train alone up to the next
+    run's epoch and then stacked with it (:func:`_catch_up`). A run that fails, or
+    whose checkpoint cannot be read, is reported in the result (with one run, it is
+    raised) and the others go on.
 
     ``on_epoch`` and ``logger`` are :func:`train_seeds`'.
 
@@ -750,17 +752,17 @@ def _resume_groups(
         shared = {k: v for k, v in member.run_config.items() if k not in ("seed", "package_version")}
         groups.setdefault(json.dumps(shared, sort_keys=True, default=str), []).append(member)
     for group in groups.values():
-        failed.update(_catch_up(group, epochs, progress, on_epoch))
+        failed.update(_catch_up(group, epochs, progress, on_epoch, alone=len(paths) == 1))
     return GroupResult([p for p in paths if p not in failed], failed)
 
 
 def _catch_up(
     members: list[_Member], epochs: int | None, progress: bool,
-    on_epoch: Callable[[Path, int, dict], None] | None,
+    on_epoch: Callable[[Path, int, dict], None] | None, alone: bool,
 ) -> dict[Path, str]:
     """Train runs that can stack but stopped at different epochs: the ones furthest behind
     alone up to the next one's epoch, then together with it, and so on to the end; return
-    the ones that failed.
+    the ones that failed (``alone``: the only run of the call, whose error is raised).
 
     Stacking only shares the work (each seed's numbers are its solo run's), and a run
     resumed at an epoch is the run that never stopped, so this gives every run its own
@@ -770,11 +772,20 @@ def _catch_up(
     config = _config_of(members[0].run_config)
     while members:
         start = min(m.start for m in members)
+        if start >= config.epochs:
+            break  # every run is done: no env, no model to build
         behind = [m for m in members if m.start == start]
         ahead = [m for m in members if m.start > start]
         until = min((m.start for m in ahead), default=config.epochs)
         _setup_torch(behind[0].seed, config.threads, config.device)
-        failed.update(_run_group(behind, config, until=until, progress=progress, on_epoch=on_epoch))
+        try:
+            failed.update(_run_group(behind, config, until=until, progress=progress, on_epoch=on_epoch))
+        except Exception as err:  # a lone run's error (or the group's env): in a call of several, theirs alone
+            if alone:
+                raise
+            for member in behind:
+                failed[member.run_dir] = f"{type(err).__name__}: {err}"
+                _report(f"{member.run_dir}: failed: {failed[member.run_dir]}; the other runs go on")
         if not ahead:
             break
         members = ahead
@@ -916,7 +927,7 @@ def _run_group(
                                                         if len(members) > 1 else "")
         end = config.epochs if until is None else until
         bar = tqdm(total=config.epochs, initial=epoch, disable=not progress, unit="epoch", desc=label,
-                   dynamic_ncols=True)
+                   dynamic_ncols=True, leave=end >= config.epochs)
         while epoch < end and members:
             seeds = [m.seed for m in members]
             episodes: list[list[dict]] = [[] for _ in members]

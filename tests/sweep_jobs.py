@@ -45,8 +45,8 @@ def meet_the_other_seed(call: Call) -> int:
 
 
 def slow_stacked_training(call: Call) -> int:
-    """A training process of several seeds takes 5 s more an epoch (the rows wait), so that a
-    worker with a single seed is done long before it and goes idle."""
+    """A training process of several seeds stops after its first row, for 120 s: the worker
+    beside it runs out of work long before, and a split stops this process."""
     if call.kind != "evaluate" and len(call.seeds) > 1:
         import time
 
@@ -54,10 +54,9 @@ def slow_stacked_training(call: Call) -> int:
 
         append = runs.append_progress
 
-        def slow_append(run_dir, row):
+        def held_append(run_dir, row):
             append(run_dir, row)
-            if str(run_dir).endswith(f"seed-{call.seeds[0]}"):
-                time.sleep(5)
+            time.sleep(120)
 
-        runs.append_progress = slow_append
+        runs.append_progress = held_append
     return run_call(call)

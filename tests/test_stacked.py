@@ -169,6 +169,19 @@ def test_runs_stopped_at_different_epochs_catch_up_and_then_stack(tmp_path, monk
         _assert_same_run(tmp_path / "g" / "imanet" / f"seed-{seed}", solo)
 
 
+def test_a_lone_run_that_fails_while_catching_up_fails_alone(tmp_path):
+    behind = train_seeds("grid-junction-easy", "nc", [0], out=tmp_path / "g", progress=False,
+                         config=TrainConfig(**{**SMALL.__dict__, "epochs": 1}))
+    ahead = train_seeds("grid-junction-easy", "nc", [1], out=tmp_path / "g", progress=False,
+                        config=TrainConfig(**{**SMALL.__dict__, "epochs": 2}))
+    ckpt = runs.load_checkpoint(behind.run_dirs[0], "last")
+    ckpt["model"]["policy_head.weight"].fill_(float("nan"))
+    runs.save_checkpoint(behind.run_dirs[0], "last", ckpt)
+    result = resume_seeds([*behind.run_dirs, *ahead.run_dirs], epochs=3, progress=False)
+    assert list(result.failed) == behind.run_dirs and "probability" in result.failed[behind.run_dirs[0]]
+    assert result.run_dirs == ahead.run_dirs and len(runs.read_progress(ahead.run_dirs[0])) == 3
+
+
 def test_a_failing_seed_is_reported_and_the_others_go_on(tmp_path):
     first = TrainConfig(**{**SMALL.__dict__, "epochs": 1})
     group = train_seeds("grid-junction-easy", "nc", [0, 1, 2, 3], out=tmp_path / "g", config=first, progress=False)

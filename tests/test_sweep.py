@@ -219,8 +219,10 @@ def test_an_idle_worker_takes_seeds_from_a_stacked_group(tmp_path, monkeypatch):
     def execute(group, stop, control):  # nc's stacked groups train until asked for their seeds
         calls.append(tuple(p.run.seed for p in group) if group[0].run.agent == "nc" else "imanet")
         if len(group) > 1 and group[0].run.agent == "nc":
-            control.training = tuple(group)
-            if control.split.wait(30):
+            split = control.start_training(group)
+            asked = split.wait(30)
+            control.end_training()
+            if asked:
                 return [sw.RunOutcome(p.run.name, "split") for p in group]
         return [sw.RunOutcome(p.run.name, "done") for p in group]
 
@@ -234,15 +236,37 @@ def test_an_idle_worker_takes_seeds_from_a_stacked_group(tmp_path, monkeypatch):
         [(p.run.name, "done") for p in nc] + [(imanet[0].run.name, "done")])
 
 
+def test_a_split_takes_only_the_runs_in_training_and_what_fits_the_cores(tmp_path):
+    spec = sf.load_sweep(write_sweep(tmp_path, NC_THREE_SEEDS))
+    plans = sw.plan_runs(spec, threads=1)
+    control = sw.GroupControl()
+    assert not sw.ask_for_a_split([(plans, control)], 2, 1, 2)  # nothing trains stacked yet
+    control.start_training(plans[1:])  # seed 0 waits for its evaluation
+    assert not sw.ask_for_a_split([(plans, control)], 1, 1, 2)  # no slot idle
+    assert not sw.ask_for_a_split([(plans, control)], 2, 0, 2)  # 1 + 1 cores do not fit in the 1 it frees
+    assert sw.ask_for_a_split([(plans, control)], 4, 3, 4)
+    assert control.split.is_set() and [[p.run.seed for p in part] for part in control.parts] == [[1], [2]]
+    assert not sw.ask_for_a_split([(plans, control)], 4, 3, 4)  # one request at a time
+    control.end_training()  # the process ended on its own: the request is void
+    assert not control.split.is_set() and control.training == ()
+    control.start_training(plans[1:])
+    plans[1].run_dir.mkdir(parents=True)  # rows of which only the count is read
+    (plans[1].run_dir / "progress.csv").write_text("epoch\n" + "".join(f"{e}\n" for e in range(1, EPOCHS)))
+    assert not sw.ask_for_a_split([(plans, control)], 4, 3, 4)  # its last epoch: not worth a restart
+
+
 def test_a_sweep_splits_a_stacked_group_when_a_worker_goes_idle(reference, tmp_path):
     ref_spec, _ = reference
     spec = sf.load_sweep(write_sweep(tmp_path, NC_THREE_SEEDS))
     result = sw.run_sweep(spec, workers=2, job=sweep_jobs.slow_stacked_training, progress=False)
     assert result.counts == {"done": 3}, result.summary()
     logs = spec.out / "logs" / "predator-prey-small" / "nc"
-    assert "train_runs(" in (logs / "seeds-0-1.train.stdout").read_text()  # 0 and 1 started stacked
+    stacked = (logs / "seeds-0-1.train.stdout").read_text()
+    assert stacked.count("=== ") == 1 and "train_runs(" in stacked  # 0 and 1 started stacked, once
+    assert "Traceback" not in (logs / "seeds-0-1.train.stderr").read_text()  # stopped, not crashed
     for seed in (0, 1):  # and went on alone once seed 2 was done
-        assert "resume_seeds(" in (logs / f"seed-{seed}.train.stdout").read_text()
+        alone = (logs / f"seed-{seed}.train.stdout").read_text()
+        assert alone.count("=== ") == 1 and "resume_seeds(" in alone
         name = f"predator-prey-small/nc/seed-{seed}"
         assert results(spec.out, name) == results(ref_spec.out, name), name
     assert not list(spec.out.rglob("failed.json"))

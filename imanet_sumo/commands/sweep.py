@@ -105,7 +105,8 @@ def _dry_run(spec, args) -> int:
         groups = [g for g in sw.work_groups(sw.plan_runs(spec, threads, args.retry_failed), True, workers)
                   if sw.has_work(g[0])]
         if groups:
-            later = " (a stacked one splits when a worker goes idle)" if args.backend == "local" else ""
+            splits = args.backend == "local" and workers > 1 and any(len(g) > 1 for g in groups)
+            later = " (a stacked one splits when a worker goes idle)" if splits else ""
             print(f"  processes, {min(workers, len(groups))} at a time{later}:")
         for group in groups:
             cell = group[0].run.name.rsplit("/", 1)[0]
