@@ -793,7 +793,7 @@ def _catch_up(
             if member.run_dir in failed:
                 continue
             try:  # on from the checkpoint just written, as a resume of the run would go on
-                members.append(_resume_member(member.run_dir, runs.load_config(member.run_dir), epochs))
+                members.append(_resume_member(member.run_dir, member.run_config, None))  # its config has the epochs
             except (ValueError, RuntimeError, OSError, EOFError) as err:
                 failed[member.run_dir] = str(err)
                 _report(f"{member.run_dir}: not resumed: {err}")

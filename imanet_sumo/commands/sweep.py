@@ -15,7 +15,7 @@ def add_parser(subparsers) -> None:
         "last checkpoint and skips failed ones (failed.json) unless --retry-failed. "
         "Ctrl-C / SIGTERM stops the running runs, losing at most their unfinished epoch. "
         "On the local backend a worker left with nothing to do takes seeds from a stacked group "
-        "still training (which goes on from its checkpoints, split one more way). "
+        "still training (which goes on from its checkpoints in smaller groups). "
         "At the end it writes OUT/runs.csv (every run's status and its last training epoch's success, steps and "
         "reward) and OUT/report/ (imanet-sumo report of its runs). "
         "The file format is described in imanet_sumo/sweep_file.py; sweeps/ has the paper's.",
