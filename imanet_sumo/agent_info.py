@@ -23,8 +23,8 @@ class AgentInfo(NamedTuple):
 #: the two later baselines on individual rewards, as IC3Net's paper trains both.
 AGENT_INFO: dict[str, AgentInfo] = {
     "nc": AgentInfo("NC", "individual"),
-    "commnet": AgentInfo("CommNet", "team"),
-    "imanet": AgentInfo("IMANet", "individual", {"attention": "dot"}),
-    "ic3net": AgentInfo("IC3Net", "individual"),
+    "commnet": AgentInfo("CommNet", "team", {"comm_rounds": 1}),
+    "imanet": AgentInfo("IMANet", "individual", {"attention": "dot", "comm_rounds": 1}),
+    "ic3net": AgentInfo("IC3Net", "individual", {"comm_rounds": 1}),
     "tarmac": AgentInfo("TarMAC", "individual"),
 }

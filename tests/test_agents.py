@@ -163,7 +163,7 @@ def test_registry_errors_and_options():
         build_agent("nc", D, A, scale_scores=True)
     with pytest.raises(ValueError, match="hidden_size=0"):
         build_agent("nc", D, A, hidden_size=0)
-    assert model_options("imanet") == {"hidden_size": 128, "scale_scores": False, "attention": "dot"}
+    assert model_options("imanet") == {"hidden_size": 128, "scale_scores": False, "attention": "dot", "comm_rounds": 1}
     assert model_options("tarmac") == {"hidden_size": 128, "comm_rounds": 1, "key_size": 16, "value_size": 32}
     for bad, match in (({"comm_rounds": 0}, "comm_rounds=0"), ({"key_size": True}, "key_size=True")):
         with pytest.raises(ValueError, match=match):
@@ -226,17 +226,30 @@ def test_tarmac_attention_is_a_softmax_of_signatures_over_the_other_live_agents(
     assert torch.allclose(comm[0, 0], want @ model.value(h[0])[[1, 3]], atol=1e-6)
 
 
-def test_tarmac_second_round_hears_the_first_rounds_states():
-    torch.manual_seed(0)
-    one = build_agent("tarmac", D, A, hidden_size=H)
-    two = build_agent("tarmac", D, A, hidden_size=H, comm_rounds=2)
-    two.load_state_dict(one.state_dict())
-    alive = torch.ones(1, 3, dtype=torch.bool)
-    obs, state = torch.randn(1, 3, D), _random_state(1, 3, alive)
+@pytest.mark.parametrize("name", ["imanet", "commnet", "ic3net", "tarmac"])
+def test_a_second_round_hears_the_first_rounds_states(name):
+    one, two = _model(name), _model(name, comm_rounds=2)
+    two.load_state_dict(one.state_dict())  # no weights of its own: the same model, run twice a step
+    alive = torch.tensor([[True, True, False, True]])
+    obs, state = torch.randn(1, 4, D), _random_state(1, 4, alive)
     out_one, out_two = one(obs, state, alive), two(obs, state, alive)
-    # round 2 = round 1 applied again to round 1's states
+    # round 2 = round 1 applied again to round 1's states (IC3Net: under the same gates)
     again = one(obs, out_one[2], alive)
-    assert torch.allclose(out_two[0], again[0], atol=1e-6) and not torch.allclose(out_one[0], out_two[0])
+    for got, want in zip(out_two[:2], again[:2]):
+        assert torch.allclose(got, want, atol=1e-6)
+    assert not torch.allclose(out_one[0], out_two[0])
+    assert out_two[2].h[0, 2].abs().sum() == 0  # a dead slot stays empty through both rounds
+    assert two.model_config()["comm_rounds"] == 2
+    assert ("comm_rounds" in one.model_config()) == (name == "tarmac")  # 1 round: configs as before the option
+
+
+def test_comm_rounds_is_an_option_of_the_agents_that_communicate():
+    assert {name for name in AGENTS if "comm_rounds" in model_options(name)} == {"imanet", "commnet", "ic3net", "tarmac"}
+    with pytest.raises(ValueError, match="unknown option.*comm_rounds"):
+        build_agent("nc", D, A, comm_rounds=2)  # nothing to say, so no rounds
+    for bad in (0, True, 1.5):
+        with pytest.raises(ValueError, match=f"comm_rounds={bad!r}: must be an integer >= 1"):
+            build_agent("commnet", D, A, comm_rounds=bad)
 
 
 def test_imanet_ablations_uniform_weights_and_qk_starting_as_the_paper():

@@ -368,8 +368,9 @@ def test_setting_with_a_key_missing_from_an_old_config(tmp_path):
     assert len(table.loc[table.index.str.startswith("IMANet")]) == 3  # three settings, three rows
     # final.csv's model column: each run's model options, the agent's defaults filled in
     models = dict(zip(final["run"].map(lambda r: Path(r).name), final["model"]))
-    assert models == {"new": '{"attention": "dot", "scale_scores": true}', "old": '{"attention": "dot"}',
-                      "older": '{"attention": "dot", "scale_scores": true}'}
+    assert models == {"new": '{"attention": "dot", "comm_rounds": 1, "scale_scores": true}',
+                      "old": '{"attention": "dot", "comm_rounds": 1}',
+                      "older": '{"attention": "dot", "comm_rounds": 1, "scale_scores": true}'}
 
 
 def test_a_curriculum_left_out_of_a_config_reads_as_off(tmp_path):

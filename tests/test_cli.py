@@ -73,7 +73,7 @@ def test_set_takes_the_spellings_envs_prints():
     (["train", "--env", "grid-junction-hard", "--agent", "nc", "--curriculum-p-arrive", "0.05"],
      "--curriculum-p-arrive=0.05: must be below grid-junction-hard's own p_arrive (0.05)"),
     (["train", "--env", "grid-junction-easy", "--agent", "nc", "--comm-rounds", "0"],
-     "--comm-rounds is an option of tarmac, not of nc"),
+     "--comm-rounds is an option of commnet, imanet, ic3net, tarmac, not of nc"),
     (["train", "--env", "grid-junction-easy", "--agent", "tarmac", "--value-size", "0"], "--value-size=0: must be"),
     (["train", "--env", "grid-junction-easy", "--agent", "imanet", "--key-size", "8"],
      "--key-size is an option of tarmac, not of imanet"),
@@ -86,7 +86,7 @@ def test_set_takes_the_spellings_envs_prints():
      "'/nonexistent/run' does not exist (a run folder written by imanet-sumo train)"),
     (["sweep", "/nonexistent/x.toml", "--workers", "0"], "--workers=0: must be an integer >= 1"),
     (["train", "--env", "grid-junction-easy", "--agent", "nc", "--comm-rounds", "2"],
-     "--comm-rounds is an option of tarmac, not of nc"),
+     "--comm-rounds is an option of commnet, imanet, ic3net, tarmac, not of nc"),
     (["envs", "grid-junction-huge"], "env id 'grid-junction-huge' is not registered; known ids: predator-prey-small"),
     (["networks", "inspect", "/nonexistent/x.net.xml"], "imanet-sumo networks inspect: error: network file"),
 ])

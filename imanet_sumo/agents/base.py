@@ -48,6 +48,8 @@ class BaseAgent(nn.Module, abc.ABC):
         hidden_size: H, width of the encoder output and of the LSTM state.
         comm_size: width of the communication vector that enters the LSTM
             beside e(o) (0 for no communication).
+        comm_rounds: communication rounds per step (see :attr:`comm_rounds`); the
+            agents that communicate take it as an option.
     """
 
     #: Short registry name, set by each subclass.
@@ -55,14 +57,18 @@ class BaseAgent(nn.Module, abc.ABC):
     #: Whether ``info["attention"]`` holds attention weights [B, N, N] (what an evaluation records).
     has_attention: bool = False
     #: Communication rounds per step: the LSTM reads [e(o), c] this many times, c formed
-    #: anew from its latest h each time (TarMAC's multi-round communication).
+    #: anew from its latest h each time (TarMAC's multi-round communication; IC3Net's
+    #: and CommNet's code call them communication passes).
     comm_rounds: int = 1
 
-    def __init__(self, obs_dim: int, n_actions: int, hidden_size: int = 128, comm_size: int = 0):
+    def __init__(self, obs_dim: int, n_actions: int, hidden_size: int = 128, comm_size: int = 0,
+                 comm_rounds: int = 1):
         super().__init__()
-        for label, value, low in (("obs_dim", obs_dim, 1), ("n_actions", n_actions, 1), ("hidden_size", hidden_size, 1)):
+        for label, value, low in (("obs_dim", obs_dim, 1), ("n_actions", n_actions, 1), ("hidden_size", hidden_size, 1),
+                                  ("comm_rounds", comm_rounds, 1)):
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"{label}={value!r}: must be an integer >= {low}")
+        self.comm_rounds = comm_rounds
         self.obs_dim = obs_dim
         self.n_actions = n_actions
         self.hidden_size = hidden_size
@@ -72,8 +78,12 @@ class BaseAgent(nn.Module, abc.ABC):
         self.value_head = nn.Linear(hidden_size, 1)
 
     def model_config(self) -> dict[str, Any]:
-        """The constructor keywords (besides sizes) that rebuild this model."""
-        return {"hidden_size": self.hidden_size}
+        """The constructor keywords (besides sizes) that rebuild this model. One round, the
+        default, is left out: the configs of runs from before the option read as they did."""
+        config: dict[str, Any] = {"hidden_size": self.hidden_size}
+        if self.comm_rounds != 1:
+            config["comm_rounds"] = self.comm_rounds
+        return config
 
     def initial_state(self, num_envs: int, n_agents: int) -> AgentState:
         """The all-zero state every agent starts an episode with."""

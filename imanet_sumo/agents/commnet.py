@@ -18,12 +18,17 @@ class CommNetAgent(BaseAgent):
     C is a learned linear map (no bias, so a lone agent really hears zero). The
     mean runs over the *live* other agents only, as IC3Net does with its alive
     mask, so dead slots never dilute the message.
+
+    Args:
+        obs_dim, n_actions, hidden_size: as :class:`BaseAgent`.
+        comm_rounds: communication rounds per step (1 by default; CommNet's paper
+            stacks K communication steps, each mean formed from the previous one's h).
     """
 
     name = "commnet"
 
-    def __init__(self, obs_dim: int, n_actions: int, hidden_size: int = 128):
-        super().__init__(obs_dim, n_actions, hidden_size, comm_size=hidden_size)
+    def __init__(self, obs_dim: int, n_actions: int, hidden_size: int = 128, comm_rounds: int = 1):
+        super().__init__(obs_dim, n_actions, hidden_size, comm_size=hidden_size, comm_rounds=comm_rounds)
         self.comm_map = nn.Linear(hidden_size, hidden_size, bias=False)
 
     def communicate(self, h: torch.Tensor, alive: torch.Tensor) -> tuple[torch.Tensor, None]:

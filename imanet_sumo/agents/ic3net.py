@@ -25,12 +25,14 @@ class IC3NetAgent(BaseAgent):
 
     Args:
         obs_dim, n_actions, hidden_size: as :class:`BaseAgent`.
+        comm_rounds: communication rounds per step (1 by default, IC3Net's
+            ``comm_passes``); the gate drawn at t-1 holds for every round of step t.
     """
 
     name = "ic3net"
 
-    def __init__(self, obs_dim: int, n_actions: int, hidden_size: int = 128):
-        super().__init__(obs_dim, n_actions, hidden_size, comm_size=hidden_size)
+    def __init__(self, obs_dim: int, n_actions: int, hidden_size: int = 128, comm_rounds: int = 1):
+        super().__init__(obs_dim, n_actions, hidden_size, comm_size=hidden_size, comm_rounds=comm_rounds)
         self.comm_map = nn.Linear(hidden_size, hidden_size, bias=False)
         self.gate_head = nn.Linear(hidden_size, 2)
 

@@ -37,6 +37,11 @@ class IMANetAgent(BaseAgent):
     scores <W_q h_j, W_k h_i> with learned square maps that start as the identity,
     i.e. as the paper's plain product (more parameters, same start).
 
+    With ``comm_rounds`` R > 1 (not in the paper, which has one round) the LSTM reads
+    [e(o_j^t), c_j] R times per step, each round's c_j attending over the previous
+    round's hidden states, as TarMAC's rounds do; ``info["attention"]`` then holds the
+    last round's weights.
+
     Args:
         obs_dim: D, observation length.
         n_actions: A, number of actions.
@@ -44,14 +49,15 @@ class IMANetAgent(BaseAgent):
         scale_scores: divide the scores by sqrt(H) (scaled dot product); the
             paper uses the plain inner product (False).
         attention: ``dot`` (the paper's), ``uniform`` or ``qk`` (see above).
+        comm_rounds: R, communication rounds per step (the paper: 1).
     """
 
     name = "imanet"
     has_attention = True
 
     def __init__(self, obs_dim: int, n_actions: int, hidden_size: int = 128, scale_scores: bool = False,
-                 attention: str = "dot"):
-        super().__init__(obs_dim, n_actions, hidden_size, comm_size=hidden_size)
+                 attention: str = "dot", comm_rounds: int = 1):
+        super().__init__(obs_dim, n_actions, hidden_size, comm_size=hidden_size, comm_rounds=comm_rounds)
         if not isinstance(scale_scores, bool):
             raise ValueError(f"scale_scores={scale_scores!r}: must be true or false")
         if attention not in ATTENTIONS:

@@ -41,17 +41,16 @@ class TarMACAgent(BaseAgent):
 
     def __init__(self, obs_dim: int, n_actions: int, hidden_size: int = 128, comm_rounds: int = 1,
                  key_size: int = 16, value_size: int = 32):
-        for label, value in (("comm_rounds", comm_rounds), ("key_size", key_size), ("value_size", value_size)):
+        for label, value in (("key_size", key_size), ("value_size", value_size)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{label}={value!r}: must be an integer >= 1")
-        super().__init__(obs_dim, n_actions, hidden_size, comm_size=value_size)
-        self.comm_rounds = comm_rounds
+        super().__init__(obs_dim, n_actions, hidden_size, comm_size=value_size, comm_rounds=comm_rounds)
         self.key_size, self.value_size = key_size, value_size
         self.query = nn.Linear(hidden_size, key_size)
         self.key = nn.Linear(hidden_size, key_size)
         self.value = nn.Linear(hidden_size, value_size)
 
-    def model_config(self) -> dict[str, Any]:
+    def model_config(self) -> dict[str, Any]:  # TarMAC's configs always held its rounds
         return {**super().model_config(), "comm_rounds": self.comm_rounds, "key_size": self.key_size,
                 "value_size": self.value_size}
 

@@ -40,8 +40,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--attention", choices=ATTENTIONS, default=None, help="IMANet only: dot (the paper's inner "
                    "product of hidden states, default), uniform (the same weight for every other live agent) or qk "
                    "(learned query and key maps that start as the identity)")
-    p.add_argument("--comm-rounds", type=int, default=None, help="TarMAC only: communication rounds per step "
-                   "(default: 1)")
+    p.add_argument("--comm-rounds", type=int, default=None, help="IMANet, CommNet, IC3Net and TarMAC: "
+                   "communication rounds per step, each formed from the previous round's hidden states (default: 1)")
     p.add_argument("--key-size", type=int, default=None, help="TarMAC only: width d_k of its signatures and "
                    "queries (default: 16)")
     p.add_argument("--value-size", type=int, default=None, help="TarMAC only: width d_v of its messages "
