@@ -60,7 +60,7 @@ import sys
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -335,7 +335,9 @@ def run_call(call: Call) -> int:
 class RunOutcome:
     """What became of one run: ``done``, ``skipped``, ``failed``, ``skipped-failed``
     (an earlier failure, not retried) or ``interrupted``; ``split`` (handed back to the
-    pool to train in a smaller group, :class:`GroupControl`) never leaves the pool."""
+    pool to train in a smaller group, :class:`GroupControl`) never leaves the pool.
+    ``seconds`` is the wall time of the groups it ran in, and ``action`` what the sweep
+    found it to need first (:func:`run_state`), both over every part of a split."""
 
     name: str
     status: str
@@ -607,7 +609,8 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None,
             outcomes[plan.run.name] = _evaluate(plan, stop, start, actions[plan.run.name])
     except _Split:
         for plan in plans:  # back to the pool, each to go on where it stands
-            outcomes.setdefault(plan.run.name, RunOutcome(plan.run.name, "split", time.monotonic() - start))
+            outcomes.setdefault(plan.run.name, RunOutcome(plan.run.name, "split", time.monotonic() - start,
+                                                          action=actions.get(plan.run.name, "")))
     except (_Stopped, KeyboardInterrupt):
         for plan in plans:
             outcomes.setdefault(plan.run.name, RunOutcome(plan.run.name, "interrupted", time.monotonic() - start))
@@ -792,6 +795,14 @@ def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callba
 
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="sweep-run")
     pending: dict = {}  # future: (group, control)
+    before_split: dict[str, RunOutcome] = {}  # a split run's earlier parts, summed
+
+    def whole(outcome: RunOutcome) -> RunOutcome:
+        """``outcome`` with the seconds and the first action of the run's earlier parts."""
+        earlier = before_split.pop(outcome.name, None)
+        if earlier is None:
+            return outcome
+        return replace(outcome, seconds=earlier.seconds + outcome.seconds, action=earlier.action or outcome.action)
 
     def submit(group: Sequence[RunPlan]) -> None:
         control = GroupControl()
@@ -802,9 +813,10 @@ def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callba
         back = []
         for plan, outcome in zip(group, fut.result()):
             if outcome.status == "split":
+                before_split[outcome.name] = whole(outcome)
                 back.append(plan)
             else:
-                on_done(outcome)
+                on_done(whole(outcome))
         if back:
             parts = [[p for p in part if p in back] for part in control.parts]
             rest = [p for p in back if not any(p in part for part in parts)]  # to evaluate, or not started
@@ -833,10 +845,11 @@ def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callba
             if fut.done() and not fut.cancelled():
                 for outcome in fut.result():
                     # a group handed back as the stop came is left to do, as the stopped ones are
-                    on_done(outcome if outcome.status != "split" else RunOutcome(outcome.name, "interrupted"))
+                    on_done(whole(outcome if outcome.status != "split" else
+                                  replace(outcome, status="interrupted")))
             else:  # a group still queued (or a part of a split)
                 for plan in group:
-                    on_done(RunOutcome(plan.run.name, "interrupted"))
+                    on_done(whole(RunOutcome(plan.run.name, "interrupted")))
 
 
 def ask_for_a_split(running: Sequence[tuple[Sequence[RunPlan], GroupControl]], workers: int,

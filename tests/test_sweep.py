@@ -270,6 +270,10 @@ def test_a_sweep_splits_a_stacked_group_when_a_worker_goes_idle(reference, tmp_p
         name = f"predator-prey-small/nc/seed-{seed}"
         assert results(spec.out, name) == results(ref_spec.out, name), name
     assert not list(spec.out.rglob("failed.json"))
+    # each run's outcome covers both of its parts: what it first needed, and the time of both
+    by_seed = {int(o.name.rsplit("-", 1)[1]): o for o in result.outcomes}
+    assert {o.action for o in by_seed.values()} == {"new"}
+    assert min(by_seed[0].seconds, by_seed[1].seconds) > by_seed[2].seconds  # stacked beside all of seed 2
 
 
 def test_stack_seeds_must_be_a_bool(tmp_path):
