@@ -362,7 +362,9 @@ class GroupControl:
     do, the pool asks for them (:meth:`request_split`): the group stops that process
     (which loses at most the epoch in progress; a resume gives the run that never
     stopped) and hands its runs without an outcome back, as outcomes ``split``; the
-    pool trains ``parts`` on in groups of their own and the rest in one more.
+    pool trains ``parts`` on in groups of their own and the rest in one more. A group
+    whose stacked process crashed hands its runs back the same way (:meth:`hand_back`),
+    each short run a part, so that they are retried alone in whatever slots are free.
     """
 
     def __init__(self) -> None:
@@ -391,6 +393,11 @@ class GroupControl:
             self.parts = parts
             self.split.set()
             return True
+
+    def hand_back(self, parts: list[list[RunPlan]]) -> None:
+        """The group gives its runs back to go on as ``parts`` (it then raises :class:`_Split`)."""
+        with self._lock:
+            self.parts = parts
 
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
@@ -537,7 +544,8 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None,
     left short are trained again one process each, from their checkpoints, so
     that only the run that really fails gets a ``failed.json``. Outcomes come in
     the order of ``plans``. With ``control``, the pool may ask for the runs of a
-    stacked training back (:class:`GroupControl`).
+    stacked training back (:class:`GroupControl`), and the retries of a crashed
+    group go back to the pool, to run side by side where slots are free.
     """
     start = time.monotonic()
     outcomes: dict[str, RunOutcome] = {}
@@ -593,6 +601,9 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None,
                 if split is not None:
                     control.end_training()
             short = [plan for plan in group if _trained_epochs(plan) < plan.epochs]
+            if rc != 0 and len(short) > 1 and control is not None:
+                control.hand_back([[plan] for plan in short])
+                raise _Split
             if rc != 0 and len(group) > 1:
                 for plan in short:  # alone now: a failure names its own run
                     solo = _training_call([plan])

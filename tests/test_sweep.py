@@ -156,6 +156,24 @@ def test_a_crashed_group_is_retried_one_run_at_a_time(tmp_path, monkeypatch):
     assert "seeds=[0, 1, 2]" in log
 
 
+def test_a_crashed_group_hands_its_runs_back_to_the_pool_to_retry_side_by_side(tmp_path, monkeypatch):
+    spec = sf.load_sweep(write_sweep(tmp_path, NC_THREE_SEEDS.split("[evaluate]")[0]))
+    monkeypatch.setenv("SWEEP_TEST_FAIL", "1")
+    plans = sw.plan_runs(spec, threads=1, job=sweep_jobs.crash_training_of_seed)
+    control = sw.GroupControl()
+    outcomes = sw.execute_group(plans, None, control)
+    assert [(o.status, o.action) for o in outcomes] == [("split", "new")] * 3  # none retried here
+    assert [[p.run.seed for p in part] for part in control.parts] == [[0], [1], [2]]
+    assert not list(spec.out.rglob("failed.json"))
+    # through the pool, with a slot free: the same ends as the retries one after another
+    other = sf.load_sweep(write_sweep(tmp_path, NC_THREE_SEEDS.split("[evaluate]")[0], "pool.toml"), out=tmp_path / "pool")
+    result = sw.run_sweep(other, workers=2, job=sweep_jobs.crash_training_of_seed, progress=False)
+    assert result.counts == {"done": 2, "failed": 1}, result.summary()
+    record = json.loads((tmp_path / "pool" / "predator-prey-small/nc/seed-1" / "failed.json").read_text())
+    assert record["call"].startswith("train_runs('predator-prey-small', 'nc', seeds=[1], run_dirs=[")
+    assert [o.action for o in result.outcomes] == ["new"] * 3
+
+
 def test_a_foreign_file_fails_only_its_own_seed(tmp_path):
     text = TINY.replace('agents = ["nc", "imanet"]', 'agents = ["nc"]').split("[evaluate]")[0]
     spec = sf.load_sweep(write_sweep(tmp_path, text))
