@@ -364,13 +364,16 @@ class GroupControl:
     stopped) and hands its runs without an outcome back, as outcomes ``split``; the
     pool trains ``parts`` on in groups of their own and the rest in one more. A group
     whose stacked process crashed hands its runs back the same way (:meth:`hand_back`),
-    each short run a part, so that they are retried alone in whatever slots are free.
+    each short run a part, so that they are retried alone side by side, but only while
+    ``nothing_queued()``: a part goes to the back of the pool's queue, and a crashed
+    cell's retries must not wait behind groups that have not started.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, nothing_queued: Callable[[], bool] = lambda: True) -> None:
         self.training: tuple[RunPlan, ...] = ()
         self.split = threading.Event()
         self.parts: list[list[RunPlan]] = []
+        self.nothing_queued = nothing_queued
         self._lock = threading.Lock()
 
     def start_training(self, group: Sequence[RunPlan]) -> threading.Event:
@@ -394,10 +397,14 @@ class GroupControl:
             self.split.set()
             return True
 
-    def hand_back(self, parts: list[list[RunPlan]]) -> None:
-        """The group gives its runs back to go on as ``parts`` (it then raises :class:`_Split`)."""
+    def hand_back(self, parts: list[list[RunPlan]]) -> bool:
+        """Give the group's runs back to go on as ``parts`` (the group then raises
+        :class:`_Split`); False, and nothing given, while other groups wait in the queue."""
+        if not self.nothing_queued():
+            return False
         with self._lock:
             self.parts = parts
+        return True
 
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
@@ -545,7 +552,7 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None,
     that only the run that really fails gets a ``failed.json``. Outcomes come in
     the order of ``plans``. With ``control``, the pool may ask for the runs of a
     stacked training back (:class:`GroupControl`), and the retries of a crashed
-    group go back to the pool, to run side by side where slots are free.
+    group go back to the pool, to run side by side, when no other group is queued.
     """
     start = time.monotonic()
     outcomes: dict[str, RunOutcome] = {}
@@ -601,8 +608,7 @@ def execute_group(plans: Sequence[RunPlan], stop: threading.Event | None = None,
                 if split is not None:
                     control.end_training()
             short = [plan for plan in group if _trained_epochs(plan) < plan.epochs]
-            if rc != 0 and len(short) > 1 and control is not None:
-                control.hand_back([[plan] for plan in short])
+            if rc != 0 and len(short) > 1 and control is not None and control.hand_back([[p] for p in short]):
                 raise _Split
             if rc != 0 and len(group) > 1:
                 for plan in short:  # alone now: a failure names its own run
@@ -816,7 +822,7 @@ def run_local(groups: Sequence[Sequence[RunPlan]], workers: int, on_done: Callba
         return replace(outcome, seconds=earlier.seconds + outcome.seconds, action=earlier.action or outcome.action)
 
     def submit(group: Sequence[RunPlan]) -> None:
-        control = GroupControl()
+        control = GroupControl(lambda: len(pending) <= workers)  # each slot busy or free, none waiting
         pending[pool.submit(job, group, control)] = (group, control)
 
     def deliver(fut) -> None:

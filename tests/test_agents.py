@@ -231,14 +231,17 @@ def test_a_second_round_hears_the_first_rounds_states(name):
     one, two = _model(name), _model(name, comm_rounds=2)
     two.load_state_dict(one.state_dict())  # no weights of its own: the same model, run twice a step
     alive = torch.tensor([[True, True, False, True]])
-    obs, state = torch.randn(1, 4, D), _random_state(1, 4, alive)
+    gate = torch.tensor([[1.0, 0.0, 0.0, 1.0]])  # IC3Net: agent 1 silent, in both rounds
+    obs, state = torch.randn(1, 4, D), _random_state(1, 4, alive, gate)
     out_one, out_two = one(obs, state, alive), two(obs, state, alive)
     # round 2 = round 1 applied again to round 1's states (IC3Net: under the same gates)
-    again = one(obs, out_one[2], alive)
+    again = one(obs, out_one[2]._replace(gate=gate), alive)
     for got, want in zip(out_two[:2], again[:2]):
         assert torch.allclose(got, want, atol=1e-6)
     assert not torch.allclose(out_one[0], out_two[0])
     assert out_two[2].h[0, 2].abs().sum() == 0  # a dead slot stays empty through both rounds
+    if name == "ic3net":  # the silent agent is not heard in either round
+        assert not torch.allclose(two(obs, _random_state(1, 4, alive), alive)[0], out_two[0])
     assert two.model_config()["comm_rounds"] == 2
     assert ("comm_rounds" in one.model_config()) == (name == "tarmac")  # 1 round: configs as before the option
 

@@ -165,13 +165,35 @@ def test_a_crashed_group_hands_its_runs_back_to_the_pool_to_retry_side_by_side(t
     assert [(o.status, o.action) for o in outcomes] == [("split", "new")] * 3  # none retried here
     assert [[p.run.seed for p in part] for part in control.parts] == [[0], [1], [2]]
     assert not list(spec.out.rglob("failed.json"))
-    # through the pool, with a slot free: the same ends as the retries one after another
+    # through the pool, with a slot free: each run a group of its own after the crash
+    groups = []
+    execute_group = sw.execute_group
+
+    def recording(group, stop=None, control=None):
+        groups.append(tuple(p.run.seed for p in group))
+        return execute_group(group, stop, control)
+
+    monkeypatch.setattr(sw, "execute_group", recording)
     other = sf.load_sweep(write_sweep(tmp_path, NC_THREE_SEEDS.split("[evaluate]")[0], "pool.toml"), out=tmp_path / "pool")
     result = sw.run_sweep(other, workers=2, job=sweep_jobs.crash_training_of_seed, progress=False)
     assert result.counts == {"done": 2, "failed": 1}, result.summary()
+    assert sorted(groups) == [(0,), (0, 1), (1,), (2,)], groups
     record = json.loads((tmp_path / "pool" / "predator-prey-small/nc/seed-1" / "failed.json").read_text())
     assert record["call"].startswith("train_runs('predator-prey-small', 'nc', seeds=[1], run_dirs=[")
     assert [o.action for o in result.outcomes] == ["new"] * 3
+
+
+def test_a_crashed_group_with_groups_queued_behind_it_retries_in_its_own_slot(tmp_path, monkeypatch):
+    # handed back, the retries would go to the back of the queue and wait for every group not started
+    spec = sf.load_sweep(write_sweep(tmp_path, NC_THREE_SEEDS.split("[evaluate]")[0]))
+    monkeypatch.setenv("SWEEP_TEST_FAIL", "1")
+    plans = sw.plan_runs(spec, threads=1, job=sweep_jobs.crash_training_of_seed)
+    control = sw.GroupControl(nothing_queued=lambda: False)
+    outcomes = sw.execute_group(plans, None, control)
+    assert [o.status for o in outcomes] == ["done", "failed", "done"]
+    assert control.parts == []
+    record = json.loads((spec.out / "predator-prey-small/nc/seed-1" / "failed.json").read_text())
+    assert record["call"].startswith("train_runs('predator-prey-small', 'nc', seeds=[1], run_dirs=[")
 
 
 def test_a_foreign_file_fails_only_its_own_seed(tmp_path):
