@@ -33,6 +33,13 @@ class AgentState(NamedTuple):
     gate: torch.Tensor | None = None
 
 
+def check_sizes(**sizes: Any) -> None:
+    """Refuse any of ``sizes`` that is not an integer >= 1 (a bool is not one), naming it."""
+    for label, value in sizes.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{label}={value!r}: must be an integer >= 1")
+
+
 class BaseAgent(nn.Module, abc.ABC):
     """Shared encoder e(o), LSTM cell, policy head pi(h) and value head V(h).
 
@@ -64,10 +71,7 @@ class BaseAgent(nn.Module, abc.ABC):
     def __init__(self, obs_dim: int, n_actions: int, hidden_size: int = 128, comm_size: int = 0,
                  comm_rounds: int = 1):
         super().__init__()
-        for label, value, low in (("obs_dim", obs_dim, 1), ("n_actions", n_actions, 1), ("hidden_size", hidden_size, 1),
-                                  ("comm_rounds", comm_rounds, 1)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise ValueError(f"{label}={value!r}: must be an integer >= {low}")
+        check_sizes(obs_dim=obs_dim, n_actions=n_actions, hidden_size=hidden_size, comm_rounds=comm_rounds)
         self.comm_rounds = comm_rounds
         self.obs_dim = obs_dim
         self.n_actions = n_actions

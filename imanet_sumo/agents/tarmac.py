@@ -8,7 +8,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from imanet_sumo.agents.base import BaseAgent, other_live_mask
+from imanet_sumo.agents.base import BaseAgent, check_sizes, other_live_mask
 
 
 class TarMACAgent(BaseAgent):
@@ -41,9 +41,7 @@ class TarMACAgent(BaseAgent):
 
     def __init__(self, obs_dim: int, n_actions: int, hidden_size: int = 128, comm_rounds: int = 1,
                  key_size: int = 16, value_size: int = 32):
-        for label, value in (("key_size", key_size), ("value_size", value_size)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{label}={value!r}: must be an integer >= 1")
+        check_sizes(key_size=key_size, value_size=value_size)
         super().__init__(obs_dim, n_actions, hidden_size, comm_size=value_size, comm_rounds=comm_rounds)
         self.key_size, self.value_size = key_size, value_size
         self.query = nn.Linear(hidden_size, key_size)
